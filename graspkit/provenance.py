@@ -1,0 +1,93 @@
+"""Provenance and safe output: tool versions, deterministic JSON, write-to-temp-then-rename folders."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import tempfile
+from collections.abc import Iterator
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from graspkit.errors import UserError
+
+#: Distributions whose versions are recorded in every output folder.
+TRACKED_PACKAGES = ("graspkit", "mujoco", "numpy", "opencv-python-headless", "trimesh", "coacd", "pycocotools")
+
+
+def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
+    """Installed versions of the tracked packages (and ``extra``), plus Python's; 'missing' if absent."""
+    out = {"python": platform.python_version()}
+    for name in (*TRACKED_PACKAGES, *extra):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "missing"
+    return out
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses, tuples, paths and numpy scalars/arrays to plain JSON types."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return obj.tolist()
+    return obj
+
+
+def dumps(obj: Any) -> str:
+    """Deterministic JSON text (sorted keys, fixed indent, trailing newline)."""
+    return json.dumps(to_jsonable(obj), indent=2, sort_keys=True) + "\n"
+
+
+def write_json(path: Path, obj: Any) -> None:
+    Path(path).write_text(dumps(obj), encoding="utf-8")
+
+
+def check_writable_parent(out: Path) -> None:
+    """Raise UserError unless ``out``'s parent folder exists (or can be made) and is writable."""
+    parent = out.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output folder {parent}: {exc.strerror}; choose another --out") from None
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"output folder {parent} is not writable; choose another --out")
+
+
+@contextlib.contextmanager
+def atomic_output_dir(out: Path, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``out``; on success rename it to ``out``, on error delete it.
+
+    ``out`` never holds a half-written result: it is either absent, the old result, or the new one.
+    An existing non-empty ``out`` is replaced only with ``overwrite=True``.
+    """
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise UserError(f"{out} already exists and is not empty; pass --overwrite or choose another --out")
+    check_writable_parent(out)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.resolve().parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    os.chmod(tmp, 0o755)  # mkdtemp makes it 0700
+    if out.exists():
+        trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.resolve().parent))
+        os.replace(out, trash / out.name)
+        os.replace(tmp, out)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(tmp, out)

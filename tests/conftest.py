@@ -1,0 +1,10 @@
+"""Test environment: headless EGL rendering, passive OpenMP waits, the offline Menagerie copy."""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+_menagerie = Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
+if _menagerie.is_dir():
+    os.environ.setdefault("MENAGERIE_ROOT", str(_menagerie))

@@ -1,0 +1,104 @@
+"""Every asset folder: Menagerie layout, compiles, steps without warnings, rests upright, sane hulls."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+import assets
+from assets.build import build_asset
+from graspkit.errors import UserError
+
+ASSET_DIRS = sorted(p for p in assets.ROOT.iterdir() if (p / f"{p.name}.xml").is_file())
+
+
+def test_registry_lists_every_folder():
+    assert [p.name for p in ASSET_DIRS] == sorted(assets.names())
+    assert assets.path("cola") == assets.ROOT / "cola" / "cola.xml"
+    with pytest.raises(UserError, match="unknown object 'colaa'"):
+        assets.path("colaa")
+
+
+@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+def test_layout(folder: Path):
+    name = folder.name
+    for rel in (f"{name}.xml", "scene.xml", "README.md", "LICENSE", "asset.json", "meshes"):
+        assert (folder / rel).exists(), f"{folder / rel} missing"
+    assert "## Provenance" in (folder / "README.md").read_text()
+    assert '<include file="' + name + '.xml"/>' in (folder / "scene.xml").read_text()
+
+
+@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+def test_default_classes(folder: Path):
+    model = assets.load(folder.name)
+    visual = [g for g in range(model.ngeom) if model.geom_group[g] == 2]
+    collision = [g for g in range(model.ngeom) if model.geom_group[g] == 3]
+    assert visual
+    assert collision
+    assert all(model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0 for g in visual)
+    assert all(model.geom_contype[g] == 1 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in collision)
+    info = assets.info(folder.name)
+    assert len(collision) == info.hull_count
+    assert model.body_mass[1] == pytest.approx(info.mass, rel=1e-5)
+
+
+@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+def test_rests_upright_without_warnings(folder: Path):
+    model = mujoco.MjModel.from_xml_path(str(folder / "scene.xml"))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    data.qpos[2] += 0.01  # drop from 1 cm
+    body = model.body(folder.name).id
+    steps = int(2.0 / model.opt.timestep)
+    for step in range(steps):
+        # Noise: random horizontal pushes (about 0.2 g) during the first 0.5 s, then let it settle.
+        if step < int(0.5 / model.opt.timestep):
+            data.xfrc_applied[body, :2] = rng.normal(0, 0.2 * 9.81 * model.body_mass[body] / 2, 2)
+        else:
+            data.xfrc_applied[body] = 0.0
+        if step == steps - int(0.5 / model.opt.timestep):
+            pos0, rot0 = data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
+        mujoco.mj_step(model, data)
+    assert not np.any(data.warning.number), f"MuJoCo warnings: {data.warning.number}"
+    z_axis = data.xmat[body].reshape(3, 3)[:, 2]
+    assert z_axis[2] > np.cos(np.deg2rad(5)), f"tilted by {np.degrees(np.arccos(z_axis[2])):.1f} deg"
+    # At rest: over the last 0.5 s it moved less than 0.1 mm and turned less than 0.1 degree
+    # (contact chatter leaves instantaneous velocities of ~1e-2 rad/s on flat hull faces).
+    turn = np.arccos(np.clip((np.trace(rot0.T @ data.xmat[body].reshape(3, 3)) - 1) / 2, -1, 1))
+    assert np.linalg.norm(data.xpos[body] - pos0) < 1e-4
+    assert np.degrees(turn) < 0.1
+    assert abs(data.xpos[body, 2]) < 2e-3, "not resting on the floor"
+
+
+@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+def test_hulls_and_mesh(folder: Path):
+    name = folder.name
+    info = assets.info(name)
+    mesh = assets.watertight_mesh(name)
+    assert mesh.is_watertight
+    assert mesh.is_winding_consistent
+    assert mesh.volume == pytest.approx(info.volume, rel=1e-4)
+    hull_files = sorted((folder / "meshes").glob(f"{name}_collision_*.obj"))
+    assert 1 <= len(hull_files) == info.hull_count <= 32
+    hulls = [trimesh.load_mesh(p) for p in hull_files]
+    for h in hulls:  # convex: every vertex on the inner side of every face plane (1 um tolerance)
+        assert h.is_watertight
+        heights = (h.vertices[None, :, :] - h.triangles[:, :1, :]) @ h.face_normals[:, :, None]
+        assert heights.max() < 1e-6
+    ratio = sum(h.volume for h in hulls) / mesh.volume
+    # Hulls must cover the mesh (up to CoACD's approximation) without much excess volume.
+    assert 0.98 <= ratio <= info.hull_volume_ratio_max
+    assert ratio == pytest.approx(info.hull_volume_ratio, rel=1e-3)
+
+
+def test_build_is_deterministic(tmp_path: Path):
+    """Rebuilding an asset gives the committed bytes (pear: the quickest decomposition)."""
+    build_asset("pear", tmp_path)
+    committed = assets.ROOT / "pear"
+    rebuilt = tmp_path / "pear"
+    names = sorted(p.relative_to(committed) for p in committed.rglob("*") if p.is_file())
+    assert names == sorted(p.relative_to(rebuilt) for p in rebuilt.rglob("*") if p.is_file())
+    changed = [str(n) for n in names if (committed / n).read_bytes() != (rebuilt / n).read_bytes()]
+    assert not changed, f"rebuild differs in {changed}; regenerate with `python -m assets.build`"
