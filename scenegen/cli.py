@@ -1,0 +1,75 @@
+"""``scenegen``: thin command line over :func:`scenegen.scene.build_scene`.
+
+scenegen build --objects cola,cup [--seed N] [--out DIR] [--clutter K] [--overwrite]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from graspkit.errors import UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but errors are one line (no usage block) and exit with status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="scenegen", description="Randomised, labelled tabletop scenes in MuJoCo.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    b = sub.add_parser("build", help="one settled, rendered and labelled scene")
+    b.add_argument("--objects", required=True, help="comma-separated names: cola,cup,handset,apple,pear")
+    b.add_argument("--seed", type=int, default=0, help="drives all randomness (default 0)")
+    b.add_argument("--clutter", type=int, default=0, help="extra random distractor objects (default 0)")
+    b.add_argument("--out", type=Path, default=None, help="output folder (default out/scene-seed<N>)")
+    b.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
+    b.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
+    b.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    return p
+
+
+def _build(args: argparse.Namespace) -> int:
+    from scenegen.config import SceneConfig
+    from scenegen.scene import build_scene
+
+    names = tuple(n.strip() for n in args.objects.split(",") if n.strip())
+    cfg = SceneConfig(objects=names, seed=args.seed, clutter=args.clutter, width=args.width, height=args.height)
+    out = args.out or Path("out") / f"scene-seed{args.seed}"
+    t0 = time.perf_counter()
+    print(f"scenegen: building {','.join(names)} + {cfg.clutter} distractors, seed {cfg.seed} ...", file=sys.stderr)
+    build_scene(cfg, out, overwrite=args.overwrite)
+    import json
+
+    meta = json.loads((out / "meta.json").read_text())
+    n_grasps = sum(i["grasps"] for i in meta["instances"])
+    print(
+        f"scenegen: wrote {out}/ in {time.perf_counter() - t0:.1f} s: {len(meta['instances'])} objects, "
+        f"{n_grasps} grasps, {len(meta['rejected_attempts'])} rejected drops\n"
+        f"  look at {out / 'overlay.png'} (masks, boxes, grasps); labels in coco.json, grasps.json; "
+        f"Cornell/Jacquard layouts in cornell/, jacquard/"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "build":
+            return _build(args)
+    except UserError as exc:
+        print(f"scenegen: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("scenegen: interrupted; no output written", file=sys.stderr)
+        return 130
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""The scene configuration: every range that a scene is drawn from, validated and frozen.
+
+Units: metres, degrees for the human-facing angle ranges (converted where used), pixels for images.
+A range is a ``(low, high)`` tuple, sampled uniformly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from graspkit.errors import UserError
+from graspkit.formats.categories import CATEGORY_IDS
+
+MAX_CLUTTER = 12
+
+
+def _check_range(name: str, r: tuple[float, float], lo: float, hi: float) -> None:
+    if len(r) != 2 or not (lo <= r[0] <= r[1] <= hi):
+        raise UserError(f"{name} must be a range (low, high) with {lo} <= low <= high <= {hi}, got {r}")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """One randomised tabletop scene.
+
+    ``objects``: the named objects, each placed once; ``clutter``: extra distractor instances drawn
+    uniformly from all five objects (repeats allowed). The camera looks down at the table centre from
+    ``camera_distance`` metres at ``camera_elevation_deg`` above the table plane (90 = straight down),
+    like a robot's head or wrist camera.
+    """
+
+    objects: tuple[str, ...]
+    seed: int = 0
+    clutter: int = 0
+    width: int = 640
+    height: int = 480
+    # Table: top at table_height, extents (x, y); drops keep drop_margin from its edges.
+    table_size: tuple[float, float] = (0.70, 0.55)
+    table_height: float = 0.75
+    drop_region: tuple[float, float] = (0.36, 0.26)  # (x, y) extent of the drop area around the centre
+    upright_probability: float = 0.6  # else a uniformly random orientation
+    # Camera.
+    camera_distance: tuple[float, float] = (0.55, 0.75)
+    camera_elevation_deg: tuple[float, float] = (65.0, 90.0)
+    camera_fovy_deg: tuple[float, float] = (45.0, 55.0)
+    camera_target_jitter: float = 0.04  # metres, around the table centre, in x and y
+    # Lighting.
+    light_count: tuple[int, int] = (1, 3)
+    light_intensity: tuple[float, float] = (0.35, 0.75)
+    ambient: tuple[float, float] = (0.15, 0.35)
+    # Physics settling.
+    settle_time_max: float = 4.0  # seconds of simulated time before a scene counts as still moving
+    rest_window: float = 0.3  # seconds over which an object must move < rest_tol_m and turn < rest_tol_deg
+    rest_tol_m: float = 2e-4
+    rest_tol_deg: float = 0.2
+    penetration_tol: float = 0.003  # metres; deeper contacts reject the scene
+    max_attempts: int = 25
+    # Grasp labels.
+    grasp_candidates: int = 600  # antipodal candidates sampled per object instance
+    grasps_max: int = 60  # kept per instance (highest quality first)
+    friction_coef: float = 0.5  # friction cone used by the antipodal test (conservative vs the assets)
+    gripper_max_opening: float = 0.085  # Robotiq 2F-85
+    finger_width: float = 0.022  # jaw (pad) size along the rectangle's short side, metres
+    finger_depth: float = 0.020  # how far the fingertips reach below the contact points, metres
+    finger_thickness: float = 0.010  # finger thickness along the closing direction, metres
+    overlay_grasps: int = 3  # grasp rectangles drawn per instance in overlay.png
+    extra: dict = field(default_factory=dict, compare=False)  # free-form notes, recorded in meta.json
+
+    def __post_init__(self) -> None:
+        if not self.objects:
+            raise UserError("no objects given; pass --objects with names from: " + ",".join(CATEGORY_IDS))
+        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
+        if unknown:
+            raise UserError(f"unknown object {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        if len(set(self.objects)) != len(self.objects):
+            raise UserError("an object is named twice in --objects; name each once (use --clutter for more)")
+        if not isinstance(self.clutter, int) or not 0 <= self.clutter <= MAX_CLUTTER:
+            raise UserError(f"--clutter must be a whole number from 0 to {MAX_CLUTTER}, got {self.clutter}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise UserError(f"--seed must be a whole number >= 0, got {self.seed}")
+        if not (64 <= self.width <= 4096 and 64 <= self.height <= 4096):
+            raise UserError(f"image size must be 64..4096 pixels a side, got {self.width}x{self.height}")
+        _check_range("camera_distance", self.camera_distance, 0.2, 3.0)
+        _check_range("camera_elevation_deg", self.camera_elevation_deg, 10.0, 90.0)
+        _check_range("camera_fovy_deg", self.camera_fovy_deg, 10.0, 120.0)
+        _check_range("light_count", self.light_count, 1, 8)
+        _check_range("light_intensity", self.light_intensity, 0.0, 2.0)
+        _check_range("ambient", self.ambient, 0.0, 1.0)
+        if not 0.0 <= self.upright_probability <= 1.0:
+            raise UserError("upright_probability must lie in [0, 1]")
+        if self.drop_region[0] > self.table_size[0] or self.drop_region[1] > self.table_size[1]:
+            raise UserError("drop_region must fit on the table")
+        if self.max_attempts < 1 or self.grasp_candidates < 1:
+            raise UserError("max_attempts and grasp_candidates must be >= 1")
+
+    @property
+    def n_instances(self) -> int:
+        return len(self.objects) + self.clutter

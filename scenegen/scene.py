@@ -1,0 +1,157 @@
+"""One labelled scene as a straight pipeline: populate -> simulate -> render -> annotate -> write.
+
+``make_scene(cfg)`` does everything in memory; ``build_scene(cfg, out)`` also writes the folder
+(atomically: ``out`` holds the whole result or nothing new). Attempt ``k`` of a scene draws all its
+randomness from ``numpy.random.default_rng([seed, k])``, so the seed alone fixes the scene.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
+from scenegen.annotate import coco_for_scene, visible_pixels
+from scenegen.compose import compose
+from scenegen.config import SceneConfig
+from scenegen.grasps import Grasp, sample_grasps
+from scenegen.layout import Layout, sample_layout
+from scenegen.overlay import overlay
+from scenegen.render import Frame, render
+from scenegen.settle import settle
+from scenegen.write import CORNELL_SIZE, write_cornell, write_depth, write_jacquard, write_rgb, write_scene_xml
+
+#: Bump when a change alters the bytes a given config and seed produce.
+SCENE_FORMAT_VERSION = 1
+
+
+class SceneFailedError(UserError):
+    """No attempt gave a settled, valid scene."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    cfg: SceneConfig
+    layout: Layout  # settled poses
+    spec: mujoco.MjSpec  # the settled scene
+    frame: Frame
+    coco: dict
+    grasps: list[Grasp]
+    attempts: list[dict]  # one per rejected attempt: {"attempt": k, "reason": ...}
+    sim_time: float
+
+
+def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
+    """Populate and simulate, resampling rejected attempts. Returns (settled layout, rejections, sim time)."""
+    rejected = []
+    for attempt in range(cfg.max_attempts):
+        rng = np.random.default_rng([cfg.seed, attempt])
+        layout = sample_layout(cfg, rng)
+        model = compose(cfg, layout).compile()
+        result = settle(cfg, layout, model)
+        if result.ok:
+            return layout.with_poses(result.poses), rejected, result.sim_time
+        rejected.append({"attempt": attempt, "reason": result.reason, "sim_time": result.sim_time})
+    reasons = ", ".join(sorted({r["reason"] for r in rejected}))
+    raise SceneFailedError(
+        f"no valid scene in {cfg.max_attempts} attempts ({reasons}); try fewer objects, a lower --clutter or another --seed"
+    )
+
+
+def make_scene(cfg: SceneConfig) -> Scene:
+    layout, rejected, sim_time = settle_layout(cfg)
+    spec = compose(cfg, layout)  # fresh spec at the settled poses: what scene.xml holds
+    model = spec.compile()
+    frame = render(model, layout, cfg.width, cfg.height)
+    coco = coco_for_scene(frame, layout)
+    grasp_rng = np.random.default_rng([cfg.seed, len(rejected), 1])
+    grasps = sample_grasps(cfg, layout, frame.depth, frame.instance_mask, grasp_rng)
+    return Scene(cfg, layout, spec, frame, coco, grasps, rejected, sim_time)
+
+
+def write_scene(scene: Scene, folder: Path, scene_id: str = "scene", index: int = 100) -> dict:
+    """Write every file of ``scene`` into ``folder`` (which must exist). Returns the meta dict."""
+    cfg, frame = scene.cfg, scene.frame
+    write_scene_xml(scene.spec, folder)
+    write_rgb(folder / "rgb.png", frame.rgb)
+    write_depth(folder, frame.depth)
+    import cv2
+
+    cv2.imwrite(str(folder / "instance_mask.png"), frame.instance_mask)
+    write_json(folder / "coco.json", scene.coco)
+    write_json(folder / "camera.json", scene.layout.camera.to_json())
+    write_json(folder / "grasps.json", {"grasps": [g.to_json() for g in scene.grasps], "conventions": _GRASP_NOTE})
+    rects = [g.rect for g in scene.grasps]
+    layouts = {}
+    if (cfg.width, cfg.height) == CORNELL_SIZE:
+        layouts["cornell"] = write_cornell(folder / "cornell", index, frame.rgb, frame.depth, rects, [])
+    else:
+        layouts["cornell"] = f"skipped: Cornell images are {CORNELL_SIZE[0]}x{CORNELL_SIZE[1]}"
+    layouts["jacquard"] = write_jacquard(
+        folder / "jacquard", scene_id, 0, frame.rgb, frame.depth, frame.instance_mask, rects
+    )
+    write_rgb(
+        folder / "overlay.png",
+        overlay(frame.rgb, frame.instance_mask, scene.layout, scene.coco, scene.grasps, cfg.overlay_grasps),
+    )
+    vis = visible_pixels(frame)
+    per_instance = {
+        i.instance_id: sum(g.instance_id == i.instance_id for g in scene.grasps) for i in scene.layout.instances
+    }
+    meta = {
+        "format_version": SCENE_FORMAT_VERSION,
+        "config": cfg,
+        "seed": cfg.seed,
+        "versions": versions(),
+        "rejected_attempts": scene.attempts,
+        "sim_time_s": scene.sim_time,
+        "instances": [
+            {
+                "instance_id": i.instance_id,
+                "name": i.name,
+                "named": i.named,
+                "pos": i.pos,
+                "quat_wxyz": i.quat,
+                "visible_pixels": vis.get(i.instance_id, 0),
+                "grasps": per_instance[i.instance_id],
+            }
+            for i in scene.layout.instances
+        ],
+        "grasp_layouts": layouts,
+        "files": {
+            "scene.xml": "the settled scene (MJCF), meshes/ beside it",
+            "rgb.png": "RGB, 8-bit",
+            "depth.tiff": "float32 depth, metres along the optical axis",
+            "depth.png": "uint16 depth, millimetres",
+            "instance_mask.png": "uint16, 0 = background, else instance_id",
+            "coco.json": "COCO instances: visible RLE masks; amodal masks in amodal_segmentation",
+            "grasps.json": "grasp labels with 3-D contacts",
+            "camera.json": "intrinsics K and world_from_camera (OpenCV frame)",
+            "overlay.png": "masks, boxes and grasps drawn on the RGB",
+        },
+    }
+    write_json(folder / "meta.json", meta)
+    return meta
+
+
+_GRASP_NOTE = (
+    "rect: pixels (x right, y down); angle: closing direction, radians from +x towards +y, in [-pi/2, pi/2); "
+    "opening: rectangle length along the closing direction; jaw: finger width in pixels. 3-D values: world frame, metres."
+)
+
+
+def build_scene(cfg: SceneConfig, out: Path, overwrite: bool = False) -> Path:
+    """Make one scene and write it to ``out`` atomically. Returns ``out``."""
+    out = Path(out)
+    with atomic_output_dir(out, overwrite=overwrite) as tmp:  # checks --out before the work starts
+        scene = make_scene(cfg)
+        write_scene(scene, tmp)
+    return out
+
+
+def config_json(cfg: SceneConfig) -> str:
+    return dumps(cfg)

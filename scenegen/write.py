@@ -1,0 +1,111 @@
+"""Write: a scene's files, including the Cornell and Jacquard grasp layouts.
+
+Cornell (as GG-CNN / GR-ConvNet read it): ``cornell/NN/pcdNNKKr.png`` (640x480 RGB),
+``pcdNNKKd.tiff`` (float32 depth, metres), ``pcdNNKKcpos.txt`` / ``cneg.txt`` (four ``x y`` corner
+lines a rectangle). Jacquard: ``jacquard/<id>/<k>_<id>_RGB.png``, ``_perfect_depth.tiff`` (float32,
+metres), ``_mask.png`` and ``_grasps.txt`` (``x;y;theta;w;h``), at Jacquard's 1024x1024: the centred
+square crop of our image, scaled, with the rectangles mapped the same way.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import mujoco
+import numpy as np
+
+from graspkit.formats.grasp import GraspRect, cornell_text, jacquard_text
+
+CORNELL_SIZE = (640, 480)
+JACQUARD_SIZE = 1024
+
+
+TIFF_LZW = [cv2.IMWRITE_TIFF_COMPRESSION, 5]  # lossless; standard readers (tifffile, PIL, imageio) read it
+
+
+def write_tiff(path: Path, image: np.ndarray) -> None:
+    """float32 TIFF, LZW-compressed."""
+    cv2.imwrite(str(path), image.astype(np.float32), TIFF_LZW)
+
+
+def write_rgb(path: Path, rgb: np.ndarray) -> None:
+    cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+
+def write_depth(folder: Path, depth: np.ndarray) -> None:
+    """``depth.tiff`` (float32 metres) and ``depth.png`` (uint16 millimetres, 0 = no reading)."""
+    write_tiff(folder / "depth.tiff", depth)
+    mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
+    cv2.imwrite(str(folder / "depth.png"), mm)
+
+
+def write_scene_xml(spec: mujoco.MjSpec, folder: Path) -> None:
+    """``scene.xml`` loadable on its own: the meshes and textures it uses are copied to ``meshes/``."""
+    xml = spec.to_xml()
+    meshes = folder / "meshes"
+    meshes.mkdir(exist_ok=True)
+    files = sorted({m.file for m in spec.meshes} | {t.file for t in spec.textures if t.file})
+    for f in sorted(files, key=len, reverse=True):  # longest first: no path is a prefix of a later one
+        src = Path(f)
+        shutil.copyfile(src, meshes / src.name)
+        xml = xml.replace(f'file="{f}"', f'file="meshes/{src.name}"')
+    (folder / "scene.xml").write_text(xml)
+
+
+def write_cornell(
+    folder: Path, index: int, rgb: np.ndarray, depth: np.ndarray, pos: list[GraspRect], neg: list[GraspRect]
+) -> str:
+    """Cornell files of image ``index`` (100..999: folder NN = index // 100). Returns the file stem."""
+    if (rgb.shape[1], rgb.shape[0]) != CORNELL_SIZE:
+        raise ValueError(f"Cornell images are {CORNELL_SIZE[0]}x{CORNELL_SIZE[1]}")
+    sub = folder / f"{index // 100:02d}"
+    sub.mkdir(parents=True, exist_ok=True)
+    stem = f"pcd{index:04d}"
+    write_rgb(sub / f"{stem}r.png", rgb)
+    write_tiff(sub / f"{stem}d.tiff", depth)
+    (sub / f"{stem}cpos.txt").write_text(cornell_text(pos))
+    (sub / f"{stem}cneg.txt").write_text(cornell_text(neg))
+    return f"{sub.name}/{stem}"
+
+
+def jacquard_transform(width: int, height: int) -> tuple[float, float, float]:
+    """(x0, y0, scale): Jacquard pixel = (our pixel - (x0, y0)) * scale, for the centred square crop."""
+    side = min(width, height)
+    return (width - side) / 2, (height - side) / 2, JACQUARD_SIZE / side
+
+
+def write_jacquard(
+    folder: Path,
+    scene_id: str,
+    index: int,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    rects: list[GraspRect],
+) -> str:
+    """Jacquard files of one image; rectangles whose centre leaves the crop are dropped."""
+    h, w = depth.shape
+    x0, y0, s = jacquard_transform(w, h)
+    side = min(w, h)
+    xi, yi = int(x0), int(y0)
+    size = (JACQUARD_SIZE, JACQUARD_SIZE)
+    sub = folder / scene_id
+    sub.mkdir(parents=True, exist_ok=True)
+    stem = f"{index}_{scene_id}"
+    crop = (slice(yi, yi + side), slice(xi, xi + side))
+    write_rgb(sub / f"{stem}_RGB.png", cv2.resize(rgb[crop], size, interpolation=cv2.INTER_LINEAR))
+    write_tiff(sub / f"{stem}_perfect_depth.tiff", cv2.resize(depth[crop], size, interpolation=cv2.INTER_NEAREST))
+    cv2.imwrite(
+        str(sub / f"{stem}_mask.png"),
+        cv2.resize((mask[crop] > 0).astype(np.uint8) * 255, size, interpolation=cv2.INTER_NEAREST),
+    )
+    # Pixel centres: our x maps to (x - x0 + 0.5) * s - 0.5 in the scaled crop.
+    mapped = [
+        GraspRect((r.x - x0 + 0.5) * s - 0.5, (r.y - y0 + 0.5) * s - 0.5, r.angle, r.opening * s, r.jaw * s)
+        for r in rects
+    ]
+    mapped = [r for r in mapped if 0 <= r.x <= JACQUARD_SIZE - 1 and 0 <= r.y <= JACQUARD_SIZE - 1]
+    (sub / f"{stem}_grasps.txt").write_text(jacquard_text(mapped))
+    return f"{scene_id}/{stem}"
