@@ -139,7 +139,7 @@ def cola_can(diameter: float = 0.066, height: float = 0.122, segments: int = 96)
     return _revolved_object("cola", np.asarray(prof), segments)
 
 
-def apple(diameter: float = 0.078, height: float = 0.080, segments: int = 64) -> ObjectGeometry:
+def apple(diameter: float = 0.068, height: float = 0.076, segments: int = 64) -> ObjectGeometry:
     """An apple: a squashed sphere, wider above the middle, with dimples at the stem and calyx."""
     t = np.linspace(0.0, np.pi, 48)  # polar angle from the bottom
     r = 0.5 * diameter * np.sin(t) * (1.0 + 0.06 * np.sin(t - 0.4))
@@ -167,8 +167,8 @@ def pear(diameter: float = 0.068, height: float = 0.100, segments: int = 64) -> 
 
 
 def cup(
-    diameter: float = 0.080,
-    height: float = 0.095,
+    diameter: float = 0.072,
+    height: float = 0.092,
     wall: float = 0.005,
     base: float = 0.007,
     segments: int = 96,
