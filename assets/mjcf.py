@@ -46,7 +46,8 @@ class Material:
 @dataclass(frozen=True)
 class AssetSpec:
     """Physical facts of an object. ``density``: kg/m^3 of the watertight mesh (state it in the README);
-    ``friction``: MuJoCo (sliding, torsional, rolling)."""
+    ``friction``: MuJoCo (sliding, torsional, rolling); ``condim`` 6 so the rolling term acts (MuJoCo
+    ignores rolling friction below condim 6, and round objects then roll off tables for ever)."""
 
     name: str
     category_id: int
@@ -56,6 +57,7 @@ class AssetSpec:
     coacd_threshold: float = 0.05
     coacd_max_hulls: int = 16
     hull_volume_ratio_max: float = 1.15  # stated bound: sum of hull volumes / mesh volume
+    condim: int = 6
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
@@ -143,7 +145,7 @@ def model_xml(
             '        <geom type="mesh" contype="0" conaffinity="0" group="2"/>',
             "      </default>",
             '      <default class="collision">',
-            f'        <geom type="mesh" group="3" condim="4" friction="{_fmt(spec.friction)}" solref="0.004 1"/>',
+            f'        <geom type="mesh" group="3" condim="{spec.condim}" friction="{_fmt(spec.friction)}" solref="0.004 1"/>',
             "      </default>",
             "    </default>",
             "  </default>",

@@ -2,9 +2,9 @@
 
     python benchmarks/scenegen_build.py [--scenes 10] [--objects cola,cup] [--clutter 3]
 
-For each seed it times (a) the whole in-memory pipeline plus writing the files (``make_scene`` +
-``write_scene``), and (b) the same scene's bare physics and rendering: compose + compile + settle for
-the same number of attempts, then one RGB + depth render. The ratio (a)/(b) is the labelling overhead.
+For each seed it times (a) the whole pipeline plus writing the files (``make_scene`` + ``write_scene``),
+and (b) the same scene's bare physics and rendering: ``settle_layout`` (every attempt and drop batch:
+compose, compile, simulate), then one RGB and one depth render. (a)/(b) is the labelling overhead.
 """
 
 from __future__ import annotations
@@ -25,9 +25,7 @@ def main() -> None:
 
     from scenegen.compose import CAMERA, compose
     from scenegen.config import SceneConfig
-    from scenegen.layout import sample_layout
-    from scenegen.scene import make_scene, write_scene
-    from scenegen.settle import settle
+    from scenegen.scene import make_scene, settle_layout, write_scene
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=10)
@@ -46,12 +44,9 @@ def main() -> None:
         full.append(time.perf_counter() - t0)
         n_attempts = len(scene.attempts) + 1
         attempts += n_attempts
-        # Bare: the same attempts' physics, then one RGB and one depth render of the settled scene.
+        # Bare: the same scene's physics (all attempts and drop batches), then one RGB and one depth render.
         t0 = time.perf_counter()
-        for attempt in range(n_attempts):
-            layout = sample_layout(cfg, np.random.default_rng([seed, attempt]))
-            model = compose(cfg, layout).compile()
-            settle(cfg, layout, model)
+        settle_layout(cfg)
         t1 = time.perf_counter()
         model = compose(cfg, scene.layout).compile()
         data = mujoco.MjData(model)

@@ -49,12 +49,13 @@ class SceneConfig:
     light_intensity: tuple[float, float] = (0.35, 0.75)
     ambient: tuple[float, float] = (0.15, 0.35)
     # Physics settling.
-    settle_time_max: float = 4.0  # seconds of simulated time before a scene counts as still moving
+    settle_time_max: float = 5.0  # seconds of simulated time before a scene counts as still moving
     rest_window: float = 0.3  # seconds over which an object must move < rest_tol_m and turn < rest_tol_deg
     rest_tol_m: float = 2e-4
     rest_tol_deg: float = 0.2
     penetration_tol: float = 0.003  # metres; deeper contacts reject the scene
     max_attempts: int = 25
+    drop_batch: int = 4  # objects dropped together; each batch settles before the next falls
     # Grasp labels.
     grasp_candidates: int = 600  # antipodal candidates sampled per object instance
     grasps_max: int = 60  # kept per instance (highest quality first)
@@ -90,8 +91,8 @@ class SceneConfig:
             raise UserError("upright_probability must lie in [0, 1]")
         if self.drop_region[0] > self.table_size[0] or self.drop_region[1] > self.table_size[1]:
             raise UserError("drop_region must fit on the table")
-        if self.max_attempts < 1 or self.grasp_candidates < 1:
-            raise UserError("max_attempts and grasp_candidates must be >= 1")
+        if self.max_attempts < 1 or self.grasp_candidates < 1 or self.drop_batch < 1:
+            raise UserError("max_attempts, drop_batch and grasp_candidates must be >= 1")
 
     @property
     def n_instances(self) -> int:

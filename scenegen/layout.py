@@ -88,38 +88,70 @@ def random_quat(rng: np.random.Generator, upright_probability: float) -> np.ndar
     return q / np.linalg.norm(q) * np.sign(q[0] or 1.0)
 
 
-def sample_instances(cfg: SceneConfig, rng: np.random.Generator) -> tuple[Instance, ...]:
-    """Named objects then ``cfg.clutter`` distractors, dropped without initial overlap.
+@dataclass(frozen=True)
+class DropPlan:
+    """What is drawn about one object before it is dropped: its orientation and candidate (x, y) spots."""
 
-    Each object is bounded by a sphere; it is dropped at the lowest of a few random (x, y) spots in the
-    drop region, raised above any sphere it would overlap (so crowded scenes stack before they fall).
-    """
+    instance_id: int
+    name: str
+    quat: tuple[float, float, float, float]
+    spots: np.ndarray  # (8, 2) candidate (x, y), world metres
+    named: bool
+
+
+Sphere = tuple[np.ndarray, float]  # (centre (3,), radius): an object's bounding sphere, world
+
+
+def _centre_radius(name: str) -> tuple[np.ndarray, float]:
+    """Bounding sphere of an object in its own frame: centre of its bounds (x, y ~ 0) and radius."""
+    ext = np.asarray(assets.info(name).extents)
+    return np.array([0.0, 0.0, ext[2] / 2]), 0.5 * float(np.linalg.norm(ext))
+
+
+def bounding_sphere(inst: Instance) -> Sphere:
+    centre, radius = _centre_radius(inst.name)
+    return quat_to_matrix(inst.quat) @ centre + np.asarray(inst.pos), radius
+
+
+def sample_drops(cfg: SceneConfig, rng: np.random.Generator) -> list[DropPlan]:
+    """Named objects then ``cfg.clutter`` distractors (uniform over the five), each with its draws."""
     names = list(cfg.objects) + [str(n) for n in rng.choice(assets.names(), size=cfg.clutter)]
-    placed: list[tuple[np.ndarray, float]] = []  # (sphere centre, radius)
-    out = []
+    plans = []
     for k, name in enumerate(names):
-        info = assets.info(name)
-        ext = np.asarray(info.extents)
-        centre_obj = np.array([0.0, 0.0, ext[2] / 2])  # bounds centre in the object frame (x, y ~ 0)
-        radius = 0.5 * float(np.linalg.norm(ext))
         quat = random_quat(rng, cfg.upright_probability)
-        best = None
-        for _ in range(8):
-            xy = rng.uniform(-0.5, 0.5, 2) * np.asarray(cfg.drop_region)
-            c = np.array([xy[0], xy[1], cfg.table_height + radius + 0.003])
-            moved = True
-            while moved:  # raise until clear of every placed sphere (z only grows, so this ends)
-                moved = False
-                for other, r_other in placed:
-                    gap = radius + r_other + 0.003
-                    if np.linalg.norm(c - other) < gap - 1e-9:
-                        c[2] = other[2] + np.sqrt(max(gap**2 - np.sum((c[:2] - other[:2]) ** 2), 0.0)) + 1e-6
-                        moved = True
-            if best is None or c[2] < best[2]:
-                best = c
-        placed.append((best, radius))
-        pos = best - quat_to_matrix(quat) @ centre_obj
-        out.append(Instance(k + 1, name, tuple(map(float, pos)), tuple(map(float, quat)), k < len(cfg.objects)))
+        spots = rng.uniform(-0.5, 0.5, (8, 2)) * np.asarray(cfg.drop_region)
+        plans.append(DropPlan(k + 1, name, tuple(map(float, quat)), spots, k < len(cfg.objects)))
+    return plans
+
+
+def drop_instance(cfg: SceneConfig, plan: DropPlan, placed: list[Sphere]) -> Instance:
+    """Drop pose of ``plan``: at the lowest of its spots, raised clear of every ``placed`` sphere."""
+    centre_obj, radius = _centre_radius(plan.name)
+    best = None
+    for x, y in plan.spots:
+        c = np.array([x, y, cfg.table_height + radius + 0.003])
+        moved = True
+        while moved:  # raise until clear of every placed sphere (z only grows, so this ends)
+            moved = False
+            for other, r_other in placed:
+                gap = radius + r_other + 0.003
+                if np.linalg.norm(c - other) < gap - 1e-9:
+                    c[2] = other[2] + np.sqrt(max(gap**2 - np.sum((c[:2] - other[:2]) ** 2), 0.0)) + 1e-6
+                    moved = True
+        if best is None or c[2] < best[2]:
+            best = c
+    pos = best - quat_to_matrix(plan.quat) @ centre_obj
+    return Instance(plan.instance_id, plan.name, tuple(map(float, pos)), plan.quat, plan.named)
+
+
+def drop_all(cfg: SceneConfig, plans: list[DropPlan], placed: list[Sphere]) -> tuple[Instance, ...]:
+    """Drop poses of ``plans`` in order, each clear of ``placed`` and of the ones before it."""
+    spheres = list(placed)
+    out = []
+    for plan in plans:
+        inst = drop_instance(cfg, plan, spheres)
+        spheres.append(bounding_sphere(inst))
+        out.append(inst)
     return tuple(out)
 
 
@@ -153,9 +185,15 @@ def sample_camera(cfg: SceneConfig, rng: np.random.Generator) -> Camera:
     return Camera.look_at(eye, target, rng.uniform(*cfg.camera_fovy_deg), cfg.width, cfg.height, roll=azim + np.pi / 2)
 
 
-def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> Layout:
+def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> tuple[list[DropPlan], Appearance, Camera]:
     """Draw everything random about one scene attempt, in a fixed order (so a seed fixes the scene)."""
-    instances = sample_instances(cfg, rng)
+    plans = sample_drops(cfg, rng)
     appearance = sample_appearance(cfg, rng)
     camera = sample_camera(cfg, rng)
-    return Layout(instances, appearance, camera)
+    return plans, appearance, camera
+
+
+def drop_layout(cfg: SceneConfig, rng: np.random.Generator) -> Layout:
+    """All objects at their drop poses at once (no settling between drops): for tests and tools."""
+    plans, appearance, camera = sample_layout(cfg, rng)
+    return Layout(drop_all(cfg, plans, []), appearance, camera)

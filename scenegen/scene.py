@@ -19,7 +19,7 @@ from scenegen.annotate import coco_for_scene, visible_pixels
 from scenegen.compose import compose
 from scenegen.config import SceneConfig
 from scenegen.grasps import Grasp, sample_grasps
-from scenegen.layout import Layout, sample_layout
+from scenegen.layout import Layout, bounding_sphere, drop_all, sample_layout
 from scenegen.overlay import overlay
 from scenegen.render import Frame, render
 from scenegen.settle import settle
@@ -46,16 +46,29 @@ class Scene:
 
 
 def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
-    """Populate and simulate, resampling rejected attempts. Returns (settled layout, rejections, sim time)."""
+    """Populate and simulate, resampling rejected attempts. Returns (settled layout, rejections, sim time).
+
+    Objects fall in batches of ``cfg.drop_batch``, each batch dropped just above what has already
+    settled, as a person tipping a few things at a time onto a table would: dropping a tall pile at once
+    made crowded scenes collapse and throw objects off the table.
+    """
     rejected = []
     for attempt in range(cfg.max_attempts):
         rng = np.random.default_rng([cfg.seed, attempt])
-        layout = sample_layout(cfg, rng)
-        model = compose(cfg, layout).compile()
-        result = settle(cfg, layout, model)
-        if result.ok:
-            return layout.with_poses(result.poses), rejected, result.sim_time
-        rejected.append({"attempt": attempt, "reason": result.reason, "sim_time": result.sim_time})
+        plans, appearance, camera = sample_layout(cfg, rng)
+        settled: tuple = ()
+        sim_time = 0.0
+        for start in range(0, len(plans), cfg.drop_batch):
+            batch = drop_all(cfg, plans[start : start + cfg.drop_batch], [bounding_sphere(i) for i in settled])
+            layout = Layout(settled + batch, appearance, camera)
+            result = settle(cfg, layout, compose(cfg, layout).compile())
+            sim_time += result.sim_time
+            if not result.ok:
+                rejected.append({"attempt": attempt, "reason": result.reason, "sim_time": sim_time})
+                break
+            settled = layout.with_poses(result.poses).instances
+        else:
+            return Layout(settled, appearance, camera), rejected, sim_time
     reasons = ", ".join(sorted({r["reason"] for r in rejected}))
     raise SceneFailedError(
         f"no valid scene in {cfg.max_attempts} attempts ({reasons}); try fewer objects, a lower --clutter or another --seed"

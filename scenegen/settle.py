@@ -49,6 +49,8 @@ def settle(cfg: SceneConfig, layout: Layout, model: mujoco.MjModel) -> SettleRes
         if not np.all(np.isfinite(data.qpos)) or data.warning.number[int(mujoco.mjtWarning.mjWARN_BADQACC)] > 0:
             return SettleResult(False, "unstable", step * model.opt.timestep, poses())
         now = poses()
+        if any(data.xipos[b, 2] < cfg.table_height - 0.02 for b in bodies.values()):
+            return SettleResult(False, "off table", step * model.opt.timestep, now)  # fell: no need to wait
         rested = all(
             np.linalg.norm(now[i][0] - prev[i][0]) < cfg.rest_tol_m
             and _turn_deg(now[i][1], prev[i][1]) < cfg.rest_tol_deg

@@ -21,7 +21,7 @@ from scenegen.camera import Camera
 from scenegen.compose import compose
 from scenegen.config import SceneConfig
 from scenegen.grasps import CLEARANCE
-from scenegen.layout import Instance, quat_to_matrix, sample_layout
+from scenegen.layout import Instance, drop_layout, quat_to_matrix
 from scenegen.scene import SceneFailedError, build_scene
 from scenegen.settle import settle
 from scenegen.write import jacquard_transform
@@ -192,7 +192,7 @@ def test_cornell_and_jacquard_layouts_read_back(scene_dir):
 
 def test_settle_rejects_an_object_off_the_table():
     cfg = SceneConfig(objects=("apple",), seed=0)
-    layout = sample_layout(cfg, np.random.default_rng(0))
+    layout = drop_layout(cfg, np.random.default_rng(0))
     off = Instance(1, "apple", (0.0, cfg.table_size[1] / 2 + 0.1, cfg.table_height + 0.02), (1.0, 0.0, 0.0, 0.0), True)
     layout = dataclasses.replace(layout, instances=(off,))
     result = settle(cfg, layout, compose(cfg, layout).compile())
@@ -202,7 +202,7 @@ def test_settle_rejects_an_object_off_the_table():
 
 def test_settle_rejects_a_scene_still_moving():
     cfg = SceneConfig(objects=("cola", "cup"), seed=0, settle_time_max=0.05)
-    layout = sample_layout(cfg, np.random.default_rng(0))
+    layout = drop_layout(cfg, np.random.default_rng(0))
     result = settle(cfg, layout, compose(cfg, layout).compile())
     assert (result.ok, result.reason) == (False, "still moving")
 
@@ -218,7 +218,7 @@ def test_camera_projection_matches_mujoco_render():
     """A point projected with K and the pose lands where MuJoCo draws it (to a pixel)."""
     cfg = SceneConfig(objects=("apple",), seed=0)
     cam = Camera.look_at([0.3, -0.2, 1.3], [0.05, 0.02, 0.75], 50.0, 640, 480)
-    layout = dataclasses.replace(sample_layout(cfg, np.random.default_rng(0)), camera=cam, instances=())
+    layout = dataclasses.replace(drop_layout(cfg, np.random.default_rng(0)), camera=cam, instances=())
     spec = compose(cfg, layout)
     target = np.array([0.1, 0.05, 0.80])
     spec.worldbody.add_geom(

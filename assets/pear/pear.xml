@@ -8,7 +8,7 @@
         <geom type="mesh" contype="0" conaffinity="0" group="2"/>
       </default>
       <default class="collision">
-        <geom type="mesh" group="3" condim="4" friction="0.9 0.01 0.0005" solref="0.004 1"/>
+        <geom type="mesh" group="3" condim="6" friction="0.9 0.01 0.003" solref="0.004 1"/>
       </default>
     </default>
   </default>
