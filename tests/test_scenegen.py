@@ -285,3 +285,25 @@ def test_cli_refuses_to_overwrite_without_flag(scene_dir):
     )
     assert proc.returncode == 2
     assert "already exists" in proc.stderr
+
+
+def test_coco_eval_of_ground_truth_is_perfect(scene_dir):
+    from pycocotools.cocoeval import COCOeval
+
+    gt = COCO(str(scene_dir / "coco.json"))
+    dets = [
+        {
+            "image_id": a["image_id"],
+            "category_id": a["category_id"],
+            "segmentation": a["segmentation"],
+            "bbox": a["bbox"],
+            "score": 1.0,
+        }
+        for a in gt.dataset["annotations"]
+    ]
+    for iou_type in ("segm", "bbox"):
+        ev = COCOeval(gt, gt.loadRes(dets), iou_type)
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+        assert ev.stats[0] == pytest.approx(1.0)
