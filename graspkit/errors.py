@@ -3,3 +3,14 @@
 
 class UserError(Exception):
     """Bad input from a user: the message says what is wrong and how to fix it, on one line."""
+
+
+GL_HELP = "use MUJOCO_GL=egl with Debian's libegl1 libegl-mesa0 libgl1-mesa-dri, or MUJOCO_GL=osmesa with libosmesa6"
+
+
+def gl_error(exc: BaseException) -> UserError:
+    """A UserError for a MuJoCo offscreen-rendering (OpenGL) failure, naming the backend and the fix."""
+    import os
+
+    backend = os.environ.get("MUJOCO_GL", "(unset)")
+    return UserError(f"offscreen rendering failed with MUJOCO_GL={backend} ({type(exc).__name__}: {exc}); {GL_HELP}")

@@ -6,11 +6,12 @@ scenegen build --objects cola,cup [--seed N] [--out DIR] [--clutter K] [--overwr
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
-from graspkit.errors import UserError
+from graspkit.errors import UserError, gl_error
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,7 +37,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def _build(args: argparse.Namespace) -> int:
     from scenegen.config import SceneConfig
-    from scenegen.scene import build_scene
+
+    try:
+        from scenegen.scene import build_scene  # imports mujoco, which sets up OpenGL on import
+    except (ImportError, AttributeError, OSError) as exc:
+        raise gl_error(exc) from None
 
     names = tuple(n.strip() for n in args.objects.split(",") if n.strip())
     cfg = SceneConfig(objects=names, seed=args.seed, clutter=args.clutter, width=args.width, height=args.height)
@@ -59,6 +64,7 @@ def _build(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; must be set before mujoco is imported
     try:
         if args.command == "build":
             return _build(args)

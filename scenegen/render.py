@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from graspkit.errors import gl_error
 from scenegen.compose import CAMERA, instance_bodies
 from scenegen.layout import Layout
 
@@ -32,7 +33,7 @@ def render(model: mujoco.MjModel, layout: Layout, width: int, height: int) -> Fr
     geom_instance = np.zeros(model.ngeom, np.uint16)
     for iid, b in instance_bodies(model, layout).items():
         geom_instance[model.geom_bodyid == b] = iid
-    with mujoco.Renderer(model, height, width) as r:
+    with _renderer(model, width, height) as r:
         r.update_scene(data, camera=CAMERA)
         rgb = r.render().copy()
         r.enable_depth_rendering()
@@ -56,6 +57,13 @@ def render(model: mujoco.MjModel, layout: Layout, width: int, height: int) -> Fr
         finally:
             model.geom_group[:] = saved
     return Frame(rgb, depth, visible, amodal)
+
+
+def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as exc:  # no usable OpenGL: say how to get one instead of a traceback
+        raise gl_error(exc) from None
 
 
 def _instances(seg: np.ndarray, geom_instance: np.ndarray) -> np.ndarray:
