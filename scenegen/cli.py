@@ -32,7 +32,56 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
     b.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
     b.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    d = sub.add_parser("dataset", help="many scenes: sharded, resumable (rerun the same command), split by scene")
+    d.add_argument("--objects", required=True, help="comma-separated names drawn into each scene")
+    d.add_argument("--scenes", type=int, required=True, help="number of scenes")
+    d.add_argument("--out", type=Path, required=True, help="dataset folder (rerun with it to resume)")
+    d.add_argument("--seed", type=int, default=0, help="drives all randomness (default 0)")
+    d.add_argument("--clutter", default="0-4", help="distractors per scene: K or LO-HI (default 0-4)")
+    d.add_argument("--split", default="0.8,0.1,0.1", help="train,val,test fractions by scene (default 0.8,0.1,0.1)")
+    d.add_argument("--shard-size", type=int, default=100, help="scenes per shard (default 100)")
+    d.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    d.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or Ray")
+    d.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: start one)")
     return p
+
+
+def _range(text: str, name: str) -> tuple[int, int]:
+    try:
+        parts = [int(v) for v in text.split("-")]
+    except ValueError:
+        raise UserError(f"{name} must be K or LO-HI with whole numbers, got {text!r}") from None
+    if len(parts) == 1:
+        return parts[0], parts[0]
+    if len(parts) == 2:
+        return parts[0], parts[1]
+    raise UserError(f"{name} must be K or LO-HI, got {text!r}")
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from scenegen.dataset import DatasetConfig, build_dataset
+
+    try:
+        split = tuple(float(v) for v in args.split.split(","))
+    except ValueError:
+        raise UserError(f"--split must be three fractions like 0.8,0.1,0.1, got {args.split!r}") from None
+    cfg = DatasetConfig(
+        objects=tuple(n.strip() for n in args.objects.split(",") if n.strip()),
+        scenes=args.scenes,
+        seed=args.seed,
+        clutter=_range(args.clutter, "--clutter"),
+        split=split,
+        shard_size=args.shard_size,
+    )
+    t0 = time.perf_counter()
+    summary = build_dataset(cfg, args.out, workers=args.workers, executor=args.executor, ray_address=args.ray_address)
+    print(f"scenegen: dataset in {args.out}/ ({time.perf_counter() - t0:.1f} s)")
+    print(f"  splits (scenes): {summary['splits']}")
+    print(f"  instances per class: {summary['instances_per_class']}")
+    print(f"  grasps per class: {summary['grasps_per_class']}")
+    print(f"  rejected drops: {summary['rejected_drops'] or 'none'}; retried scenes: {len(summary['retried_scenes'])}")
+    print(f"  look at {args.out / 'contact_sheet.png'}; COCO labels in <split>/coco.json")
+    return 0
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -68,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "build":
             return _build(args)
+        if args.command == "dataset":
+            return _dataset(args)
     except UserError as exc:
         print(f"scenegen: error: {exc}", file=sys.stderr)
         return 2

@@ -86,10 +86,15 @@ def make_scene(cfg: SceneConfig) -> Scene:
     return Scene(cfg, layout, spec, frame, coco, grasps, rejected, sim_time)
 
 
-def write_scene(scene: Scene, folder: Path, scene_id: str = "scene", index: int = 100) -> dict:
-    """Write every file of ``scene`` into ``folder`` (which must exist). Returns the meta dict."""
+def write_scene(
+    scene: Scene, folder: Path, scene_id: str = "scene", index: int = 100, meshes: Path | None = None
+) -> dict:
+    """Write every file of ``scene`` into ``folder`` (which must exist). Returns the meta dict.
+
+    ``scene_id`` names the Jacquard sub-folder, ``index`` the Cornell file number, ``meshes`` the folder
+    scene.xml's meshes are copied to (default ``folder/meshes``)."""
     cfg, frame = scene.cfg, scene.frame
-    write_scene_xml(scene.spec, folder)
+    write_scene_xml(scene.spec, folder, meshes)
     write_rgb(folder / "rgb.png", frame.rgb)
     write_depth(folder, frame.depth)
     import cv2

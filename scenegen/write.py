@@ -9,6 +9,7 @@ square crop of our image, scaled, with the rectangles mapped the same way.
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -41,16 +42,19 @@ def write_depth(folder: Path, depth: np.ndarray) -> None:
     cv2.imwrite(str(folder / "depth.png"), mm)
 
 
-def write_scene_xml(spec: mujoco.MjSpec, folder: Path) -> None:
-    """``scene.xml`` loadable on its own: the meshes and textures it uses are copied to ``meshes/``."""
+def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = None) -> None:
+    """``scene.xml`` loadable on its own: the meshes and textures it uses are copied to ``meshes``
+    (default ``folder/meshes``; a dataset shares one folder between its scenes) and referenced relatively."""
     xml = spec.to_xml()
-    meshes = folder / "meshes"
+    meshes = folder / "meshes" if meshes is None else meshes
     meshes.mkdir(exist_ok=True)
+    rel = Path(os.path.relpath(meshes, folder)).as_posix()
     files = sorted({m.file for m in spec.meshes} | {t.file for t in spec.textures if t.file})
     for f in sorted(files, key=len, reverse=True):  # longest first: no path is a prefix of a later one
         src = Path(f)
-        shutil.copyfile(src, meshes / src.name)
-        xml = xml.replace(f'file="{f}"', f'file="meshes/{src.name}"')
+        if not (meshes / src.name).exists():
+            shutil.copyfile(src, meshes / src.name)
+        xml = xml.replace(f'file="{f}"', f'file="{rel}/{src.name}"')
     (folder / "scene.xml").write_text(xml)
 
 

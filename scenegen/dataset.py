@@ -1,0 +1,417 @@
+"""Dataset jobs: many labelled scenes, sharded, resumable and deterministic.
+
+Scene ``i`` depends only on ``(seed, i)`` (and, if it has to be retried, the retry number), so any
+subset can be made anywhere with the same result. Scenes are built in shards of ``shard_size``
+consecutive ids; a shard is written to a temporary folder and renamed when complete, with a manifest
+(scene ids, file checksums, config, versions). Running the same command again skips complete shards,
+so an interrupted job (Ctrl-C, kill -9, a worker crash, a full disk) finishes only what is missing.
+When every shard exists, the splits are merged from them deterministically.
+
+Layout of ``DIR``::
+
+    dataset.json              content config, split assignment, versions (what makes the bytes)
+    shards/shard-NNNNN/       scene-IIIIII/ folders (as `scenegen build` writes), meshes/, manifest.json
+    <split>/coco.json         COCO instances of the split; images/ holds rgb, depth, masks, grasps
+    <split>/cornell/NN/...    the Cornell layout;  <split>/jacquard/<scene-id>/...  the Jacquard layout
+    summary.json, contact_sheet.png
+    logs/                     run logs (not part of the dataset's bytes)
+
+Splits are by scene: a seeded permutation of the scene ids cut at the split fractions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.formats.categories import CATEGORY_IDS, coco_categories
+from graspkit.provenance import dumps, versions, write_json
+
+SPLITS = ("train", "val", "test")
+MAX_RETRIES = 3  # derived seeds tried for a scene whose build fails (physics blow-up, render failure)
+DATASET_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What a dataset holds. Execution settings (workers, executor) are not part of it: they do not
+    change a single byte of the result."""
+
+    objects: tuple[str, ...]
+    scenes: int
+    seed: int = 0
+    clutter: tuple[int, int] = (0, 4)  # distractors per scene, drawn uniformly in this range
+    split: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    shard_size: int = 100
+    width: int = 640
+    height: int = 480
+
+    def __post_init__(self) -> None:
+        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
+        if not self.objects or unknown:
+            raise UserError(f"unknown or no objects {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        if self.scenes < 1:
+            raise UserError(f"--scenes must be >= 1, got {self.scenes}")
+        if self.seed < 0:
+            raise UserError(f"--seed must be >= 0, got {self.seed}")
+        if len(self.split) != 3 or min(self.split) < 0 or abs(sum(self.split) - 1.0) > 1e-6:
+            raise UserError(f"--split needs three fractions >= 0 that add up to 1 (train,val,test), got {self.split}")
+        lo, hi = self.clutter
+        if not 0 <= lo <= hi <= 12:
+            raise UserError(f"--clutter must be K or LO-HI with 0 <= LO <= HI <= 12, got {lo}-{hi}")
+        if self.shard_size < 1:
+            raise UserError("--shard-size must be >= 1")
+
+    @property
+    def n_shards(self) -> int:
+        return -(-self.scenes // self.shard_size)
+
+
+def scene_id(i: int) -> str:
+    return f"scene-{i:06d}"
+
+
+def scene_config(cfg: DatasetConfig, i: int, retry: int = 0):
+    """The SceneConfig of scene ``i`` (retry ``retry``): a function of (seed, i, retry) only."""
+    from scenegen.config import SceneConfig
+
+    rng = np.random.default_rng([cfg.seed, i, retry])
+    k = int(rng.integers(1, len(cfg.objects) + 1))
+    chosen = set(rng.choice(len(cfg.objects), size=k, replace=False).tolist())
+    named = tuple(o for j, o in enumerate(cfg.objects) if j in chosen)
+    clutter = int(rng.integers(cfg.clutter[0], cfg.clutter[1] + 1))
+    seed = int(np.random.SeedSequence([cfg.seed, i, retry]).generate_state(1)[0] & 0x7FFFFFFF)
+    return SceneConfig(objects=named, seed=seed, clutter=clutter, width=cfg.width, height=cfg.height)
+
+
+def split_assignment(cfg: DatasetConfig) -> dict[str, list[int]]:
+    """Scene ids of each split: a permutation seeded by ``cfg.seed``, cut at the split fractions."""
+    perm = np.random.default_rng([cfg.seed, 2**31 - 1]).permutation(cfg.scenes)
+    n_train = round(cfg.split[0] * cfg.scenes)
+    n_val = round(cfg.split[1] * cfg.scenes)
+    if cfg.split[2] == 0:
+        n_val = cfg.scenes - n_train
+    cuts = {"train": perm[:n_train], "val": perm[n_train : n_train + n_val], "test": perm[n_train + n_val :]}
+    return {k: sorted(int(i) for i in v) for k, v in cuts.items()}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def shard_dir(out: Path, j: int) -> Path:
+    return out / "shards" / f"shard-{j:05d}"
+
+
+def shard_complete(out: Path, j: int) -> bool:
+    return (shard_dir(out, j) / "manifest.json").is_file()
+
+
+def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
+    """Build shard ``j`` (scene ids ``j * shard_size`` ...) into ``out/shards``; skip if complete.
+
+    A scene whose build raises (no settled drop in its attempts, a physics blow-up, a render failure) is
+    retried with a derived seed, up to MAX_RETRIES times, and every retry is logged in the manifest.
+    """
+    from scenegen.scene import make_scene, write_scene
+
+    final = shard_dir(out, j)
+    if shard_complete(out, j):
+        return final
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
+    try:
+        scenes, retries = [], []
+        for i in range(j * cfg.shard_size, min(cfg.scenes, (j + 1) * cfg.shard_size)):
+            for retry in range(MAX_RETRIES + 1):
+                scfg = scene_config(cfg, i, retry)
+                try:
+                    scene = make_scene(scfg)
+                    break
+                except Exception as exc:  # any failure of one scene: retry it with a derived seed, logged
+                    retries.append({"scene": i, "retry": retry, "error": f"{type(exc).__name__}: {exc}"})
+            else:
+                raise UserError(f"scene {i} failed {MAX_RETRIES + 1} times: {retries[-1]['error']}")
+            sid = scene_id(i)
+            (tmp / sid).mkdir()
+            meta = write_scene(scene, tmp / sid, scene_id=sid, meshes=tmp / "meshes")
+            scenes.append(
+                {
+                    "scene": i,
+                    "id": sid,
+                    "retry": retry,
+                    "config": dataclasses.asdict(scfg),
+                    "instances": [(m["name"], m["named"], m["visible_pixels"], m["grasps"]) for m in meta["instances"]],
+                    "rejected": [r["reason"] for r in meta["rejected_attempts"]],
+                }
+            )
+            if progress is not None:
+                progress.put(1)
+        files = {str(p.relative_to(tmp)): _sha256(p) for p in sorted(tmp.rglob("*")) if p.is_file()}
+        write_json(
+            tmp / "manifest.json",
+            {"shard": j, "scenes": scenes, "retries": retries, "files": files, "config": cfg, "versions": versions()},
+        )
+        os.chmod(tmp, 0o755)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def _link(src: Path, dst: Path) -> None:
+    """Hard link (no extra disk) where the file system allows it, else a copy."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> dict:
+    """Write ``out/split`` from the shards (atomically). Returns the split's statistics."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{split}.tmp-", dir=out))
+    try:
+        images = tmp / "images"
+        images.mkdir()
+        coco = {
+            "info": {"description": f"graspkit scenegen dataset, split {split}"},
+            "licenses": [],
+            "images": [],
+            "annotations": [],
+            "categories": coco_categories(),
+        }
+        cornell_map = {}
+        ann_id = 0
+        for k, i in enumerate(ids):
+            sid = scene_id(i)
+            src = shard_dir(out, i // cfg.shard_size) / sid
+            for name, new in (
+                ("rgb.png", "rgb.png"),
+                ("depth.tiff", "depth.tiff"),
+                ("depth.png", "depth.png"),
+                ("instance_mask.png", "mask.png"),
+                ("grasps.json", "grasps.json"),
+                ("camera.json", "camera.json"),
+            ):
+                _link(src / name, images / f"{sid}_{new}")
+            scene_coco = json.loads((src / "coco.json").read_text())
+            coco["images"].append(
+                {
+                    "id": i + 1,
+                    "file_name": f"images/{sid}_rgb.png",
+                    "width": cfg.width,
+                    "height": cfg.height,
+                    "depth_file": f"images/{sid}_depth.tiff",
+                    "scene_id": sid,
+                }
+            )
+            for ann in scene_coco["annotations"]:
+                ann_id += 1
+                coco["annotations"].append({**ann, "id": ann_id, "image_id": i + 1})
+            index = 100 + k
+            if index > 9999:
+                raise UserError("the Cornell layout numbers at most 9900 images a split; use a smaller split")
+            sub = tmp / "cornell" / f"{index // 100:02d}"
+            sub.mkdir(parents=True, exist_ok=True)
+            for suffix in ("r.png", "d.tiff", "cpos.txt", "cneg.txt"):
+                _link(src / "cornell" / "01" / f"pcd0100{suffix}", sub / f"pcd{index:04d}{suffix}")
+            cornell_map[f"pcd{index:04d}"] = sid
+            jq = tmp / "jacquard" / sid
+            jq.mkdir(parents=True)
+            for f in sorted((src / "jacquard" / sid).iterdir()):
+                _link(f, jq / f.name)
+        write_json(tmp / "coco.json", coco)
+        write_json(
+            tmp / "split.json", {"split": split, "scene_ids": [scene_id(i) for i in ids], "cornell": cornell_map}
+        )
+        os.chmod(tmp, 0o755)
+        final = out / split
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {"scenes": len(ids), "annotations": ann_id}
+
+
+def summarise(cfg: DatasetConfig, out: Path, splits: dict[str, list[int]]) -> dict:
+    instances, grasps, rejected, named = Counter(), Counter(), Counter(), Counter()
+    retries = []
+    for j in range(cfg.n_shards):
+        man = json.loads((shard_dir(out, j) / "manifest.json").read_text())
+        retries += man["retries"]
+        for s in man["scenes"]:
+            rejected.update(s["rejected"])
+            for name, is_named, _visible, n_grasps in s["instances"]:
+                instances[name] += 1
+                named[name] += is_named
+                grasps[name] += n_grasps
+    return {
+        "scenes": cfg.scenes,
+        "splits": {k: len(v) for k, v in splits.items()},
+        "instances_per_class": dict(sorted(instances.items())),
+        "named_instances_per_class": dict(sorted(named.items())),
+        "grasps_per_class": dict(sorted(grasps.items())),
+        "rejected_drops": dict(sorted(rejected.items())),
+        "retried_scenes": retries,
+    }
+
+
+def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, rows: int = 3) -> None:
+    """``contact_sheet.png``: the overlays of the first scenes, half size, labelled."""
+    import cv2
+
+    tiles = []
+    for i in ids[: cols * rows]:
+        img = cv2.imread(str(shard_dir(out, i // cfg.shard_size) / scene_id(i) / "overlay.png"))
+        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        cv2.putText(img, scene_id(i), (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(img)
+    if not tiles:
+        return
+    blank = np.zeros_like(tiles[0])
+    tiles += [blank] * (-len(tiles) % cols)
+    grid = np.concatenate([np.concatenate(tiles[r : r + cols], axis=1) for r in range(0, len(tiles), cols)], axis=0)
+    cv2.imwrite(str(out / "contact_sheet.png"), grid)
+
+
+def _check_existing(cfg: DatasetConfig, out: Path) -> None:
+    record = out / "dataset.json"
+    if record.is_file():
+        old = json.loads(record.read_text())["config"]
+        if old != json.loads(dumps(cfg)):
+            raise UserError(
+                f"{out} holds a dataset made with other settings; rerun with those, or choose another --out"
+            )
+    elif out.exists() and any(p.name != "logs" for p in out.iterdir()):
+        raise UserError(f"{out} exists and is not a scenegen dataset; choose another --out")
+
+
+def run_shards(
+    cfg: DatasetConfig, out: Path, todo: list[int], workers: int, executor: str, ray_address: str | None
+) -> None:
+    """Build the shards ``todo`` with a local process pool (default) or Ray, showing progress."""
+    from tqdm import tqdm
+
+    total = sum(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size for j in todo)
+    bar = tqdm(total=total, unit="scene", desc="scenes", smoothing=0.1)
+    try:
+        if executor == "ray":
+            _run_ray(cfg, out, todo, workers, ray_address, bar)
+        elif workers == 1:
+            import queue
+
+            q = queue.SimpleQueue()
+            for j in todo:
+                build_shard(cfg, j, out, q)
+                while not q.empty():
+                    bar.update(q.get())
+        else:
+            _run_pool(cfg, out, todo, workers, bar)
+    finally:
+        bar.close()
+
+
+def _run_pool(cfg, out, todo, workers, bar) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ctx = mp.get_context("spawn")  # fresh interpreters: no OpenGL or thread state inherited by fork
+    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        q = manager.Queue()
+        pending = {pool.submit(build_shard, cfg, j, out, q) for j in todo}
+        while pending:
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while not q.empty():
+                bar.update(q.get())
+            for f in done:
+                f.result()  # re-raise a shard's error here
+        while not q.empty():
+            bar.update(q.get())
+
+
+def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--executor ray needs Ray: pip install 'graspkit[ray]' (or pip install ray)") from None
+    started = not ray.is_initialized()
+    if started:
+        if ray_address:
+            ray.init(address=ray_address)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False)
+    try:
+        task = ray.remote(num_cpus=1)(build_shard)
+        refs = {task.remote(cfg, j, Path(out).resolve()): j for j in todo}
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for ref in done:
+                ray.get(ref)
+                j = refs.pop(ref)
+                bar.update(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def build_dataset(
+    cfg: DatasetConfig, out: Path, workers: int = 1, executor: str = "local", ray_address: str | None = None
+) -> dict:
+    """Build (or finish) the dataset in ``out``; returns the summary. Same config, same bytes."""
+    if executor not in ("local", "ray"):
+        raise UserError(f"--executor must be local or ray, got {executor}")
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    out = Path(out)
+    _check_existing(cfg, out)
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    for stale in list((out / "shards").glob(".shard-*.tmp-*")) + list(out.glob(".*.tmp-*")):
+        shutil.rmtree(stale, ignore_errors=True)  # left by an interrupted run
+    splits = split_assignment(cfg)
+    write_json(
+        out / "dataset.json",
+        {"format_version": DATASET_FORMAT_VERSION, "config": cfg, "splits": splits, "versions": versions()},
+    )
+    todo = [j for j in range(cfg.n_shards) if not shard_complete(out, j)]
+    t0 = time.perf_counter()
+    run_shards(cfg, out, todo, workers, executor, ray_address)
+    elapsed = time.perf_counter() - t0
+    stats = {split: merge_split(cfg, out, split, ids) for split, ids in splits.items() if ids}
+    summary = summarise(cfg, out, splits)
+    summary["annotations_per_split"] = {k: v["annotations"] for k, v in stats.items()}
+    write_json(out / "summary.json", summary)
+    contact_sheet(out, sorted(splits["train"] or splits["test"] or splits["val"]), cfg)
+    with (logs / "runs.jsonl").open("a") as f:
+        f.write(
+            json.dumps(
+                {
+                    "shards_built": todo,
+                    "seconds": elapsed,
+                    "workers": workers,
+                    "executor": executor,
+                    "scenes_per_s": (
+                        sum(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size for j in todo) / elapsed
+                    )
+                    if todo
+                    else None,
+                }
+            )
+            + "\n"
+        )
+    return summary
