@@ -1,0 +1,143 @@
+"""scenegen dataset: deterministic shards, resume after SIGKILL, clean splits, COCO sanity."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from graspkit.errors import UserError
+from scenegen.dataset import DatasetConfig, build_dataset, build_shard, scene_id
+
+OBJECTS = ("cola", "cup", "handset", "apple", "pear")
+CFG = DatasetConfig(objects=OBJECTS, scenes=6, seed=5, clutter=(0, 2), split=(0.5, 0.25, 0.25), shard_size=2)
+CLI = [
+    sys.executable,
+    "-m",
+    "scenegen.cli",
+    "dataset",
+    "--objects",
+    ",".join(OBJECTS),
+    "--scenes",
+    "6",
+    "--seed",
+    "5",
+    "--clutter",
+    "0-2",
+    "--split",
+    "0.5,0.25,0.25",
+    "--shard-size",
+    "2",
+]
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.relative_to(folder).parts[0] != "logs"
+    }
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ds") / "two_workers"
+    build_dataset(CFG, out, workers=2)
+    return out
+
+
+def test_splits_load_and_never_share_a_scene(dataset):
+    seen = {}
+    for split in ("train", "val", "test"):
+        coco = COCO(str(dataset / split / "coco.json"))
+        ids = [img["scene_id"] for img in coco.dataset["images"]]
+        assert len(ids) == {"train": 3, "val": 2, "test": 1}[split]
+        for sid in ids:
+            assert sid not in seen, f"{sid} in {seen.get(sid)} and {split}"
+            seen[sid] = split
+        ann_ids = [a["id"] for a in coco.dataset["annotations"]]
+        assert len(ann_ids) == len(set(ann_ids))
+        assert [c["id"] for c in coco.dataset["categories"]] == [1, 2, 3, 4, 5]
+        for img in coco.dataset["images"]:
+            assert (dataset / split / img["file_name"]).is_file()
+        n_cornell = len(list((dataset / split / "cornell").rglob("pcd*r.png")))
+        assert n_cornell == len(ids)
+        assert len(list((dataset / split / "jacquard").rglob("*_grasps.txt"))) == len(ids)
+    assert sorted(seen) == [scene_id(i) for i in range(6)]
+
+
+def test_coco_eval_of_ground_truth_is_perfect(dataset):
+    gt = COCO(str(dataset / "train" / "coco.json"))
+    dets = [
+        {"image_id": a["image_id"], "category_id": a["category_id"], "segmentation": a["segmentation"], "score": 1.0}
+        for a in gt.dataset["annotations"]
+    ]
+    ev = COCOeval(gt, gt.loadRes(dets), "segm")
+    ev.evaluate()
+    ev.accumulate()
+    ev.summarize()
+    assert ev.stats[0] == pytest.approx(1.0)
+
+
+def test_summary_counts_classes(dataset):
+    summary = json.loads((dataset / "summary.json").read_text())
+    assert summary["scenes"] == 6
+    assert sum(summary["splits"].values()) == 6
+    assert set(summary["instances_per_class"]) <= set(OBJECTS)
+    assert sum(summary["instances_per_class"].values()) >= 6
+    assert (dataset / "contact_sheet.png").is_file()
+
+
+def test_scene_depends_only_on_seed_and_index(dataset, tmp_path):
+    """Scenes 4 and 5 made as part of a larger dataset are the same bytes."""
+    bigger = DatasetConfig(objects=OBJECTS, scenes=10, seed=5, clutter=(0, 2), split=(0.5, 0.25, 0.25), shard_size=2)
+    shard = build_shard(bigger, 2, tmp_path)
+    for sid in ("scene-000004", "scene-000005"):
+        a, b = _files(dataset / "shards" / "shard-00002" / sid), _files(shard / sid)
+        assert a == b
+
+
+def test_sigkill_then_rerun_gives_the_same_bytes(dataset, tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [*CLI, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.time() + 120
+    while not (out / "shards" / "shard-00000" / "manifest.json").exists():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.time() < deadline
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "shards" / "shard-00002").exists()  # killed part-way
+    done = subprocess.run([*CLI, "--out", str(out)], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    runs = [json.loads(line) for line in (out / "logs" / "runs.jsonl").read_text().splitlines()]
+    assert 0 not in runs[-1]["shards_built"]  # the finished shard was not rebuilt
+    assert _files(out) == _files(dataset)
+
+
+def test_other_settings_in_the_same_folder_are_refused(dataset):
+    other = DatasetConfig(objects=OBJECTS, scenes=7, seed=5, clutter=(0, 2), split=(0.5, 0.25, 0.25), shard_size=2)
+    with pytest.raises(UserError, match="other settings"):
+        build_dataset(other, dataset)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--split", "0.9,0.2,0"], "--split needs three fractions"),
+        (["--clutter", "3-1"], "--clutter must be K or LO-HI"),
+    ],
+)
+def test_cli_bad_dataset_args(tmp_path, args, message):
+    proc = subprocess.run([*CLI, "--out", str(tmp_path / "x"), *args], capture_output=True, text=True, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert not (tmp_path / "x").exists()
