@@ -350,10 +350,17 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
         raise UserError("--executor ray needs Ray: pip install 'graspkit[ray]' (or pip install ray)") from None
     started = not ray.is_initialized()
     if started:
+        # Workers render offscreen too: hand them the OpenGL backend (EGL unless the user chose another).
+        env = {
+            "env_vars": {
+                "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+                "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE"),
+            }
+        }
         if ray_address:
-            ray.init(address=ray_address)
+            ray.init(address=ray_address, runtime_env=env)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False)
+            ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env)
     try:
         task = ray.remote(num_cpus=1)(build_shard)
         refs = {task.remote(cfg, j, Path(out).resolve()): j for j in todo}

@@ -141,3 +141,10 @@ def test_cli_bad_dataset_args(tmp_path, args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_ray_executor_gives_the_same_bytes(dataset, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    build_dataset(CFG, out, workers=2, executor="ray")
+    assert _files(out) == _files(dataset)
