@@ -106,6 +106,10 @@ def compose(cfg: SceneConfig, layout: Layout) -> mujoco.MjSpec:
         child = assets.spec(inst.name)
         _absolute_asset_files(child, assets.info(inst.name).folder)
         frame = world.add_frame(pos=list(inst.pos), quat=list(inst.quat))
+        k = inst.instance_id - 1
+        if k < len(app.object_tints):  # colour jitter: MuJoCo multiplies the texture by the material rgba
+            for mat in child.materials:
+                mat.rgba = [*(np.asarray(mat.rgba[:3]) * app.object_tints[k]), mat.rgba[3]]
         frame.attach_body(child.worldbody.first_body(), f"obj{inst.instance_id}_", "")
     return spec
 

@@ -48,6 +48,15 @@ class SceneConfig:
     light_count: tuple[int, int] = (1, 3)
     light_intensity: tuple[float, float] = (0.35, 0.75)
     ambient: tuple[float, float] = (0.15, 0.35)
+    object_tint: tuple[float, float] = (0.8, 1.0)  # per-channel multiplier of each object's colours
+    # Depth sensor model (structured light, as a Kinect/RealSense-class camera): axial noise
+    # sigma(z) = depth_noise_base + depth_noise_quad * (z - 0.4)^2 metres (Nguyen et al. 2012), dropout of
+    # pixels at depth edges (jump > depth_edge_jump) with probability depth_edge_dropout, and random dropout.
+    depth_noise_base: float = 0.0012
+    depth_noise_quad: float = 0.0019
+    depth_edge_jump: float = 0.02
+    depth_edge_dropout: float = 0.5
+    depth_random_dropout: float = 0.002
     # Physics settling.
     settle_time_max: float = 5.0  # seconds of simulated time before a scene counts as still moving
     rest_window: float = 0.3  # seconds over which an object must move < rest_tol_m and turn < rest_tol_deg
@@ -87,6 +96,7 @@ class SceneConfig:
         _check_range("light_count", self.light_count, 1, 8)
         _check_range("light_intensity", self.light_intensity, 0.0, 2.0)
         _check_range("ambient", self.ambient, 0.0, 1.0)
+        _check_range("object_tint", self.object_tint, 0.0, 1.0)
         if not 0.0 <= self.upright_probability <= 1.0:
             raise UserError("upright_probability must lie in [0, 1]")
         if self.drop_region[0] > self.table_size[0] or self.drop_region[1] > self.table_size[1]:

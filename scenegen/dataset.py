@@ -201,6 +201,7 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
                 ("rgb.png", "rgb.png"),
                 ("depth.tiff", "depth.tiff"),
                 ("depth.png", "depth.png"),
+                ("depth_noisy.tiff", "depth_noisy.tiff"),
                 ("instance_mask.png", "mask.png"),
                 ("grasps.json", "grasps.json"),
                 ("camera.json", "camera.json"),

@@ -44,6 +44,7 @@ class Appearance:
     floor_rgb: tuple[float, float, float]
     ambient: float
     lights: tuple[Light, ...]
+    object_tints: tuple[tuple[float, float, float], ...] = ()  # RGB multiplier per instance (id order)
 
 
 @dataclass(frozen=True)
@@ -190,6 +191,8 @@ def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> tuple[list[Drop
     plans = sample_drops(cfg, rng)
     appearance = sample_appearance(cfg, rng)
     camera = sample_camera(cfg, rng)
+    tints = rng.uniform(cfg.object_tint[0], cfg.object_tint[1], (len(plans), 3))
+    appearance = dataclasses.replace(appearance, object_tints=tuple(tuple(map(float, t)) for t in tints))
     return plans, appearance, camera
 
 

@@ -22,11 +22,12 @@ from scenegen.grasps import Grasp, sample_grasps
 from scenegen.layout import Layout, bounding_sphere, drop_all, sample_layout
 from scenegen.overlay import overlay
 from scenegen.render import Frame, render
+from scenegen.sensor import noisy_depth
 from scenegen.settle import settle
 from scenegen.write import CORNELL_SIZE, write_cornell, write_depth, write_jacquard, write_rgb, write_scene_xml
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 1
+SCENE_FORMAT_VERSION = 2
 
 
 class SceneFailedError(UserError):
@@ -43,6 +44,7 @@ class Scene:
     grasps: list[Grasp]
     attempts: list[dict]  # one per rejected attempt: {"attempt": k, "reason": ...}
     sim_time: float
+    noisy_depth: np.ndarray  # (H, W) float32 metres, the sensor model's depth (0 = dropout)
 
 
 def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
@@ -83,7 +85,8 @@ def make_scene(cfg: SceneConfig) -> Scene:
     coco = coco_for_scene(frame, layout)
     grasp_rng = np.random.default_rng([cfg.seed, len(rejected), 1])
     grasps = sample_grasps(cfg, layout, frame.depth, frame.instance_mask, grasp_rng)
-    return Scene(cfg, layout, spec, frame, coco, grasps, rejected, sim_time)
+    sensed = noisy_depth(frame.depth, cfg, np.random.default_rng([cfg.seed, len(rejected), 2]))
+    return Scene(cfg, layout, spec, frame, coco, grasps, rejected, sim_time, sensed)
 
 
 def write_scene(
@@ -97,6 +100,7 @@ def write_scene(
     write_scene_xml(scene.spec, folder, meshes)
     write_rgb(folder / "rgb.png", frame.rgb)
     write_depth(folder, frame.depth)
+    write_depth(folder, scene.noisy_depth, stem="depth_noisy")
     import cv2
 
     cv2.imwrite(str(folder / "instance_mask.png"), frame.instance_mask)
@@ -145,6 +149,8 @@ def write_scene(
             "rgb.png": "RGB, 8-bit",
             "depth.tiff": "float32 depth, metres along the optical axis",
             "depth.png": "uint16 depth, millimetres",
+            "depth_noisy.tiff": "float32 depth with the sensor model (scenegen/sensor.py), 0 = dropout",
+            "depth_noisy.png": "the same in uint16 millimetres",
             "instance_mask.png": "uint16, 0 = background, else instance_id",
             "coco.json": "COCO instances: visible RLE masks; amodal masks in amodal_segmentation",
             "grasps.json": "grasp labels with 3-D contacts",

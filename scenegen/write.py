@@ -3,7 +3,7 @@
 Cornell (as GG-CNN / GR-ConvNet read it): ``cornell/NN/pcdNNKKr.png`` (640x480 RGB),
 ``pcdNNKKd.tiff`` (float32 depth, metres), ``pcdNNKKcpos.txt`` / ``cneg.txt`` (four ``x y`` corner
 lines a rectangle). Jacquard: ``jacquard/<id>/<k>_<id>_RGB.png``, ``_perfect_depth.tiff`` (float32,
-metres), ``_mask.png`` and ``_grasps.txt`` (``x;y;theta;w;h``), at Jacquard's 1024x1024: the centred
+metres), ``_stereo_depth.tiff`` (the sensor model's depth), ``_mask.png`` and ``_grasps.txt`` (``x;y;theta;w;h``), at Jacquard's 1024x1024: the centred
 square crop of our image, scaled, with the rectangles mapped the same way.
 """
 
@@ -35,11 +35,11 @@ def write_rgb(path: Path, rgb: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
-def write_depth(folder: Path, depth: np.ndarray) -> None:
-    """``depth.tiff`` (float32 metres) and ``depth.png`` (uint16 millimetres, 0 = no reading)."""
-    write_tiff(folder / "depth.tiff", depth)
+def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth") -> None:
+    """``<stem>.tiff`` (float32 metres) and ``<stem>.png`` (uint16 millimetres, 0 = no reading)."""
+    write_tiff(folder / f"{stem}.tiff", depth)
     mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
-    cv2.imwrite(str(folder / "depth.png"), mm)
+    cv2.imwrite(str(folder / f"{stem}.png"), mm)
 
 
 def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = None) -> None:
@@ -88,6 +88,7 @@ def write_jacquard(
     depth: np.ndarray,
     mask: np.ndarray,
     rects: list[GraspRect],
+    stereo_depth: np.ndarray | None = None,
 ) -> str:
     """Jacquard files of one image; rectangles whose centre leaves the crop are dropped."""
     h, w = depth.shape
@@ -112,4 +113,8 @@ def write_jacquard(
     ]
     mapped = [r for r in mapped if 0 <= r.x <= JACQUARD_SIZE - 1 and 0 <= r.y <= JACQUARD_SIZE - 1]
     (sub / f"{stem}_grasps.txt").write_text(jacquard_text(mapped))
+    if stereo_depth is not None:  # Jacquard's realistic depth: here the sensor model's
+        write_tiff(
+            sub / f"{stem}_stereo_depth.tiff", cv2.resize(stereo_depth[crop], size, interpolation=cv2.INTER_NEAREST)
+        )
     return f"{scene_id}/{stem}"

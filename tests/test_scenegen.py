@@ -307,3 +307,13 @@ def test_coco_eval_of_ground_truth_is_perfect(scene_dir):
         ev.accumulate()
         ev.summarize()
         assert ev.stats[0] == pytest.approx(1.0)
+
+
+def test_object_colour_jitter_reaches_the_materials():
+    cfg = SceneConfig(objects=("cola", "apple"), seed=0)
+    layout = drop_layout(cfg, np.random.default_rng(0))
+    model = compose(cfg, layout).compile()
+    for inst, tint in zip(layout.instances, layout.appearance.object_tints, strict=True):
+        mat = model.material(f"obj{inst.instance_id}_{inst.name}")
+        np.testing.assert_allclose(mat.rgba[:3], tint, rtol=1e-6)
+        assert all(cfg.object_tint[0] <= t <= cfg.object_tint[1] for t in tint)
