@@ -73,6 +73,7 @@ class SceneConfig:
     finger_width: float = 0.022  # jaw (pad) size along the rectangle's short side, metres
     finger_depth: float = 0.020  # how far the fingertips reach below the contact points, metres
     finger_thickness: float = 0.010  # finger thickness along the closing direction, metres
+    finger_reach: float = 0.045  # space between the jaws that must be free above the contacts (2F-85 linkage), m
     overlay_grasps: int = 3  # grasp rectangles drawn per instance in overlay.png
     extra: dict = field(default_factory=dict, compare=False)  # free-form notes, recorded in meta.json
 

@@ -10,7 +10,8 @@ For each object instance, on its watertight mesh in the settled pose:
    camera's optical axis (a top-down grasp for a camera above the table);
 4. keep collision-free ones: each finger's footprint (a box beside its contact) is free in the rendered
    depth image down to the fingertip depth, i.e. nothing (table, neighbour, the object itself) stands in
-   the way of the fingers coming from the camera side;
+   the way of the fingers coming from the camera side; and between the jaws nothing stands more than
+   ``finger_reach`` above the contacts (the 2F-85's linkage sits there: no mid-height grasps of a tall can);
 5. keep visible ones: the grasp centre falls on the instance's visible mask;
 6. project to an image rectangle, score by the friction-cone margin, drop near-duplicates.
 """
@@ -164,6 +165,12 @@ def _to_image_grasp(cfg, cam: Camera, depth, instance_mask, iid, quality, p1, p2
         corners = np.stack([fc - da - db, fc + da - db, fc + da + db, fc - da + db])
         if not _footprint_clear(cam, depth, corners, tip):
             return None
+    # The palm side: between the jaws nothing may stand higher than finger_reach above the contacts,
+    # or the gripper's linkage hits it before the pads reach the contacts.
+    da, db = axis * (opening / 2), jaw_dir * cfg.finger_width / 2
+    palm = np.stack([centre - da - db, centre + da - db, centre + da + db, centre - da + db])
+    if not _footprint_clear(cam, depth, palm, dc - cfg.finger_reach):
+        return None
     ends, _ = cam.project(np.stack([centre - axis * opening / 2, centre + axis * opening / 2]))
     d = ends[1] - ends[0]
     f = cam.K[0, 0]

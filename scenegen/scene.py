@@ -27,7 +27,7 @@ from scenegen.settle import settle
 from scenegen.write import CORNELL_SIZE, write_cornell, write_depth, write_jacquard, write_rgb, write_scene_xml
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 2
+SCENE_FORMAT_VERSION = 3
 
 
 class SceneFailedError(UserError):
