@@ -6,7 +6,7 @@ A range is a ``(low, high)`` tuple, sampled uniformly.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
@@ -75,7 +75,6 @@ class SceneConfig:
     finger_thickness: float = 0.010  # finger thickness along the closing direction, metres
     finger_reach: float = 0.045  # space between the jaws that must be free above the contacts (2F-85 linkage), m
     overlay_grasps: int = 3  # grasp rectangles drawn per instance in overlay.png
-    extra: dict = field(default_factory=dict, compare=False)  # free-form notes, recorded in meta.json
 
     def __post_init__(self) -> None:
         if not self.objects:

@@ -80,6 +80,13 @@ def _cone_directions(normals: np.ndarray, half_angle: float, rng: np.random.Gene
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def _rectangle(centre: np.ndarray, half_u: np.ndarray, half_v: np.ndarray) -> np.ndarray:
+    """(4, 3) corners of the rectangle centre +- half_u +- half_v, in order around it."""
+    return np.stack(
+        [centre - half_u - half_v, centre + half_u - half_v, centre + half_u + half_v, centre - half_u + half_v]
+    )
+
+
 def _footprint_clear(camera: Camera, depth: np.ndarray, corners_world: np.ndarray, tip_depth: float) -> bool:
     """Is every pixel of the projected finger footprint at least ``tip_depth`` deep (nothing in the way)?"""
     px, _ = camera.project(corners_world)
@@ -161,14 +168,12 @@ def _to_image_grasp(cfg, cam: Camera, depth, instance_mask, iid, quality, p1, p2
     tip = dc + cfg.finger_depth / 2
     for side in (-1, 1):
         fc = centre + side * axis * (opening / 2 + cfg.finger_thickness / 2)
-        da, db = axis * cfg.finger_thickness / 2, jaw_dir * cfg.finger_width / 2
-        corners = np.stack([fc - da - db, fc + da - db, fc + da + db, fc - da + db])
+        corners = _rectangle(fc, axis * cfg.finger_thickness / 2, jaw_dir * cfg.finger_width / 2)
         if not _footprint_clear(cam, depth, corners, tip):
             return None
     # The palm side: between the jaws nothing may stand higher than finger_reach above the contacts,
     # or the gripper's linkage hits it before the pads reach the contacts.
-    da, db = axis * (opening / 2), jaw_dir * cfg.finger_width / 2
-    palm = np.stack([centre - da - db, centre + da - db, centre + da + db, centre - da + db])
+    palm = _rectangle(centre, axis * opening / 2, jaw_dir * cfg.finger_width / 2)
     if not _footprint_clear(cam, depth, palm, dc - cfg.finger_reach):
         return None
     ends, _ = cam.project(np.stack([centre - axis * opening / 2, centre + axis * opening / 2]))

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from graspkit.errors import UserError
-from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
+from graspkit.provenance import atomic_output_dir, versions, write_json
 from scenegen.annotate import coco_for_scene, visible_pixels
 from scenegen.compose import compose
 from scenegen.config import SceneConfig
@@ -24,10 +24,18 @@ from scenegen.overlay import overlay
 from scenegen.render import Frame, render
 from scenegen.sensor import noisy_depth
 from scenegen.settle import settle
-from scenegen.write import CORNELL_SIZE, write_cornell, write_depth, write_jacquard, write_rgb, write_scene_xml
+from scenegen.write import (
+    CORNELL_SIZE,
+    write_cornell,
+    write_depth,
+    write_jacquard,
+    write_mask,
+    write_rgb,
+    write_scene_xml,
+)
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 3
+SCENE_FORMAT_VERSION = 4
 
 
 class SceneFailedError(UserError):
@@ -101,9 +109,7 @@ def write_scene(
     write_rgb(folder / "rgb.png", frame.rgb)
     write_depth(folder, frame.depth)
     write_depth(folder, scene.noisy_depth, stem="depth_noisy")
-    import cv2
-
-    cv2.imwrite(str(folder / "instance_mask.png"), frame.instance_mask)
+    write_mask(folder / "instance_mask.png", frame.instance_mask)
     write_json(folder / "coco.json", scene.coco)
     write_json(folder / "camera.json", scene.layout.camera.to_json())
     write_json(folder / "grasps.json", {"grasps": [g.to_json() for g in scene.grasps], "conventions": _GRASP_NOTE})
@@ -175,7 +181,3 @@ def build_scene(cfg: SceneConfig, out: Path, overwrite: bool = False) -> Path:
         scene = make_scene(cfg)
         write_scene(scene, tmp)
     return out
-
-
-def config_json(cfg: SceneConfig) -> str:
-    return dumps(cfg)

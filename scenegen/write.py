@@ -35,6 +35,11 @@ def write_rgb(path: Path, rgb: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
+def write_mask(path: Path, mask: np.ndarray) -> None:
+    """uint16 PNG: 0 = background, else the instance id."""
+    cv2.imwrite(str(path), mask.astype(np.uint16))
+
+
 def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth") -> None:
     """``<stem>.tiff`` (float32 metres) and ``<stem>.png`` (uint16 millimetres, 0 = no reading)."""
     write_tiff(folder / f"{stem}.tiff", depth)
