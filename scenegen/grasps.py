@@ -26,8 +26,8 @@ import numpy as np
 import trimesh
 
 import assets
+from graspkit.camera import Camera
 from graspkit.formats.grasp import GraspRect, wrap_angle
-from scenegen.camera import Camera
 from scenegen.config import SceneConfig
 from scenegen.layout import Layout, quat_to_matrix
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import assets
-from scenegen.camera import Camera
+from graspkit.camera import Camera
 from scenegen.config import SceneConfig
 
 

@@ -15,9 +15,9 @@ import trimesh
 from pycocotools.coco import COCO
 
 import assets
+from graspkit.camera import Camera
 from graspkit.formats.categories import CATEGORY_IDS
 from graspkit.formats.grasp import read_cornell, read_jacquard
-from scenegen.camera import Camera
 from scenegen.compose import compose
 from scenegen.config import SceneConfig
 from scenegen.grasps import CLEARANCE

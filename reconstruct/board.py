@@ -1,0 +1,97 @@
+"""The ChArUco calibration board that gives a capture its metric scale, up axis and ground plane.
+
+Board frame (OpenCV's): origin at the board's top-left chessboard corner as printed, x to the right,
+y down the printed page, z into the board. In the capture scene the board lies on the plane z = 0 with
+its centre at the world origin and the printed page's "up" along world +y, so a board point (X, Y, 0)
+is the world point (X - W/2, H/2 - Y, 0) with W, H the board's size: see :func:`board_to_world`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.errors import UserError
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    squares_x: int = 9
+    squares_y: int = 7
+    square_length: float = 0.03  # metres
+    marker_length: float = 0.022  # metres
+    dictionary: str = "DICT_5X5_100"
+    pixels_per_metre: int = 8000  # resolution of the printed (rendered) board texture
+
+    def __post_init__(self) -> None:
+        if self.squares_x < 3 or self.squares_y < 3:
+            raise UserError("a ChArUco board needs at least 3 x 3 squares")
+        if not 0 < self.marker_length < self.square_length:
+            raise UserError("marker_length must be positive and smaller than square_length")
+        if not hasattr(cv2.aruco, self.dictionary):
+            raise UserError(f"unknown ArUco dictionary {self.dictionary}; use e.g. DICT_5X5_100")
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """(W, H) of the board in metres."""
+        return self.squares_x * self.square_length, self.squares_y * self.square_length
+
+    def board(self) -> cv2.aruco.CharucoBoard:
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard(
+            (self.squares_x, self.squares_y), self.square_length, self.marker_length, dictionary
+        )
+
+    def image(self) -> np.ndarray:
+        """(H_px, W_px) uint8 board picture, exactly ``pixels_per_metre`` pixels a metre, no margin."""
+        w, h = self.size
+        return self.board().generateImage(
+            (round(w * self.pixels_per_metre), round(h * self.pixels_per_metre)), marginSize=0
+        )
+
+    def save(self, path: Path) -> None:
+        Path(path).write_text(json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
+
+    @staticmethod
+    def load(path: Path) -> BoardConfig:
+        try:
+            return BoardConfig(**json.loads(Path(path).read_text()))
+        except (OSError, ValueError, TypeError) as exc:
+            raise UserError(f"cannot read the board description {path}: {exc}") from None
+
+
+def board_to_world(cfg: BoardConfig) -> np.ndarray:
+    """(4, 4) transform from the board frame to the world (board centred at the origin, face up)."""
+    w, h = cfg.size
+    tf = np.eye(4)
+    tf[:3, :3] = np.diag([1.0, -1.0, -1.0])  # x stays, y (down the page) -> -y, z (into board) -> -z (down)
+    tf[:3, 3] = [-w / 2, h / 2, 0.0]
+    return tf
+
+
+def detect(cfg: BoardConfig, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ChArUco corners in an image: (ids (N,), pixels (N, 2) as (x, y)); empty arrays if none."""
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(cfg.board()).detectBoard(gray)
+    if ids is None or len(ids) == 0:
+        return np.zeros(0, int), np.zeros((0, 2))
+    return ids.ravel().astype(int), corners.reshape(-1, 2).astype(float)
+
+
+def estimate_pose(cfg: BoardConfig, image: np.ndarray, K: np.ndarray, min_corners: int = 6) -> np.ndarray | None:
+    """World-from-camera (4, 4, OpenCV camera frame) from the board seen in ``image``; None if too few corners."""
+    ids, px = detect(cfg, image)
+    if len(ids) < min_corners:
+        return None
+    obj = cfg.board().getChessboardCorners()[ids]
+    ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float64), px, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    cam_from_board = np.eye(4)
+    cam_from_board[:3, :3], _ = cv2.Rodrigues(rvec)
+    cam_from_board[:3, 3] = tvec.ravel()
+    return board_to_world(cfg) @ np.linalg.inv(cam_from_board)

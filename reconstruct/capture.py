@@ -1,0 +1,214 @@
+"""Render a realistic photo set of a reference mesh standing on a ChArUco board, with the true poses.
+
+``capture(cfg, mesh, out)`` writes::
+
+    images/view_NNN.png   RGB photos (rings of views around the object, lighting varied per view,
+                          optional Gaussian blur and sensor noise)
+    cameras.json          K and world_from_camera (OpenCV frame) of every view: the ground truth
+    board.json            the board (squares, sizes, dictionary) for `reconstruct run --board`
+    capture.json          config, seed, mesh checksum, versions
+
+World frame: the board lies on z = 0 centred at the origin (see ``reconstruct.board``); the mesh's
+origin (its footprint centre) stands at the origin. Units: metres; pixels (x, y).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.camera import Camera
+from graspkit.errors import UserError
+from graspkit.provenance import atomic_output_dir, versions, write_json
+from reconstruct.board import BoardConfig
+
+
+@dataclass(frozen=True)
+class CaptureConfig:
+    """Camera rings: ``views_per_ring`` views at each elevation (degrees above the board), at
+    ``distance`` metres (a range, drawn per view) from a point ``target_height`` above the board."""
+
+    seed: int = 0
+    width: int = 1024
+    height: int = 768
+    fovy_deg: float = 50.0
+    elevations_deg: tuple[float, ...] = (20.0, 40.0, 60.0)
+    views_per_ring: int = 12
+    distance: tuple[float, float] = (0.40, 0.50)
+    target_height: float = 0.05
+    jitter_deg: float = 4.0  # azimuth and elevation jitter per view
+    light_intensity: tuple[float, float] = (0.5, 0.9)
+    blur_sigma_px: tuple[float, float] = (0.0, 0.6)
+    noise_sigma: float = 2.0  # sensor noise, 8-bit grey levels
+    board: BoardConfig = field(default_factory=BoardConfig)
+
+    def __post_init__(self) -> None:
+        if self.views_per_ring < 1 or not self.elevations_deg:
+            raise UserError("a capture needs at least one ring with one view")
+        if not all(0 < e < 90 for e in self.elevations_deg):
+            raise UserError("ring elevations must lie strictly between 0 and 90 degrees")
+        if not 0.05 < self.distance[0] <= self.distance[1]:
+            raise UserError("distance must be a range (low, high) of metres with 0.05 < low <= high")
+
+    @property
+    def n_views(self) -> int:
+        return len(self.elevations_deg) * self.views_per_ring
+
+
+def _load_obj(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3), faces (F, 3) and per-vertex UVs (V, 2) or None, from an OBJ (via trimesh)."""
+    import trimesh
+
+    try:
+        mesh = trimesh.load_mesh(path, process=False)
+    except Exception as exc:
+        raise UserError(f"cannot read the mesh {path}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise UserError(f"{path} holds no triangle mesh")
+    uv = getattr(mesh.visual, "uv", None)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces), None if uv is None else np.asarray(uv)
+
+
+def _board_slab_obj(path: Path, size: tuple[float, float], thickness: float = 0.002) -> None:
+    """A thin box whose top face (z = 0) carries the board texture: uv (0, 0) at world (-W/2, -H/2)."""
+    w, h = size
+    top = [(-w / 2, -h / 2, 0), (w / 2, -h / 2, 0), (w / 2, h / 2, 0), (-w / 2, h / 2, 0)]
+    bottom = [(x, y, -thickness) for x, y, _ in top]
+    uv = [(0, 0), (1, 0), (1, 1), (0, 1)] * 2
+    faces = [
+        (1, 2, 3),
+        (1, 3, 4),
+        (5, 7, 6),
+        (5, 8, 7),
+        (1, 5, 6),
+        (1, 6, 2),
+        (2, 6, 7),
+        (2, 7, 3),
+        (3, 7, 8),
+        (3, 8, 4),
+        (4, 8, 5),
+        (4, 5, 1),
+    ]
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in top + bottom]
+    lines += [f"vt {u} {v}" for u, v in uv]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _scene_xml(mesh: Path, texture: Path | None, board_obj: Path, board_png: Path, cfg: CaptureConfig) -> str:
+    obj_material = (
+        f'<texture name="obj" type="2d" file="{texture}"/><material name="obj" texture="obj" specular="0.3"/>'
+        if texture
+        else '<material name="obj" rgba="0.7 0.7 0.7 1" specular="0.3"/>'
+    )
+    return f"""<mujoco model="capture">
+  <visual>
+    <global offwidth="{max(cfg.width, 640)}" offheight="{max(cfg.height, 480)}"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
+    <map znear="0.01" zfar="10"/>
+  </visual>
+  <asset>
+    <texture name="board" type="2d" file="{board_png}"/>
+    <material name="board" texture="board" specular="0.05"/>
+    {obj_material}
+    <mesh name="board" file="{board_obj}"/>
+    <mesh name="obj" file="{mesh}"/>
+  </asset>
+  <worldbody>
+    <light name="key" pos="0.6 -0.4 1.2" dir="-0.6 0.4 -1.2" diffuse="0.7 0.7 0.7" castshadow="false"/>
+    <light name="fill" pos="-0.5 0.6 0.9" dir="0.5 -0.6 -0.9" diffuse="0.3 0.3 0.3" castshadow="false"/>
+    <geom type="plane" size="2 2 0.1" pos="0 0 -0.002" rgba="0.45 0.42 0.38 1"/>
+    <geom type="mesh" mesh="board" material="board" contype="0" conaffinity="0"/>
+    <geom type="mesh" mesh="obj" material="obj" contype="0" conaffinity="0"/>
+    <camera name="cam" pos="0 0 1" fovy="{cfg.fovy_deg}"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+def camera_poses(cfg: CaptureConfig, rng: np.random.Generator) -> list[Camera]:
+    """Rings of views looking at (0, 0, target_height), jittered; the image x axis stays horizontal."""
+    cams = []
+    for ring, elev in enumerate(cfg.elevations_deg):
+        for k in range(cfg.views_per_ring):
+            az = np.deg2rad(
+                360.0 * k / cfg.views_per_ring + ring * 180.0 / cfg.views_per_ring + rng.uniform(-1, 1) * cfg.jitter_deg
+            )
+            el = np.deg2rad(elev + rng.uniform(-1, 1) * cfg.jitter_deg)
+            dist = rng.uniform(*cfg.distance)
+            target = np.array([0.0, 0.0, cfg.target_height])
+            eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+            cams.append(Camera.look_at(eye, target, cfg.fovy_deg, cfg.width, cfg.height))
+    return cams
+
+
+def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
+    """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
+
+    ``texture``: the mesh's UV texture; by default ``<mesh stem>.png`` beside the mesh if it exists and
+    the mesh has UVs (the layout of this project's assets).
+    """
+    import mujoco
+
+    mesh = Path(mesh).resolve()
+    if not mesh.is_file():
+        raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
+    _, _, uv = _load_obj(mesh)
+    if texture is None and uv is not None and mesh.with_suffix(".png").is_file():
+        texture = mesh.with_suffix(".png")
+    if texture is not None:
+        texture = Path(texture).resolve()
+        if uv is None:
+            raise UserError(f"{mesh} has no texture coordinates, so the texture {texture} cannot be applied")
+    rng = np.random.default_rng(cfg.seed)
+    with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:
+        work = tmp / ".scene"
+        work.mkdir()
+        board_png = work / "board.png"
+        cv2.imwrite(str(board_png), cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
+        _board_slab_obj(work / "board.obj", cfg.board.size)
+        model = mujoco.MjModel.from_xml_string(_scene_xml(mesh, texture, work / "board.obj", board_png, cfg))
+        data = mujoco.MjData(model)
+        cams = camera_poses(cfg, rng)
+        images = tmp / "images"
+        images.mkdir()
+        base_diffuse = model.light_diffuse.copy()
+        records = []
+        with mujoco.Renderer(model, cfg.height, cfg.width) as renderer:
+            for k, cam in enumerate(cams):
+                rot_mj = cam.world_from_camera[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # MuJoCo camera: y up, z back
+                quat = np.zeros(4)
+                mujoco.mju_mat2Quat(quat, rot_mj.ravel())
+                model.cam_pos[0], model.cam_quat[0] = cam.eye, quat
+                model.light_diffuse[:] = base_diffuse * rng.uniform(*cfg.light_intensity) / 0.7
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera="cam")
+                img = renderer.render().astype(np.float32)
+                sigma = rng.uniform(*cfg.blur_sigma_px)
+                if sigma > 0.05:
+                    img = cv2.GaussianBlur(img, (0, 0), sigma)
+                img = np.clip(img + rng.normal(0.0, cfg.noise_sigma, img.shape), 0, 255).astype(np.uint8)
+                name = f"view_{k:03d}.png"
+                cv2.imwrite(str(images / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                records.append({"image": f"images/{name}", "K": cam.K, "world_from_camera": cam.world_from_camera})
+        import shutil
+
+        shutil.rmtree(work)
+        write_json(tmp / "cameras.json", {"frame": "OpenCV; world: board on z = 0, centred", "views": records})
+        cfg.board.save(tmp / "board.json")
+        write_json(
+            tmp / "capture.json",
+            {
+                "config": cfg,
+                "mesh": mesh.name,
+                "mesh_sha256": hashlib.sha256(mesh.read_bytes()).hexdigest(),
+                "texture": texture.name if texture else None,
+                "versions": versions(),
+            },
+        )
+    return Path(out)

@@ -1,0 +1,96 @@
+"""reconstruct capture: the board in the photos gives back the true camera poses; same seed, same bytes."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import assets
+from reconstruct.board import BoardConfig, board_to_world, detect, estimate_pose
+from reconstruct.capture import CaptureConfig, capture
+
+CFG = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 55.0), views_per_ring=2)
+MESH = assets.ROOT / "cola" / "meshes" / "cola.obj"
+
+
+@pytest.fixture(scope="module")
+def photos(tmp_path_factory) -> Path:
+    return capture(CFG, MESH, tmp_path_factory.mktemp("cap") / "photos")
+
+
+def test_board_pose_from_each_photo_matches_the_truth(photos):
+    views = json.loads((photos / "cameras.json").read_text())["views"]
+    assert len(views) == CFG.n_views == 4
+    board = BoardConfig.load(photos / "board.json")
+    for v in views:
+        img = cv2.cvtColor(cv2.imread(str(photos / v["image"])), cv2.COLOR_BGR2RGB)
+        assert img.shape == (480, 640, 3)
+        ids, _ = detect(board, img)
+        assert len(ids) >= 10, f"{v['image']}: only {len(ids)} board corners seen"
+        est = estimate_pose(board, img, np.array(v["K"]))
+        truth = np.array(v["world_from_camera"])
+        d_rot = est[:3, :3].T @ truth[:3, :3]
+        assert np.degrees(np.arccos(np.clip((np.trace(d_rot) - 1) / 2, -1, 1))) < 0.2
+        assert np.linalg.norm(est[:3, 3] - truth[:3, 3]) < 2e-3
+
+
+def test_board_frame_maps_the_corners_onto_the_world_plane():
+    cfg = BoardConfig()
+    corners = cfg.board().getChessboardCorners()
+    world = (board_to_world(cfg) @ np.c_[corners, np.ones(len(corners))].T).T[:, :3]
+    w, h = cfg.size
+    assert np.allclose(world[:, 2], 0)
+    assert np.allclose(world.mean(axis=0)[:2], 0, atol=1e-6)  # centred (corners are float32)
+    assert world[:, 0].max() - world[:, 0].min() == pytest.approx(w - 2 * cfg.square_length)
+    assert world[:, 1].max() - world[:, 1].min() == pytest.approx(h - 2 * cfg.square_length)
+
+
+def test_same_seed_same_bytes(photos, tmp_path):
+    again = capture(CFG, MESH, tmp_path / "again")
+    for name in ("images/view_000.png", "images/view_003.png", "cameras.json", "board.json", "capture.json"):
+        assert (again / name).read_bytes() == (photos / name).read_bytes(), name
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    missing = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "reconstruct.cli",
+            "capture",
+            "--mesh",
+            str(tmp_path / "no.obj"),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert missing.returncode == 2
+    assert missing.stderr.strip().startswith("reconstruct: error: mesh")
+    assert len(missing.stderr.strip().splitlines()) == 1
+    no_uv = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "reconstruct.cli",
+            "capture",
+            "--mesh",
+            str(assets.ROOT / "cola" / "meshes" / "cola_watertight.obj"),
+            "--texture",
+            str(assets.ROOT / "cola" / "meshes" / "cola.png"),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert no_uv.returncode == 2
+    assert "no texture coordinates" in no_uv.stderr
+    assert not (tmp_path / "o").exists()
