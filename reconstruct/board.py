@@ -84,11 +84,18 @@ def detect(cfg: BoardConfig, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def estimate_pose(cfg: BoardConfig, image: np.ndarray, K: np.ndarray, min_corners: int = 6) -> np.ndarray | None:
     """World-from-camera (4, 4, OpenCV camera frame) from the board seen in ``image``; None if too few corners."""
+    return estimate_pose_with(cfg, image, K, None, min_corners)
+
+
+def estimate_pose_with(
+    cfg: BoardConfig, image: np.ndarray, K: np.ndarray, dist: np.ndarray | None, min_corners: int = 6
+) -> np.ndarray | None:
+    """As :func:`estimate_pose`, with OpenCV distortion coefficients ``dist`` (or None)."""
     ids, px = detect(cfg, image)
     if len(ids) < min_corners:
         return None
     obj = cfg.board().getChessboardCorners()[ids]
-    ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float64), px, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
+    ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float64), px, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         return None
     cam_from_board = np.eye(4)

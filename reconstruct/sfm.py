@@ -1,0 +1,136 @@
+"""Structure from motion with pycolmap on the CPU, then metric scale and world axes from the ChArUco board.
+
+``run_sfm(images, work)``: SIFT extraction, exhaustive matching and incremental mapping (one shared
+SIMPLE_RADIAL camera); keeps the largest model. ``align_to_board(sfm, images, board)``: in each
+registered photo the board's pose (PnP with the SfM intrinsics) gives the camera centre in the board's
+world frame; a similarity (scale, rotation, translation) fitted to all those centres (Umeyama) maps
+the SfM model into metres, z up, board centred at the origin.
+
+Pixel conventions: COLMAP puts the top-left pixel's centre at (0.5, 0.5); this project at (0, 0), so
+principal points are shifted by 0.5 where they cross.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.errors import UserError
+from reconstruct.board import BoardConfig, estimate_pose_with
+
+
+@dataclass(frozen=True)
+class SfmResult:
+    """A sparse model. Poses: ``world_from_camera[name]`` (4, 4), OpenCV camera frame, SfM units."""
+
+    K: np.ndarray  # (3, 3), this project's pixel convention
+    radial: float  # SIMPLE_RADIAL k
+    world_from_camera: dict[str, np.ndarray]
+    points: np.ndarray  # (N, 3) sparse points, SfM units
+    n_images: int
+    mean_reprojection_error: float  # pixels
+
+
+@dataclass(frozen=True)
+class Similarity:
+    scale: float
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        return self.scale * np.asarray(points) @ self.rotation.T + self.translation
+
+    def apply_pose(self, world_from_camera: np.ndarray) -> np.ndarray:
+        out = np.eye(4)
+        out[:3, :3] = self.rotation @ world_from_camera[:3, :3]
+        out[:3, 3] = self.apply(world_from_camera[:3, 3][None])[0]
+        return out
+
+
+def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
+    """SfM of every image in ``images`` (a folder); ``work`` receives COLMAP's database and model."""
+    import pycolmap
+
+    names = sorted(p.name for p in Path(images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    if not names:
+        raise UserError(f"no JPEG or PNG photos in {images}; point at the folder of photos")
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    database = work / "database.db"
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_RADIAL"
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = num_threads
+    pycolmap.extract_features(
+        database,
+        images,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
+    pycolmap.match_exhaustive(database, device=pycolmap.Device.cpu)
+    models = pycolmap.incremental_mapping(database, images, work / "sparse")
+    if not models:
+        raise UserError(
+            f"structure from motion registered no images in {images}: the object and background need texture and "
+            "the photos need overlap (rings of views around the object)"
+        )
+    recon = max(models.values(), key=lambda r: r.num_reg_images())
+    cam = next(iter(recon.cameras.values()))
+    f, cx, cy, k = cam.params
+    K = np.array([[f, 0, cx - 0.5], [0, f, cy - 0.5], [0, 0, 1.0]])
+    poses = {}
+    for image in recon.images.values():
+        if not image.has_pose:
+            continue
+        cam_from_world = np.eye(4)
+        cam_from_world[:3, :] = image.cam_from_world().matrix()
+        poses[image.name] = np.linalg.inv(cam_from_world)
+    points = np.array([p.xyz for p in recon.points3D.values()]) if recon.num_points3D() else np.zeros((0, 3))
+    return SfmResult(K, float(k), poses, points, len(names), float(recon.compute_mean_reprojection_error()))
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> Similarity:
+    """Least-squares similarity with dst ~ s R src + t (Umeyama 1991); (N, 3) each, N >= 3."""
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - mu_s, dst - mu_d
+    u, sig, vt = np.linalg.svd(b.T @ a / len(src))
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ d @ vt
+    scale = float(np.trace(np.diag(sig) @ d) / (a**2).sum(axis=1).mean())
+    return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
+
+
+@dataclass(frozen=True)
+class BoardAlignment:
+    similarity: Similarity  # SfM units -> metres, board world frame
+    n_views: int  # photos in which the board gave a pose
+    centre_residual_m: float  # RMS distance between the aligned SfM and the board camera centres
+
+
+def align_to_board(sfm: SfmResult, images: Path, board: BoardConfig, min_views: int = 3) -> BoardAlignment:
+    src, dst = [], []
+    dist = np.array([sfm.radial, 0.0, 0.0, 0.0])
+    for name, pose in sorted(sfm.world_from_camera.items()):
+        img = cv2.imread(str(Path(images) / name))
+        if img is None:
+            continue
+        board_pose = estimate_pose_with(board, cv2.cvtColor(img, cv2.COLOR_BGR2RGB), sfm.K, dist)
+        if board_pose is not None:
+            src.append(pose[:3, 3])
+            dst.append(board_pose[:3, 3])
+    if len(src) < min_views:
+        raise UserError(
+            f"the ChArUco board was found in only {len(src)} registered photos (need {min_views}); keep the whole "
+            "board in view, lit and in focus, or pass the right --board description"
+        )
+    sim = umeyama(np.array(src), np.array(dst))
+    residual = float(np.sqrt(np.mean(np.sum((sim.apply(np.array(src)) - np.array(dst)) ** 2, axis=1))))
+    return BoardAlignment(sim, len(src), residual)

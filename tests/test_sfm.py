@@ -1,0 +1,48 @@
+"""SfM with pycolmap on a small synthetic capture, scaled to metres by the ChArUco board."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import assets
+from reconstruct.board import BoardConfig
+from reconstruct.capture import CaptureConfig, capture
+from reconstruct.sfm import align_to_board, run_sfm, umeyama
+
+pytest.importorskip("pycolmap")
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(20, 3))
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    rot = q * np.sign(np.linalg.det(q))
+    dst = 0.37 * src @ rot.T + [0.1, -0.2, 0.3]
+    sim = umeyama(src, dst)
+    assert sim.scale == pytest.approx(0.37)
+    np.testing.assert_allclose(sim.rotation, rot, atol=1e-9)
+    np.testing.assert_allclose(sim.apply(src), dst, atol=1e-9)
+
+
+def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
+    cfg = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 50.0), views_per_ring=8, seed=1)
+    photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")
+    sfm = run_sfm(photos / "images", tmp_path / "sfm")
+    assert len(sfm.world_from_camera) == sfm.n_images == 16  # every view registered
+    assert sfm.mean_reprojection_error < 1.0
+    al = align_to_board(sfm, photos / "images", BoardConfig.load(photos / "board.json"))
+    assert al.n_views == 16
+    truth = {
+        Path(v["image"]).name: np.array(v["world_from_camera"])
+        for v in json.loads((photos / "cameras.json").read_text())["views"]
+    }
+    names = sorted(sfm.world_from_camera)
+    est = np.array([al.similarity.apply_pose(sfm.world_from_camera[n])[:3, 3] for n in names])
+    tru = np.array([truth[n][:3, 3] for n in names])
+    assert np.abs(est - tru).max() < 0.01  # camera centres within 1 cm in metres
+    d_est = np.linalg.norm(est[:, None] - est[None], axis=2)
+    d_tru = np.linalg.norm(tru[:, None] - tru[None], axis=2)
+    far = d_tru > 0.05
+    assert np.abs(d_est[far] / d_tru[far] - 1).mean() < 0.01  # metric scale within 1%
