@@ -1,8 +1,9 @@
 """``reconstruct``: thin command line over the reconstruction stages.
 
     reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 12] [--seed 0]
+    reconstruct evaluate ASSET_DIR --reference REF.obj [--out FILE.json]
 
-(``reconstruct run`` and ``reconstruct evaluate`` are not built yet: issue 7.)
+(``reconstruct run`` is not built yet: issue 7.)
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--height", type=int, default=768)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    e = sub.add_parser("evaluate", help="Chamfer, F-score and volume error of an asset against a reference mesh")
+    e.add_argument("asset_dir", type=Path, help="asset folder (holds meshes/<name>_watertight.obj)")
+    e.add_argument("--reference", type=Path, required=True, help="reference mesh (same frame, metres)")
+    e.add_argument("--out", type=Path, default=None, help="write the metrics as JSON here")
     return p
 
 
@@ -51,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
             )
             out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
             print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
+            return 0
+        if args.command == "evaluate":
+            from reconstruct.evaluate import evaluate, format_metrics
+
+            print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
             return 0
     except UserError as exc:
         print(f"reconstruct: error: {exc}", file=sys.stderr)

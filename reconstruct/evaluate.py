@@ -1,0 +1,92 @@
+"""Accuracy of a reconstructed asset against a reference mesh: Chamfer distance, F-score, volume error.
+
+Both meshes are in metres in the same frame (the asset's object frame: z up, footprint centre at the
+origin). Points sampled uniformly by area (seeded) on each surface are measured to the other *surface*
+(closest point on its triangles, not the nearest sample, so there is no sampling floor):
+
+* ``chamfer_mm``: mean of the two mean point-to-surface distances (asset -> reference, reference ->
+  asset), millimetres;
+* ``fscore_2mm`` / ``fscore_5mm``: harmonic mean of precision (asset points within the threshold of
+  the reference) and recall (reference points within it of the asset);
+* ``volume_error``: |V_asset - V_ref| / V_ref (watertight meshes only, else null).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.provenance import versions, write_json
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    samples: int = 50_000
+    seed: int = 0
+    thresholds_mm: tuple[float, ...] = (2.0, 5.0)
+
+
+def _load(path: Path):
+    import trimesh
+
+    try:
+        mesh = trimesh.load_mesh(path, process=True)
+    except Exception as exc:
+        raise UserError(f"cannot read the mesh {path}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise UserError(f"{path} holds no triangle mesh")
+    return mesh
+
+
+def asset_mesh_path(asset_dir: Path) -> Path:
+    """The watertight mesh of an asset folder (``meshes/<name>_watertight.obj``)."""
+    asset_dir = Path(asset_dir)
+    path = asset_dir / "meshes" / f"{asset_dir.name}_watertight.obj"
+    if not path.is_file():
+        raise UserError(f"{asset_dir} is not an asset folder: {path.relative_to(asset_dir)} is missing")
+    return path
+
+
+def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
+    """Metrics of trimesh ``asset`` against trimesh ``reference`` (see the module docstring)."""
+    import trimesh
+
+    a, _ = trimesh.sample.sample_surface(asset, cfg.samples, seed=cfg.seed)
+    r, _ = trimesh.sample.sample_surface(reference, cfg.samples, seed=cfg.seed + 1)
+    d_ar = trimesh.proximity.closest_point(reference, a)[1]  # asset points -> reference surface
+    d_ra = trimesh.proximity.closest_point(asset, r)[1]
+    out = {"chamfer_mm": 1000 * 0.5 * (d_ar.mean() + d_ra.mean()), "samples": cfg.samples}
+    for t in cfg.thresholds_mm:
+        precision, recall = float(np.mean(d_ar * 1000 < t)), float(np.mean(d_ra * 1000 < t))
+        f = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
+        out[f"fscore_{t:g}mm"] = f
+        out[f"precision_{t:g}mm"], out[f"recall_{t:g}mm"] = precision, recall
+    out["watertight"] = bool(asset.is_watertight)
+    out["volume_error"] = (
+        abs(asset.volume - reference.volume) / reference.volume
+        if asset.is_watertight and reference.is_watertight
+        else None
+    )
+    return {k: float(v) if isinstance(v, np.floating) else v for k, v in out.items()}
+
+
+def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
+    """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
+    metrics = compare_meshes(_load(asset_mesh_path(asset_dir)), _load(Path(reference)), cfg)
+    metrics["asset"] = Path(asset_dir).name
+    metrics["reference"] = Path(reference).name
+    if out is not None:
+        out = Path(out)
+        tmp = out.with_name(f".{out.name}.tmp")
+        write_json(tmp, {**metrics, "config": cfg, "versions": versions()})
+        tmp.replace(out)
+    return metrics
+
+
+def format_metrics(metrics: dict) -> str:
+    keys = ("chamfer_mm", "fscore_2mm", "fscore_5mm", "volume_error", "watertight")
+    return json.dumps({k: metrics.get(k) for k in keys})

@@ -1,0 +1,70 @@
+"""reconstruct evaluate: metrics that are exact on known cases."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+import assets
+from reconstruct.evaluate import EvalConfig, compare_meshes
+
+CFG = EvalConfig(samples=20_000)
+
+
+def test_a_mesh_against_itself_is_perfect():
+    mesh = assets.watertight_mesh("cola")
+    m = compare_meshes(mesh, mesh, CFG)
+    assert m["chamfer_mm"] < 1e-6  # point-to-surface: no sampling floor
+    assert m["fscore_2mm"] == 1.0
+    assert m["volume_error"] == pytest.approx(0.0)
+    assert m["watertight"]
+
+
+def test_a_shifted_sphere_has_the_expected_errors():
+    ref = trimesh.creation.icosphere(subdivisions=5, radius=0.04)
+    shifted = ref.copy()
+    shifted.apply_translation([0.003, 0, 0])  # 3 mm
+    m = compare_meshes(shifted, ref, CFG)
+    assert 1.0 < m["chamfer_mm"] < 3.0  # points move 0..3 mm off the surface, mean ~1.5 mm
+    assert m["fscore_5mm"] == 1.0
+    assert m["fscore_2mm"] < 0.9
+    assert m["volume_error"] == pytest.approx(0.0, abs=1e-6)
+    scaled = ref.copy()
+    scaled.apply_scale(1.01)
+    assert compare_meshes(scaled, ref, CFG)["volume_error"] == pytest.approx(1.01**3 - 1, rel=1e-3)
+
+
+def test_cli_writes_json(tmp_path):
+    out = tmp_path / "m.json"
+    ref = assets.ROOT / "pear" / "meshes" / "pear_watertight.obj"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "reconstruct.cli",
+            "evaluate",
+            str(assets.ROOT / "pear"),
+            "--reference",
+            str(ref),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["fscore_2mm"] == 1.0
+    assert np.isfinite(data["chamfer_mm"])
+    bad = subprocess.run(
+        [sys.executable, "-m", "reconstruct.cli", "evaluate", str(tmp_path), "--reference", str(ref)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert bad.returncode == 2
+    assert "is not an asset folder" in bad.stderr
