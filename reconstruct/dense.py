@@ -1,0 +1,170 @@
+"""Dense surface on the CPU: rectified neighbour pairs -> OpenCV StereoSGBM depth -> Open3D TSDF fusion.
+
+pycolmap's wheels have no CUDA, so no PatchMatch stereo. For each registered view the neighbour with
+the most suitable baseline is paired with it; the pair is rectified (``cv2.stereoRectify``), SGBM
+gives a disparity, and the depth in the rectified first camera is fused into a TSDF. Only what stands
+above the board (z > ``min_height`` and within ``radius`` of the board centre) is fused: the object.
+
+Poses: world_from_camera (4, 4), OpenCV camera frame, metres, board on z = 0 (see ``reconstruct.sfm``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DenseConfig:
+    voxel: float = 0.0015  # metres
+    sdf_trunc: float = 0.006  # metres
+    baseline: tuple[float, float] = (0.05, 0.30)  # metres; pairs outside this range are not used
+    max_axis_angle_deg: float = 40.0
+    min_height: float = 0.002  # metres above the board
+    radius: float = 0.14  # metres around the board centre
+    focus_height: float = 0.06  # metres: centre of the object region above the board
+    block: int = 5  # SGBM block size
+    max_depth: float = 1.0
+    edge_jump: float = 0.02  # metres of depth change (Sobel) that marks a depth edge
+    edge_dilate: int = 5  # pixels removed around depth edges
+    uniqueness: int = 10
+
+
+def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, str]]:
+    """(left, right) pairs: for each view, the neighbour to its right (along its image x axis) whose
+    baseline is nearest the middle of ``cfg.baseline``, with optical axes within the angle limit."""
+    names = sorted(poses)
+    out = []
+    for a in names:
+        best, best_score = None, np.inf
+        for b in names:
+            if a == b:
+                continue
+            d = poses[b][:3, 3] - poses[a][:3, 3]
+            base = float(np.linalg.norm(d))
+            d_cam = poses[a][:3, :3].T @ d
+            cos = float(np.dot(poses[a][:3, 2], poses[b][:3, 2]))
+            if (
+                cfg.baseline[0] <= base <= cfg.baseline[1]
+                and d_cam[0] > 0.8 * base
+                and cos > np.cos(np.deg2rad(cfg.max_axis_angle_deg))
+            ):
+                score = abs(base - float(np.mean(cfg.baseline)))
+                if score < best_score:
+                    best, best_score = b, score
+        if best is not None:
+            out.append((a, best))
+    return out
+
+
+def pair_depth(img_a, img_b, K, dist, pose_a, pose_b, cfg: DenseConfig):
+    """Depth (H, W) float32 metres in the rectified frame of camera a, its intrinsics (3, 3) and its
+    world_from_camera (4, 4)."""
+    h, w = img_a.shape[:2]
+    b_from_a = np.linalg.inv(pose_b) @ pose_a
+    R, T = b_from_a[:3, :3], b_from_a[:3, 3].reshape(3, 1)  # OpenCV 5 wants T shaped (3, 1)
+    R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(K, dist, K, dist, (w, h), R, T, alpha=0, flags=cv2.CALIB_ZERO_DISPARITY)
+    if abs(P2[1, 3]) > abs(P2[0, 3]):  # vertical rectification: SGBM needs horizontal epipolar lines
+        return None
+    maps_a = cv2.initUndistortRectifyMap(K, dist, R1, P1, (w, h), cv2.CV_32FC1)
+    maps_b = cv2.initUndistortRectifyMap(K, dist, R2, P2, (w, h), cv2.CV_32FC1)
+    ga = cv2.remap(cv2.cvtColor(img_a, cv2.COLOR_RGB2GRAY), *maps_a, cv2.INTER_LINEAR)
+    gb = cv2.remap(cv2.cvtColor(img_b, cv2.COLOR_RGB2GRAY), *maps_b, cv2.INTER_LINEAR)
+    ca = cv2.remap(img_a, *maps_a, cv2.INTER_LINEAR)
+    f = P1[0, 0]
+    baseline = abs(P2[0, 3] / P2[0, 0])
+    swap = P2[0, 3] > 0  # camera b on the left of a: match the other way round
+    left, right = (gb, ga) if swap else (ga, gb)
+    # Disparity search range from the depth range of the object region (a sphere of cfg.radius around
+    # the board centre, raised by cfg.focus_height): d = f * B / z.
+    dist_c = np.linalg.norm(pose_a[:3, 3] - np.array([0.0, 0.0, cfg.focus_height]))
+    z_near, z_far = max(dist_c - cfg.radius, 0.05), dist_c + cfg.radius
+    d_min = int(np.floor(f * baseline / z_far / 16) * 16)
+    n_disp = int(np.ceil((f * baseline / z_near - d_min) / 16) * 16)
+    if n_disp < 16 or d_min + n_disp > w - 2 * cfg.block:
+        return None
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=d_min,
+        numDisparities=n_disp,
+        blockSize=cfg.block,
+        P1=8 * cfg.block**2,
+        P2=32 * cfg.block**2,
+        uniquenessRatio=cfg.uniqueness,
+        speckleWindowSize=100,
+        speckleRange=2,
+        disp12MaxDiff=1,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+    disp = sgbm.compute(left, right).astype(np.float32) / 16.0
+    if swap:  # disparity was computed for b's rectified image: not usable for a directly
+        return None
+    depth = np.where(disp > max(d_min, 0.5), f * baseline / np.maximum(disp, 1e-6), 0).astype(np.float32)
+    # Drop depth edges: SGBM fattens foreground at discontinuities, which would smear the silhouette.
+    if cfg.edge_jump > 0:
+        grad = np.maximum(
+            np.abs(cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=3)), np.abs(cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=3))
+        )
+        edge = cv2.dilate(
+            (grad > cfg.edge_jump).astype(np.uint8), np.ones((cfg.edge_dilate, cfg.edge_dilate), np.uint8)
+        )
+        depth[edge > 0] = 0
+    rect_from_cam = np.eye(4)
+    rect_from_cam[:3, :3] = R1
+    world_from_rect = pose_a @ np.linalg.inv(rect_from_cam)
+    return depth, ca, P1[:3, :3], world_from_rect
+
+
+def _mask_object(depth, K, world_from_cam, cfg: DenseConfig) -> np.ndarray:
+    h, w = depth.shape
+    xs, ys = np.meshgrid(np.arange(w), np.arange(h))
+    pc = np.stack([(xs - K[0, 2]) / K[0, 0] * depth, (ys - K[1, 2]) / K[1, 1] * depth, depth], axis=-1)
+    pw = pc @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+    keep = (depth > 0) & (pw[..., 2] > cfg.min_height) & (np.hypot(pw[..., 0], pw[..., 1]) < cfg.radius)
+    return np.where(keep, depth, 0).astype(np.float32)
+
+
+def fuse(images: Path, K: np.ndarray, radial: float, poses: dict[str, np.ndarray], cfg: DenseConfig = DenseConfig()):
+    """TSDF-fused triangle mesh (trimesh.Trimesh, metres, world frame) of what stands on the board."""
+    import open3d as o3d
+    import trimesh
+
+    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
+    volume = o3d.pipelines.integration.ScalableTSDFVolume(
+        voxel_length=cfg.voxel, sdf_trunc=cfg.sdf_trunc, color_type=o3d.pipelines.integration.TSDFVolumeColorType.RGB8
+    )
+    cache = {}
+
+    def load(name):
+        if name not in cache:
+            cache[name] = cv2.cvtColor(cv2.imread(str(Path(images) / name)), cv2.COLOR_BGR2RGB)
+        return cache[name]
+
+    used = 0
+    for a, b in _pairs(poses, cfg):
+        res = pair_depth(load(a), load(b), K, dist, poses[a], poses[b], cfg)
+        if res is None:
+            continue
+        depth, colour, Kr, world_from_rect = res
+        depth = _mask_object(depth, Kr, world_from_rect, cfg)
+        h, w = depth.shape
+        intr = o3d.camera.PinholeCameraIntrinsic(w, h, Kr[0, 0], Kr[1, 1], Kr[0, 2], Kr[1, 2])
+        rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
+            o3d.geometry.Image(np.ascontiguousarray(colour)),
+            o3d.geometry.Image(depth),
+            depth_scale=1.0,
+            depth_trunc=cfg.max_depth,
+            convert_rgb_to_intensity=False,
+        )
+        volume.integrate(rgbd, intr, np.linalg.inv(world_from_rect))
+        used += 1
+    mesh = volume.extract_triangle_mesh()
+    out = trimesh.Trimesh(
+        np.asarray(mesh.vertices),
+        np.asarray(mesh.triangles),
+        vertex_colors=(np.asarray(mesh.vertex_colors) * 255).astype(np.uint8),
+        process=True,
+    )
+    return out, used
