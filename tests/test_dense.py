@@ -1,4 +1,4 @@
-"""Dense surface: SGBM on rectified neighbour pairs fused in a TSDF, against the reference mesh."""
+"""Dense surface (SGBM pairs fused in a TSDF) and its cleaning into a watertight mesh, against the reference."""
 
 import json
 from pathlib import Path
@@ -27,3 +27,12 @@ def test_fused_surface_lies_on_the_reference(tmp_path):
     # What is fused lies on the can (precision); the hidden bottom keeps recall lower until cleaning closes it.
     assert m["precision_2mm"] > 0.8
     assert m["fscore_5mm"] > 0.7
+    from reconstruct.clean import clean_mesh
+
+    solid = clean_mesh(mesh)
+    assert solid.is_watertight
+    assert solid.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)  # stands on the board plane
+    c = compare_meshes(solid, assets.watertight_mesh("cola"), EvalConfig(samples=20_000))
+    assert c["recall_2mm"] > m["recall_2mm"]  # the closed bottom is found
+    assert c["chamfer_mm"] < 2.5
+    assert c["volume_error"] < 0.10

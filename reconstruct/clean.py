@@ -1,0 +1,59 @@
+"""Clean a fused surface into a watertight object mesh standing on the board plane.
+
+Steps: keep the largest connected component; screened Poisson reconstruction (Open3D) from its
+vertices and normals, which closes holes, including the bottom the board hid (optionally dropping
+low-density Poisson vertices, surface invented far from any data: off by default, as it opens holes);
+cut at the board plane z = 0 and cap the cut, so the object stands flat; decimate to ``target_faces``;
+check watertightness with trimesh.
+
+Frame: world, metres, board on z = 0 (the object frame of an asset: origin at the footprint centre).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspkit.errors import UserError
+
+
+@dataclass(frozen=True)
+class CleanConfig:
+    poisson_depth: int = 8
+    density_quantile: float = 0.0  # Poisson vertices below this density quantile are removed (0: none; >0 opens holes)
+    target_faces: int = 8000
+    min_faces: int = 200
+
+
+def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
+    """trimesh.Trimesh (fused, open) -> watertight trimesh.Trimesh standing on z = 0."""
+    import open3d as o3d
+    import trimesh
+
+    if len(fused.faces) < cfg.min_faces:
+        raise UserError(f"the fused surface has only {len(fused.faces)} faces: too little of the object was seen")
+    parts = fused.split(only_watertight=False)
+    big = max(parts, key=lambda m: len(m.faces))
+    o3m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(big.vertices), o3d.utility.Vector3iVector(big.faces))
+    o3m.compute_vertex_normals()
+    pcd = o3d.geometry.PointCloud(o3m.vertices)
+    pcd.normals = o3m.vertex_normals
+    poisson, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=cfg.poisson_depth)
+    density = np.asarray(density)
+    if cfg.density_quantile > 0:
+        poisson.remove_vertices_by_mask(density < np.quantile(density, cfg.density_quantile))
+    mesh = trimesh.Trimesh(np.asarray(poisson.vertices), np.asarray(poisson.triangles), process=True)
+    mesh = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
+    mesh = mesh.slice_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], cap=True)  # stand on the board, bottom closed
+    if len(mesh.faces) > cfg.target_faces:
+        o3m = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)
+        )
+        o3m = o3m.simplify_quadric_decimation(cfg.target_faces)
+        mesh = trimesh.Trimesh(np.asarray(o3m.vertices), np.asarray(o3m.triangles), process=True)
+    trimesh.repair.fill_holes(mesh)
+    trimesh.repair.fix_normals(mesh)
+    if not mesh.is_watertight:
+        raise UserError("the cleaned mesh is not watertight; capture more views around and above the object")
+    return mesh
