@@ -23,6 +23,7 @@ import numpy as np
 
 from graspkit.camera import Camera
 from graspkit.errors import UserError
+from graspkit.meshes import load_mesh
 from graspkit.provenance import atomic_output_dir, versions, write_json
 from reconstruct.board import BoardConfig
 
@@ -59,18 +60,10 @@ class CaptureConfig:
         return len(self.elevations_deg) * self.views_per_ring
 
 
-def _load_obj(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Vertices (V, 3), faces (F, 3) and per-vertex UVs (V, 2) or None, from an OBJ (via trimesh)."""
-    import trimesh
-
-    try:
-        mesh = trimesh.load_mesh(path, process=False)
-    except Exception as exc:
-        raise UserError(f"cannot read the mesh {path}: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise UserError(f"{path} holds no triangle mesh")
-    uv = getattr(mesh.visual, "uv", None)
-    return np.asarray(mesh.vertices), np.asarray(mesh.faces), None if uv is None else np.asarray(uv)
+def _uv(path: Path) -> np.ndarray | None:
+    """Per-vertex UVs (V, 2) of the mesh at ``path``, or None if it has none."""
+    uv = getattr(load_mesh(path, process=False).visual, "uv", None)
+    return None if uv is None else np.asarray(uv)
 
 
 def _board_slab_obj(path: Path, size: tuple[float, float], thickness: float = 0.002) -> None:
@@ -158,7 +151,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     mesh = Path(mesh).resolve()
     if not mesh.is_file():
         raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
-    _, _, uv = _load_obj(mesh)
+    uv = _uv(mesh)
     if texture is None and uv is not None and mesh.with_suffix(".png").is_file():
         texture = mesh.with_suffix(".png")
     if texture is not None:

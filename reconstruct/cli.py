@@ -10,20 +10,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
-from graspkit.errors import UserError, gl_error
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+from graspkit.cli import OneLineParser, run
+from graspkit.errors import gl_error
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="reconstruct", description="Photos of an object -> a MuJoCo asset (capture: synthetic photos).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = OneLineParser(
+        prog="reconstruct", description="Photos of an object -> a MuJoCo asset (capture: synthetic photos)."
+    )
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     c = sub.add_parser("capture", help="render a photo set of a reference mesh on a ChArUco board, with true poses")
     c.add_argument("--mesh", type=Path, required=True, help="reference OBJ (metres, z up, origin at its footprint)")
     c.add_argument("--out", type=Path, required=True, help="photo folder to write")
@@ -40,35 +37,30 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _main(args: argparse.Namespace) -> int:
+    if args.command == "capture":
+        from reconstruct.capture import CaptureConfig, capture
+
+        try:
+            import mujoco  # noqa: F401  (sets up OpenGL on import)
+        except (ImportError, AttributeError, OSError) as exc:
+            raise gl_error(exc) from None
+        cfg = CaptureConfig(seed=args.seed, width=args.width, height=args.height, views_per_ring=args.views_per_ring)
+        out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
+        print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
+        return 0
+    if args.command == "evaluate":
+        from reconstruct.evaluate import evaluate, format_metrics
+
+        print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
+        return 0
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        if args.command == "capture":
-            from reconstruct.capture import CaptureConfig, capture
-
-            try:
-                import mujoco  # noqa: F401  (sets up OpenGL on import)
-            except (ImportError, AttributeError, OSError) as exc:
-                raise gl_error(exc) from None
-            cfg = CaptureConfig(
-                seed=args.seed, width=args.width, height=args.height, views_per_ring=args.views_per_ring
-            )
-            out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
-            print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
-            return 0
-        if args.command == "evaluate":
-            from reconstruct.evaluate import evaluate, format_metrics
-
-            print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
-            return 0
-    except UserError as exc:
-        print(f"reconstruct: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("reconstruct: interrupted; no output written", file=sys.stderr)
-        return 130
-    return 2
+    return run("reconstruct", lambda: _main(args))
 
 
 if __name__ == "__main__":

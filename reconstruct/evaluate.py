@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from graspkit.errors import UserError
+from graspkit.meshes import load_mesh
 from graspkit.provenance import versions, write_json
 
 
@@ -28,18 +29,6 @@ class EvalConfig:
     samples: int = 50_000
     seed: int = 0
     thresholds_mm: tuple[float, ...] = (2.0, 5.0)
-
-
-def _load(path: Path):
-    import trimesh
-
-    try:
-        mesh = trimesh.load_mesh(path, process=True)
-    except Exception as exc:
-        raise UserError(f"cannot read the mesh {path}: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise UserError(f"{path} holds no triangle mesh")
-    return mesh
 
 
 def asset_mesh_path(asset_dir: Path) -> Path:
@@ -76,7 +65,7 @@ def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
 
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
     """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
-    metrics = compare_meshes(_load(asset_mesh_path(asset_dir)), _load(Path(reference)), cfg)
+    metrics = compare_meshes(load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference)), cfg)
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
     if out is not None:

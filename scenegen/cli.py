@@ -11,19 +11,13 @@ import sys
 import time
 from pathlib import Path
 
+from graspkit.cli import OneLineParser, run
 from graspkit.errors import UserError, gl_error
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but errors are one line (no usage block) and exit with status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="scenegen", description="Randomised, labelled tabletop scenes in MuJoCo.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = OneLineParser(prog="scenegen", description="Randomised, labelled tabletop scenes in MuJoCo.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     b = sub.add_parser("build", help="one settled, rendered and labelled scene")
     b.add_argument("--objects", required=True, help="comma-separated names: cola,cup,handset,apple,pear")
     b.add_argument("--seed", type=int, default=0, help="drives all randomness (default 0)")
@@ -111,21 +105,18 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _main(args: argparse.Namespace) -> int:
+    if args.command == "build":
+        return _build(args)
+    if args.command == "dataset":
+        return _dataset(args)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; must be set before mujoco is imported
-    try:
-        if args.command == "build":
-            return _build(args)
-        if args.command == "dataset":
-            return _dataset(args)
-    except UserError as exc:
-        print(f"scenegen: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("scenegen: interrupted; no output written", file=sys.stderr)
-        return 130
-    return 2
+    return run("scenegen", lambda: _main(args))
 
 
 if __name__ == "__main__":
