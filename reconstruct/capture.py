@@ -15,6 +15,7 @@ origin (its footprint centre) stands at the origin. Units: metres; pixels (x, y)
 from __future__ import annotations
 
 import hashlib
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -189,8 +190,6 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
                 name = f"view_{k:03d}.png"
                 cv2.imwrite(str(images / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
                 records.append({"image": f"images/{name}", "K": cam.K, "world_from_camera": cam.world_from_camera})
-        import shutil
-
         shutil.rmtree(work)
         write_json(tmp / "cameras.json", {"frame": "OpenCV; world: board on z = 0, centred", "views": records})
         cfg.board.save(tmp / "board.json")

@@ -77,6 +77,10 @@ class DatasetConfig:
     def n_shards(self) -> int:
         return -(-self.scenes // self.shard_size)
 
+    def shard_scenes(self, j: int) -> range:
+        """Scene ids of shard ``j``."""
+        return range(j * self.shard_size, min(self.scenes, (j + 1) * self.shard_size))
+
 
 def scene_id(i: int) -> str:
     return f"scene-{i:06d}"
@@ -114,6 +118,11 @@ def shard_dir(out: Path, j: int) -> Path:
     return out / "shards" / f"shard-{j:05d}"
 
 
+def scene_dir(cfg: DatasetConfig, out: Path, i: int) -> Path:
+    """Folder of scene ``i`` inside its shard."""
+    return shard_dir(out, i // cfg.shard_size) / scene_id(i)
+
+
 def shard_complete(out: Path, j: int) -> bool:
     return (shard_dir(out, j) / "manifest.json").is_file()
 
@@ -133,7 +142,7 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
     try:
         scenes, retries = [], []
-        for i in range(j * cfg.shard_size, min(cfg.scenes, (j + 1) * cfg.shard_size)):
+        for i in cfg.shard_scenes(j):
             for retry in range(MAX_RETRIES + 1):
                 scfg = scene_config(cfg, i, retry)
                 try:
@@ -196,7 +205,7 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
         ann_id = 0
         for k, i in enumerate(ids):
             sid = scene_id(i)
-            src = shard_dir(out, i // cfg.shard_size) / sid
+            src = scene_dir(cfg, out, i)
             for name, new in (
                 ("rgb.png", "rgb.png"),
                 ("depth.tiff", "depth.tiff"),
@@ -277,7 +286,7 @@ def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, 
 
     tiles = []
     for i in ids[: cols * rows]:
-        img = cv2.imread(str(shard_dir(out, i // cfg.shard_size) / scene_id(i) / "overlay.png"))
+        img = cv2.imread(str(scene_dir(cfg, out, i) / "overlay.png"))
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
         cv2.putText(img, scene_id(i), (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
         tiles.append(img)
@@ -307,7 +316,7 @@ def run_shards(
     """Build the shards ``todo`` with a local process pool (default) or Ray, showing progress."""
     from tqdm import tqdm
 
-    total = sum(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size for j in todo)
+    total = sum(len(cfg.shard_scenes(j)) for j in todo)
     bar = tqdm(total=total, unit="scene", desc="scenes", smoothing=0.1)
     try:
         if executor == "ray":
@@ -370,7 +379,7 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
             for ref in done:
                 ray.get(ref)
                 j = refs.pop(ref)
-                bar.update(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size)
+                bar.update(len(cfg.shard_scenes(j)))
     finally:
         if started:
             ray.shutdown()
@@ -413,11 +422,7 @@ def build_dataset(
                     "seconds": elapsed,
                     "workers": workers,
                     "executor": executor,
-                    "scenes_per_s": (
-                        sum(min(cfg.scenes, (j + 1) * cfg.shard_size) - j * cfg.shard_size for j in todo) / elapsed
-                    )
-                    if todo
-                    else None,
+                    "scenes_per_s": sum(len(cfg.shard_scenes(j)) for j in todo) / elapsed if todo else None,
                 }
             )
             + "\n"

@@ -55,41 +55,25 @@ def test_same_seed_same_bytes(photos, tmp_path):
         assert (again / name).read_bytes() == (photos / name).read_bytes(), name
 
 
-def test_cli_errors_are_one_line(tmp_path):
-    missing = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "reconstruct.cli",
-            "capture",
-            "--mesh",
-            str(tmp_path / "no.obj"),
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+def _capture_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "reconstruct.cli", "capture", *args], capture_output=True, text=True, check=False
     )
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    missing = _capture_cli("--mesh", str(tmp_path / "no.obj"), "--out", str(tmp_path / "o"))
     assert missing.returncode == 2
     assert missing.stderr.strip().startswith("reconstruct: error: mesh")
     assert len(missing.stderr.strip().splitlines()) == 1
-    no_uv = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "reconstruct.cli",
-            "capture",
-            "--mesh",
-            str(assets.ROOT / "cola" / "meshes" / "cola_watertight.obj"),
-            "--texture",
-            str(assets.ROOT / "cola" / "meshes" / "cola.png"),
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+    meshes = assets.ROOT / "cola" / "meshes"
+    no_uv = _capture_cli(
+        "--mesh",
+        str(meshes / "cola_watertight.obj"),
+        "--texture",
+        str(meshes / "cola.png"),
+        "--out",
+        str(tmp_path / "o"),
     )
     assert no_uv.returncode == 2
     assert "no texture coordinates" in no_uv.stderr
