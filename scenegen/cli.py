@@ -26,6 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
     b.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
     b.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    _trial_args(b)
     d = sub.add_parser("dataset", help="many scenes: sharded, resumable (rerun the same command), split by scene")
     d.add_argument("--objects", required=True, help="comma-separated names drawn into each scene")
     d.add_argument("--scenes", type=int, required=True, help="number of scenes")
@@ -37,7 +38,23 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     d.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or Ray")
     d.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: start one)")
+    _trial_args(d)
     return p
+
+
+def _trial_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--grasp-trials",
+        type=int,
+        default=3,
+        help="analytic grasps per object tried with a simulated 2F-85 (default 3; 0: none)",
+    )
+    p.add_argument(
+        "--turned-trials",
+        type=int,
+        default=1,
+        help="tried grasps turned 30-90 deg and tried again, per object (default 1)",
+    )
 
 
 def _range(text: str, name: str) -> tuple[int, int]:
@@ -66,6 +83,8 @@ def _dataset(args: argparse.Namespace) -> int:
         clutter=_range(args.clutter, "--clutter"),
         split=split,
         shard_size=args.shard_size,
+        grasp_trials=args.grasp_trials,
+        grasp_turned_trials=args.turned_trials,
     )
     t0 = time.perf_counter()
     summary = build_dataset(cfg, args.out, workers=args.workers, executor=args.executor, ray_address=args.ray_address)
@@ -73,6 +92,7 @@ def _dataset(args: argparse.Namespace) -> int:
     print(f"  splits (scenes): {summary['splits']}")
     print(f"  instances per class: {summary['instances_per_class']}")
     print(f"  grasps per class: {summary['grasps_per_class']}")
+    print(f"  simulated grasp trials per class: {summary['grasp_trials_per_class']}")
     print(f"  rejected drops: {summary['rejected_drops'] or 'none'}; retried scenes: {len(summary['retried_scenes'])}")
     print(f"  look at {args.out / 'contact_sheet.png'}; COCO labels in <split>/coco.json")
     return 0
@@ -87,7 +107,15 @@ def _build(args: argparse.Namespace) -> int:
         raise gl_error(exc) from None
 
     names = tuple(n.strip() for n in args.objects.split(",") if n.strip())
-    cfg = SceneConfig(objects=names, seed=args.seed, clutter=args.clutter, width=args.width, height=args.height)
+    cfg = SceneConfig(
+        objects=names,
+        seed=args.seed,
+        clutter=args.clutter,
+        width=args.width,
+        height=args.height,
+        grasp_trials=args.grasp_trials,
+        grasp_turned_trials=args.turned_trials,
+    )
     out = args.out or Path("out") / f"scene-seed{args.seed}"
     t0 = time.perf_counter()
     print(f"scenegen: building {','.join(names)} + {cfg.clutter} distractors, seed {cfg.seed} ...", file=sys.stderr)
@@ -96,9 +124,12 @@ def _build(args: argparse.Namespace) -> int:
 
     meta = json.loads((out / "meta.json").read_text())
     n_grasps = sum(i["grasps"] for i in meta["instances"])
+    tried = {k: sum(v.values()) for k, v in meta["grasp_trials"].items()}
+    ok = {k: v.get("success", 0) for k, v in meta["grasp_trials"].items()}
     print(
         f"scenegen: wrote {out}/ in {time.perf_counter() - t0:.1f} s: {len(meta['instances'])} objects, "
-        f"{n_grasps} grasps, {len(meta['rejected_attempts'])} rejected drops\n"
+        f"{n_grasps} positive grasps, {sum(ok.values())}/{sum(tried.values())} simulated trials succeeded, "
+        f"{len(meta['rejected_attempts'])} rejected drops\n"
         f"  look at {out / 'overlay.png'} (masks, boxes, grasps); labels in coco.json, grasps.json; "
         f"Cornell/Jacquard layouts in cornell/, jacquard/"
     )

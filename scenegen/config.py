@@ -75,6 +75,14 @@ class SceneConfig:
     finger_thickness: float = 0.010  # finger thickness along the closing direction, metres
     finger_reach: float = 0.045  # space between the jaws that must be free above the contacts (2F-85 linkage), m
     overlay_grasps: int = 3  # grasp rectangles drawn per instance in overlay.png
+    # Simulation-verified labels (scenegen.trials): candidates per instance tried with a floating 2F-85
+    # (0: analytic labels only); ranks spread from the best to the worst candidate.
+    grasp_trials: int = 3
+    grasp_turned_trials: int = 1  # tried candidates turned 30-90 deg about the camera ray: mostly negatives
+    trial_approach: float = 0.08  # metres of straight-line approach along the camera ray
+    trial_time: float = 0.4  # seconds for the approach and for the close (the lift takes 1.5x)
+    trial_lift: float = 0.10  # metres lifted; success needs half of it after the shake
+    trial_shake: float = 0.02  # metres of sideways shake at 2 Hz
 
     def __post_init__(self) -> None:
         if not self.objects:
@@ -101,6 +109,10 @@ class SceneConfig:
             raise UserError("upright_probability must lie in [0, 1]")
         if self.drop_region[0] > self.table_size[0] or self.drop_region[1] > self.table_size[1]:
             raise UserError("drop_region must fit on the table")
+        for name in ("grasp_trials", "grasp_turned_trials"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise UserError(f"--{name.replace('_', '-')} must be a whole number >= 0, got {v}")
         if self.max_attempts < 1 or self.grasp_candidates < 1 or self.drop_batch < 1:
             raise UserError("max_attempts, drop_batch and grasp_candidates must be >= 1")
 

@@ -40,7 +40,7 @@ from graspkit.provenance import dumps, versions, write_json
 
 SPLITS = ("train", "val", "test")
 MAX_RETRIES = 3  # derived seeds tried for a scene whose build fails (physics blow-up, render failure)
-DATASET_FORMAT_VERSION = 1
+DATASET_FORMAT_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,8 @@ class DatasetConfig:
     shard_size: int = 100
     width: int = 640
     height: int = 480
+    grasp_trials: int = 3  # analytic grasps per instance tried in simulation (SceneConfig.grasp_trials)
+    grasp_turned_trials: int = 1
 
     def __post_init__(self) -> None:
         unknown = [o for o in self.objects if o not in CATEGORY_IDS]
@@ -96,7 +98,15 @@ def scene_config(cfg: DatasetConfig, i: int, retry: int = 0):
     named = tuple(o for j, o in enumerate(cfg.objects) if j in chosen)
     clutter = int(rng.integers(cfg.clutter[0], cfg.clutter[1] + 1))
     seed = int(np.random.SeedSequence([cfg.seed, i, retry]).generate_state(1)[0] & 0x7FFFFFFF)
-    return SceneConfig(objects=named, seed=seed, clutter=clutter, width=cfg.width, height=cfg.height)
+    return SceneConfig(
+        objects=named,
+        seed=seed,
+        clutter=clutter,
+        width=cfg.width,
+        height=cfg.height,
+        grasp_trials=cfg.grasp_trials,
+        grasp_turned_trials=cfg.grasp_turned_trials,
+    )
 
 
 def split_assignment(cfg: DatasetConfig) -> dict[str, list[int]]:
@@ -163,6 +173,7 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
                     "config": dataclasses.asdict(scfg),
                     "instances": [(m["name"], m["named"], m["visible_pixels"], m["grasps"]) for m in meta["instances"]],
                     "rejected": [r["reason"] for r in meta["rejected_attempts"]],
+                    "grasp_trials": meta["grasp_trials"],
                 }
             )
             if progress is not None:
@@ -260,6 +271,7 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
 def summarise(cfg: DatasetConfig, out: Path, splits: dict[str, list[int]]) -> dict:
     instances, grasps, rejected, named = Counter(), Counter(), Counter(), Counter()
     retries = []
+    trials: dict[str, Counter] = {}
     for j in range(cfg.n_shards):
         man = json.loads((shard_dir(out, j) / "manifest.json").read_text())
         retries += man["retries"]
@@ -269,12 +281,22 @@ def summarise(cfg: DatasetConfig, out: Path, splits: dict[str, list[int]]) -> di
                 instances[name] += 1
                 named[name] += is_named
                 grasps[name] += n_grasps
+            for name, outcomes in s["grasp_trials"].items():
+                trials.setdefault(name, Counter()).update(outcomes)
     return {
         "scenes": cfg.scenes,
         "splits": {k: len(v) for k, v in splits.items()},
         "instances_per_class": dict(sorted(instances.items())),
         "named_instances_per_class": dict(sorted(named.items())),
         "grasps_per_class": dict(sorted(grasps.items())),
+        "grasp_trials_per_class": {
+            k: {
+                "tried": sum(v.values()),
+                "success_rate": round(v["success"] / max(sum(v.values()), 1), 4),
+                **dict(sorted(v.items())),
+            }
+            for k, v in sorted(trials.items())
+        },
         "rejected_drops": dict(sorted(rejected.items())),
         "retried_scenes": retries,
     }

@@ -47,6 +47,7 @@ class Grasp:
     width: float  # distance between the contacts
     opening: float  # gripper opening before closing: width + 2 * CLEARANCE
     depth: float  # centre depth along the optical axis
+    kind: str = "analytic"  # or "turned" (scenegen.trials.rotated: jaw positions, not surface contacts)
 
     def to_json(self) -> dict:
         return {
@@ -58,6 +59,7 @@ class Grasp:
             "width_m": self.width,
             "opening_m": self.opening,
             "depth_m": self.depth,
+            "kind": self.kind,
         }
 
 

@@ -24,6 +24,7 @@ from scenegen.overlay import overlay
 from scenegen.render import Frame, render
 from scenegen.sensor import noisy_depth
 from scenegen.settle import settle
+from scenegen.trials import Trial, verify_grasps
 from scenegen.write import (
     CORNELL_SIZE,
     write_cornell,
@@ -35,7 +36,7 @@ from scenegen.write import (
 )
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 4
+SCENE_FORMAT_VERSION = 5
 
 
 class SceneFailedError(UserError):
@@ -49,10 +50,19 @@ class Scene:
     spec: mujoco.MjSpec  # the settled scene
     frame: Frame
     coco: dict
-    grasps: list[Grasp]
+    grasps: list[Grasp]  # analytic candidates (quality order per instance), then the turned ones
+    trials: list[Trial | None]  # one per grasp: its simulated trial, None where untried
     attempts: list[dict]  # one per rejected attempt: {"attempt": k, "reason": ...}
     sim_time: float
     noisy_depth: np.ndarray  # (H, W) float32 metres, the sensor model's depth (0 = dropout)
+
+    def positives(self) -> list[Grasp]:
+        """Grasps that succeeded in simulation, and analytic ones that were not tried."""
+        return [g for g, t in zip(self.grasps, self.trials, strict=True) if t is None or t.success]
+
+    def negatives(self) -> list[Grasp]:
+        """Grasps that failed in simulation."""
+        return [g for g, t in zip(self.grasps, self.trials, strict=True) if t is not None and not t.success]
 
 
 def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
@@ -93,8 +103,9 @@ def make_scene(cfg: SceneConfig) -> Scene:
     coco = coco_for_scene(frame, layout)
     grasp_rng = np.random.default_rng([cfg.seed, len(rejected), 1])
     grasps = sample_grasps(cfg, layout, frame.depth, frame.instance_mask, grasp_rng)
+    grasps, trials = verify_grasps(cfg, layout, spec, grasps, np.random.default_rng([cfg.seed, len(rejected), 3]))
     sensed = noisy_depth(frame.depth, cfg, np.random.default_rng([cfg.seed, len(rejected), 2]))
-    return Scene(cfg, layout, spec, frame, coco, grasps, rejected, sim_time, sensed)
+    return Scene(cfg, layout, spec, frame, coco, grasps, trials, rejected, sim_time, sensed)
 
 
 def write_scene(
@@ -112,11 +123,16 @@ def write_scene(
     write_mask(folder / "instance_mask.png", frame.instance_mask)
     write_json(folder / "coco.json", scene.coco)
     write_json(folder / "camera.json", scene.layout.camera.to_json())
-    write_json(folder / "grasps.json", {"grasps": [g.to_json() for g in scene.grasps], "conventions": _GRASP_NOTE})
-    rects = [g.rect for g in scene.grasps]
+    labels = [
+        {**g.to_json(), "trial": None if t is None else t.to_json(), "label": int(t is None or t.success)}
+        for g, t in zip(scene.grasps, scene.trials, strict=True)
+    ]
+    write_json(folder / "grasps.json", {"grasps": labels, "conventions": _GRASP_NOTE})
+    rects = [g.rect for g in scene.positives()]
+    neg_rects = [g.rect for g in scene.negatives()]
     layouts = {}
     if (cfg.width, cfg.height) == CORNELL_SIZE:
-        layouts["cornell"] = write_cornell(folder / "cornell", index, frame.rgb, frame.depth, rects, [])
+        layouts["cornell"] = write_cornell(folder / "cornell", index, frame.rgb, frame.depth, rects, neg_rects)
     else:
         layouts["cornell"] = f"skipped: Cornell images are {CORNELL_SIZE[0]}x{CORNELL_SIZE[1]}"
     layouts["jacquard"] = write_jacquard(
@@ -124,12 +140,19 @@ def write_scene(
     )
     write_rgb(
         folder / "overlay.png",
-        overlay(frame.rgb, frame.instance_mask, scene.layout, scene.coco, scene.grasps, cfg.overlay_grasps),
+        overlay(frame.rgb, frame.instance_mask, scene.layout, scene.coco, scene.positives(), cfg.overlay_grasps),
     )
     vis = visible_pixels(frame)
     per_instance = {
-        i.instance_id: sum(g.instance_id == i.instance_id for g in scene.grasps) for i in scene.layout.instances
+        i.instance_id: sum(g.instance_id == i.instance_id for g in scene.positives()) for i in scene.layout.instances
     }
+    outcomes: dict[str, dict[str, int]] = {}
+    names = {i.instance_id: i.name for i in scene.layout.instances}
+    for g, t in zip(scene.grasps, scene.trials, strict=True):
+        if t is not None:
+            name = names[g.instance_id]
+            outcomes.setdefault(name, {}).setdefault(t.outcome, 0)
+            outcomes[name][t.outcome] += 1
     meta = {
         "format_version": SCENE_FORMAT_VERSION,
         "config": cfg,
@@ -149,6 +172,7 @@ def write_scene(
             }
             for i in scene.layout.instances
         ],
+        "grasp_trials": outcomes,
         "grasp_layouts": layouts,
         "files": {
             "scene.xml": "the settled scene (MJCF), meshes/ beside it",
@@ -159,7 +183,7 @@ def write_scene(
             "depth_noisy.png": "the same in uint16 millimetres",
             "instance_mask.png": "uint16, 0 = background, else instance_id",
             "coco.json": "COCO instances: visible RLE masks; amodal masks in amodal_segmentation",
-            "grasps.json": "grasp labels with 3-D contacts",
+            "grasps.json": "grasp labels with 3-D contacts; label 1/0 and the simulated trial (null: untried)",
             "camera.json": "intrinsics K and world_from_camera (OpenCV frame)",
             "overlay.png": "masks, boxes and grasps drawn on the RGB",
         },

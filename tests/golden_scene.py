@@ -1,6 +1,6 @@
 """Golden summary of a seeded two-object scene: regenerate with ``python tests/golden_scene.py``.
 
-The summary (settled poses, COCO boxes and areas, grasp counts, the best grasps) changes only when
+The summary (settled poses, COCO boxes and areas, grasp counts, simulated trial outcomes, the best grasps) changes only when
 scene generation changes on purpose; then bump ``SCENE_FORMAT_VERSION`` in scenegen/scene.py and
 regenerate.
 """
@@ -38,6 +38,7 @@ def summary() -> dict:
             {"id": a["id"], "category_id": a["category_id"], "bbox": a["bbox"], "area": a["area"]}
             for a in coco["annotations"]
         ],
+        "grasp_trials": meta["grasp_trials"],
         "best_grasps": [{k: round(v, 1) for k, v in g["rect"].items()} for g in grasps[:3]],
     }
 

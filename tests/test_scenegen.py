@@ -140,7 +140,7 @@ def test_scene_xml_loads_on_its_own_and_stays_at_rest(scene_dir, meta, tmp_path)
 
 
 def test_grasp_labels_are_antipodal_visible_and_fit_the_gripper(scene_dir, meta):
-    grasps = json.loads((scene_dir / "grasps.json").read_text())["grasps"]
+    grasps = [g for g in json.loads((scene_dir / "grasps.json").read_text())["grasps"] if g["kind"] == "analytic"]
     assert len(grasps) >= 20
     mask = cv2.imread(str(scene_dir / "instance_mask.png"), cv2.IMREAD_UNCHANGED)
     inst = {i["instance_id"]: i for i in meta["instances"]}
@@ -168,14 +168,17 @@ def test_grasp_labels_are_antipodal_visible_and_fit_the_gripper(scene_dir, meta)
 
 
 def test_cornell_and_jacquard_layouts_read_back(scene_dir):
-    grasps = [g["rect"] for g in json.loads((scene_dir / "grasps.json").read_text())["grasps"]]
+    labels = json.loads((scene_dir / "grasps.json").read_text())["grasps"]
+    grasps = [g["rect"] for g in labels if g["label"] == 1]
+    negatives = [g["rect"] for g in labels if g["label"] == 0]
     rgb = cv2.imread(str(scene_dir / "cornell/01/pcd0100r.png"))
     assert rgb.shape == (480, 640, 3)
-    cornell = read_cornell(scene_dir / "cornell/01/pcd0100cpos.txt")
-    assert len(cornell) == len(grasps)
-    for c, g in zip(cornell, grasps, strict=True):
-        assert (c.x, c.y, c.opening, c.jaw) == pytest.approx((g["x"], g["y"], g["opening"], g["jaw"]), abs=0.02)
-        assert abs((c.angle - g["angle"] + np.pi / 2) % np.pi - np.pi / 2) < 1e-3
+    for name, rects in (("cpos", grasps), ("cneg", negatives)):
+        cornell = read_cornell(scene_dir / f"cornell/01/pcd0100{name}.txt")
+        assert len(cornell) == len(rects)
+        for c, g in zip(cornell, rects, strict=True):
+            assert (c.x, c.y, c.opening, c.jaw) == pytest.approx((g["x"], g["y"], g["opening"], g["jaw"]), abs=0.02)
+            assert abs((c.angle - g["angle"] + np.pi / 2) % np.pi - np.pi / 2) < 1e-3
     jq = read_jacquard(scene_dir / "jacquard/scene/0_scene_grasps.txt")
     img = cv2.imread(str(scene_dir / "jacquard/scene/0_scene_RGB.png"))
     depth = cv2.imread(str(scene_dir / "jacquard/scene/0_scene_perfect_depth.tiff"), cv2.IMREAD_UNCHANGED)

@@ -1,0 +1,61 @@
+"""Robot models from MuJoCo Menagerie, with the fixes they need to grasp in our scenes.
+
+The files come through the ``mujoco-menagerie`` package: it downloads a model at first use, or reads
+``$MENAGERIE_ROOT`` (a folder in the Menagerie layout) on offline machines. Nothing here copies the
+models into this repository.
+
+Frames: the Robotiq 2F-85's ``base`` body has +z along the approach (from the palm towards the
+fingertips) and +y along the closing axis (the right finger sits at +y); its ``pinch`` site lies
+0.145 m along +z, between the pads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+
+from graspkit.errors import UserError
+
+#: Distance from the 2F-85 ``base`` body to its ``pinch`` site, metres (Menagerie's 2f85.xml).
+PINCH_OFFSET = 0.145
+#: The 2F-85's actuator: 0 = open (85 mm), 255 = closed.
+GRIPPER_OPEN, GRIPPER_CLOSED = 0.0, 255.0
+
+
+def menagerie_xml(robot: str, entry: str) -> Path:
+    """Path of a Menagerie model file, e.g. ``menagerie_xml("robotiq_2f85", "2f85")``."""
+    try:
+        import mujoco_menagerie
+    except ImportError as e:
+        raise UserError("mujoco-menagerie is not installed; pip install 'graspkit[grasp]'") from e
+    try:
+        return Path(mujoco_menagerie.get(robot).xml(entry))
+    except Exception as e:  # the package raises its own errors for downloads, checksums, unknown names
+        raise UserError(
+            f"cannot get the Menagerie model {robot}/{entry} ({type(e).__name__}: {e}); "
+            "connect to the internet once, or point MENAGERIE_ROOT at a local MuJoCo Menagerie copy"
+        ) from e
+
+
+def apply_grasp_options(spec: mujoco.MjSpec) -> None:
+    """Solver options a scene needs for the 2F-85 to hold objects.
+
+    Attaching a model with MjSpec keeps the parent's <option>, not the child's, so the options of
+    Menagerie's 2f85.xml must be set on the scene: elliptic friction cones (pyramidal ones let the
+    pads creep) and impratio 10 (stiffer friction than normal forces, so held objects do not slip
+    out while they are lifted and shaken).
+    """
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+
+
+def robotiq_2f85() -> mujoco.MjSpec:
+    """Menagerie's Robotiq 2F-85 as a spec. Attach ``spec.body("base")`` (not ``base_mount``: that is
+    the coupling used on UR/Franka arms, and the Kinova Gen3 has it built in)."""
+    return mujoco.MjSpec.from_file(str(menagerie_xml("robotiq_2f85", "2f85")))
+
+
+def kinova_gen3() -> mujoco.MjSpec:
+    """Menagerie's Kinova Gen3 (7 DoF) as a spec."""
+    return mujoco.MjSpec.from_file(str(menagerie_xml("kinova_gen3", "gen3")))

@@ -1,0 +1,86 @@
+"""Simulation-verified grasp labels: a floating Robotiq 2F-85 (Menagerie) tries grasps in settled scenes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from scenegen.config import SceneConfig
+from scenegen.scene import make_scene
+from scenegen.trials import GripperTrials, rotated, trial_indices, verify_grasps
+
+CFG = SceneConfig(objects=("cola",), seed=1, grasp_trials=0)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_scene(CFG)
+
+
+@pytest.fixture(scope="module")
+def approach(scene):
+    return scene.layout.camera.world_from_camera[:3, 2]
+
+
+def test_best_analytic_grasp_lifts_the_can_and_is_deterministic(scene, approach):
+    sim = GripperTrials(CFG, scene.layout, scene.spec)
+    first = sim.try_grasp(scene.grasps[0], approach)
+    assert first.outcome == "success"
+    assert first.lift_m > CFG.trial_lift / 2
+    assert sim.try_grasp(scene.grasps[0], approach) == first  # reset between trials: same bytes
+
+
+def test_the_success_check_can_fail_with_slippery_pads(scene, approach):
+    sim = GripperTrials(CFG, scene.layout, scene.spec)
+    pads = np.flatnonzero(sim._is_pad)
+    sim.model.geom_friction[pads, 0] = 0.02  # the pads have contact priority: their friction is used
+    trial = sim.try_grasp(scene.grasps[0], approach)
+    assert trial.outcome in ("missed", "slip")
+    assert not trial.success
+
+
+def test_a_grasp_in_empty_space_lifts_nothing(scene, approach):
+    sim = GripperTrials(CFG, scene.layout, scene.spec)
+    g = scene.grasps[0]
+    can = np.asarray(scene.layout.instances[0].pos)
+    # Move the grasp 15 cm sideways, away from the can, at the same height above the table.
+    shift = np.array([0.15, 0.0, 0.0]) * (-1 if can[0] > 0 else 1)
+    moved = dataclasses.replace(
+        g,
+        centre=tuple(np.asarray(g.centre) + shift),
+        contacts=tuple(tuple(np.asarray(c) + shift) for c in g.contacts),
+    )
+    trial = sim.try_grasp(moved, approach)
+    assert trial.outcome == "missed"
+    assert abs(trial.lift_m) < 0.005
+
+
+def test_turned_grasp_keeps_the_centre_and_turns_the_rectangle(scene):
+    g = scene.grasps[0]
+    t = rotated(g, scene.layout.camera, np.pi / 2)
+    assert (t.rect.x, t.rect.y) == (g.rect.x, g.rect.y)
+    assert t.kind == "turned"
+    assert t.quality == 0.0
+    d = np.linalg.norm(np.subtract(*t.contacts))
+    assert d == pytest.approx(g.width, abs=1e-9)
+    turn = abs((t.rect.angle - g.rect.angle) % np.pi - np.pi / 2)
+    assert turn < np.deg2rad(15)  # the camera looks down within 25 degrees of vertical
+
+
+def test_verify_grasps_labels_both_kinds(scene):
+    cfg = dataclasses.replace(CFG, grasp_trials=2, grasp_turned_trials=2)
+    grasps, trials = verify_grasps(cfg, scene.layout, scene.spec, scene.grasps, np.random.default_rng(0))
+    assert len(grasps) == len(scene.grasps) + 2
+    assert len(trials) == len(grasps)
+    tried = [t for t in trials if t is not None]
+    assert len(tried) == 4
+    assert [g.kind for g in grasps[-2:]] == ["turned", "turned"]
+    assert all(trials[k] is not None for k in (len(grasps) - 2, len(grasps) - 1))
+
+
+def test_trial_indices_spread_from_best_to_worst():
+    assert trial_indices(10, 3) == [0, 4, 9]  # linspace 0, 4.5, 9: 4.5 rounds to even
+    assert trial_indices(2, 5) == [0, 1]
+    assert trial_indices(7, 0) == []
