@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from graspkit.errors import UserError
 
@@ -21,6 +22,27 @@ from graspkit.errors import UserError
 PINCH_OFFSET = 0.145
 #: The 2F-85's actuator: 0 = open (85 mm), 255 = closed.
 GRIPPER_OPEN, GRIPPER_CLOSED = 0.0, 255.0
+
+
+# Closed fingertips reach this far beyond the pinch site along the approach, open ones 4.5 mm (measured
+# on the Menagerie model); in between it is close to linear in the opening.
+_TIP_CLOSED, _TIP_OPEN, _FULL_OPENING = 0.0177, 0.0045, 0.085
+_PAD_HALF_WIDTH = 0.011
+
+
+def clear_of_table(
+    pinch: np.ndarray, rot: np.ndarray, width: float, table_z: float, clearance: float = 0.002
+) -> np.ndarray:
+    """The pinch position moved back along the approach (``rot[:, 2]``) just enough that the 2F-85's
+    fingertips, closed on an object ``width`` metres wide, stay ``clearance`` above the plane z = table_z.
+    All in one frame whose z is up (the world or a robot frame standing on the same floor)."""
+    z, y, x = rot[:, 2], rot[:, 1], rot[:, 0]
+    tip = _TIP_CLOSED - (_TIP_CLOSED - _TIP_OPEN) * min(width / _FULL_OPENING, 1.0)
+    lowest = pinch[2] + tip * z[2] - width / 2 * abs(y[2]) - _PAD_HALF_WIDTH * abs(x[2])
+    short = table_z + clearance - lowest
+    if short > 0 and z[2] < 0:
+        return pinch + short / -z[2] * -z
+    return pinch
 
 
 def menagerie_xml(robot: str, entry: str) -> Path:

@@ -118,9 +118,16 @@ def sample_grasps(
         pts, faces = trimesh.sample.sample_surface(mesh, cfg.grasp_candidates, seed=seed)
         normals = mesh.face_normals[faces]
         dirs = _cone_directions(normals, 0.8 * half, rng)
-        hits, ray_idx, tri_idx = mesh.ray.intersects_location(pts + 1e-5 * dirs, dirs, multiple_hits=False)
+        hits, ray_idx, tri_idx = mesh.ray.intersects_location(pts + 1e-5 * dirs, dirs, multiple_hits=True)
+        # Where the ray leaves the material: its 1st, 3rd, 5th... hit. Hollow objects (the cup) then get
+        # grasps across the whole body (through the cavity), not only across their wall.
+        dist = np.einsum("ij,ij->i", hits - pts[ray_idx], dirs[ray_idx])
+        order = np.lexsort((dist, ray_idx))
+        ray_idx, tri_idx, hits = ray_idx[order], tri_idx[order], hits[order]
+        rank = np.arange(len(ray_idx)) - np.searchsorted(ray_idx, ray_idx)
+        exits = rank % 2 == 0
         candidates = []
-        for hit, k, tri in zip(hits, ray_idx, tri_idx, strict=True):
+        for hit, k, tri in zip(hits[exits], ray_idx[exits], tri_idx[exits], strict=True):
             p1_o, a_o = pts[k], dirs[k]
             width = float(np.linalg.norm(hit - p1_o))
             opening = width + 2 * CLEARANCE

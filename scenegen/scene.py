@@ -36,7 +36,7 @@ from scenegen.write import (
 )
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 5
+SCENE_FORMAT_VERSION = 6
 
 
 class SceneFailedError(UserError):

@@ -26,7 +26,14 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from assets.robots import GRIPPER_CLOSED, GRIPPER_OPEN, PINCH_OFFSET, apply_grasp_options, robotiq_2f85
+from assets.robots import (
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    PINCH_OFFSET,
+    apply_grasp_options,
+    clear_of_table,
+    robotiq_2f85,
+)
 from graspkit.camera import Camera
 from graspkit.formats.grasp import GraspRect, wrap_angle
 from scenegen.compose import body_name
@@ -36,11 +43,6 @@ from scenegen.layout import Layout
 
 PREFIX = "gripper_"
 OUTCOMES = ("success", "collision", "blocked", "missed", "slip", "neighbour")
-# Closed fingertips reach this far beyond the pinch site along the approach, open ones 4.5 mm
-# (measured on the Menagerie model); in between it is close to linear in the opening.
-_TIP_CLOSED, _TIP_OPEN, _FULL_OPENING = 0.0177, 0.0045, 0.085
-_PAD_HALF_WIDTH = 0.011
-_TABLE_CLEARANCE = 0.002
 
 
 @dataclass(frozen=True)
@@ -67,13 +69,7 @@ def gripper_frame(grasp: Grasp, approach: np.ndarray, table_height: float) -> tu
     y = (p2 - p1) - np.dot(p2 - p1, z) * z
     y /= np.linalg.norm(y)
     rot = np.column_stack([np.cross(y, z), y, z])
-    pinch = np.asarray(grasp.centre, float)
-    # Keep the closed fingertips off the table: lowest tip point above the table top.
-    tip = _TIP_CLOSED - (_TIP_CLOSED - _TIP_OPEN) * min(grasp.width / _FULL_OPENING, 1.0)
-    lowest = pinch[2] + tip * z[2] - grasp.width / 2 * abs(y[2]) - _PAD_HALF_WIDTH * abs(rot[2, 0])
-    short = table_height + _TABLE_CLEARANCE - lowest
-    if short > 0 and z[2] < 0:
-        pinch = pinch + short / -z[2] * -z
+    pinch = clear_of_table(np.asarray(grasp.centre, float), rot, grasp.width, table_height)
     return pinch, rot
 
 

@@ -1,0 +1,211 @@
+"""Execute a grasp with the simulated Gen3 + 2F-85 and say what happened.
+
+Sequence (arm under its own position servos, following joint targets set every step):
+
+1. from Menagerie's ``home`` pose, a joint-space move (smoothstep, ``transit_time``) to the pre-grasp;
+2. a straight-line approach in Cartesian space: ``approach_steps`` waypoints solved by IK, each seeded
+   by the previous one;
+3. close the gripper; lift ``lift`` metres straight up (world z) through IK waypoints; hold.
+
+Outcome: ``success`` when an instance of the target class ends at least ``success_height`` above where
+it lay, after the hold; otherwise the first cause seen: ``ik failure``, ``collision`` (the robot touched
+the table, a non-target object, or the target with anything but the pads, before the gripper closed),
+``wrong object`` (something else came up, no target instance did), ``slip`` (a target instance rose
+and fell back), ``missed`` (nothing rose).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from assets.robots import GRIPPER_CLOSED, GRIPPER_OPEN
+from grasp_eval.kinematics import ArmKinematics, IKConfig
+from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xml, tcp_in_bracelet
+
+OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed")
+
+
+@dataclass(frozen=True)
+class ExecConfig:
+    transit_time: float = 1.5  # seconds, home -> pre-grasp
+    approach_time: float = 0.8
+    approach_steps: int = 10
+    settle_time: float = 0.2  # after the approach, before closing
+    close_time: float = 0.6
+    lift: float = 0.15  # metres
+    lift_time: float = 1.0
+    lift_steps: int = 10
+    hold_time: float = 1.0
+    success_height: float = 0.05  # metres the target must be above its start after the hold (a third of the lift)
+    ik: IKConfig = field(default_factory=IKConfig)
+
+
+@dataclass
+class Execution:
+    outcome: str
+    lifted: list[int]  # instance ids above success_height at the end
+    target_rise: float  # metres, best target instance, at the end
+    detail: str = ""
+    ik_s: float = 0.0
+    sim_s: float = 0.0
+    frames: dict = field(default_factory=dict)  # name -> (H, W, 3) uint8 renders, when asked
+
+
+class Executor:
+    """A scene (its settled MjSpec, not modified) with the robot added, compiled once per scene."""
+
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        instance_classes: dict[int, str],
+        robot: RobotConfig | None = None,
+        cfg: ExecConfig | None = None,
+    ):
+        robot = robot or RobotConfig()
+        self.cfg = cfg or ExecConfig()
+        spec = spec.copy()
+        add_robot(spec, robot)
+        cam = spec.worldbody.add_camera(name="side", pos=[0.25, -0.95, 1.25])
+        cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+        cam.alt.xyaxes = [1, 0.25, 0, -0.1, 0.35, 0.93]
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.h = RobotHandles(self.model)
+        self.robot = robot
+        self.world_from_robot = robot.world_from_robot()
+        self.kin = ArmKinematics(gen3_xml(), tcp_in_bracelet(self.model, self.data))
+        m = self.model
+        self.classes = instance_classes
+        self.body_of = {
+            iid: next(
+                b
+                for b in range(m.nbody)
+                if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "") == f"obj{iid}_{name}"
+            )
+            for iid, name in instance_classes.items()
+        }
+        self.dt = m.opt.timestep
+
+    # --- simulation helpers -------------------------------------------------------------------
+    def reset(self) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.h.qpos] = HOME
+        d.ctrl[self.h.arm_act] = HOME
+        d.ctrl[self.h.grip_act] = GRIPPER_OPEN
+        mujoco.mj_forward(m, d)
+
+    def heights(self) -> dict[int, float]:
+        return {i: float(self.data.xipos[b][2]) for i, b in self.body_of.items()}
+
+    def _bad_contact(self, targets: set[int]) -> str | None:
+        """Before closing: a robot contact with the table, another object, or the target off the pads."""
+        m, d = self.model, self.data
+        if d.ncon == 0:
+            return None
+        geoms = d.contact.geom[: d.ncon]
+        bodies = m.geom_bodyid[geoms]
+        robot = self.h.is_robot_body[bodies]
+        pair = robot[:, 0] != robot[:, 1]
+        for (g1, g2), (b1, b2), r in zip(geoms[pair], bodies[pair], robot[pair], strict=True):
+            own, other, other_body = (g1, g2, b2) if r[0] else (g2, g1, b1)
+            if other == self.h.pedestal:
+                continue
+            if other_body in targets and self.h.is_pad[own]:
+                continue
+            what = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, other_body) or "table"
+            part = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[own])
+            return f"{part} touched {what}"
+        return None
+
+    def _follow(self, qs: list[np.ndarray], seconds: float, grip: float, watch=None) -> str | None:
+        """Joint targets through ``qs`` (linear between them, eased at the ends) over ``seconds``."""
+        m, d = self.model, self.data
+        n = max(1, round(seconds / self.dt))
+        qs = np.asarray(qs)
+        for k in range(n):
+            s = (k + 1) / n
+            s = s * s * (3 - 2 * s)
+            u = s * (len(qs) - 1)
+            i = min(int(u), len(qs) - 2) if len(qs) > 1 else 0
+            q = qs[0] if len(qs) == 1 else qs[i] + (u - i) * (qs[i + 1] - qs[i])
+            d.ctrl[self.h.arm_act] = q
+            d.ctrl[self.h.grip_act] = grip
+            mujoco.mj_step(m, d)
+            if watch is not None and (hit := watch()) is not None:
+                return hit
+        return None
+
+    def render(self, camera: str, width: int = 480, height: int = 360) -> np.ndarray:
+        with mujoco.Renderer(self.model, height, width) as r:
+            r.update_scene(self.data, camera=camera)
+            return r.render().copy()
+
+    # --- one grasp ----------------------------------------------------------------------------
+    def execute(
+        self,
+        grasp_robot: np.ndarray,
+        pregrasp_robot: np.ndarray,
+        target: str,
+        rng: np.random.Generator,
+        frames: bool = False,
+    ) -> Execution:
+        cfg = self.cfg
+        self.reset()
+        targets = {self.body_of[i] for i, n in self.classes.items() if n == target}
+        target_ids = [i for i, n in self.classes.items() if n == target]
+        z0 = self.heights()
+        t0 = time.perf_counter()
+        up = self.world_from_robot[:3, :3].T @ np.array([0.0, 0.0, cfg.lift])
+        try:
+            q_pre = self.kin.ik_or_raise(pregrasp_robot, np.array(HOME), rng, cfg.ik)
+            approach, q = [], q_pre
+            for s in np.linspace(0, 1, cfg.approach_steps + 1)[1:]:
+                pose = pregrasp_robot.copy()
+                pose[:3, 3] = pregrasp_robot[:3, 3] + s * (grasp_robot[:3, 3] - pregrasp_robot[:3, 3])
+                q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
+                approach.append(q)
+            lift = []
+            for s in np.linspace(0, 1, cfg.lift_steps + 1)[1:]:
+                pose = grasp_robot.copy()
+                pose[:3, 3] = grasp_robot[:3, 3] + s * up
+                q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
+                lift.append(q)
+        except Exception as e:  # UnreachableError: the plan is not executable
+            return Execution("ik failure", [], 0.0, str(e), ik_s=time.perf_counter() - t0)
+        ik_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        out = {}
+
+        def result(outcome: str, detail: str = "") -> Execution:
+            h = self.heights()
+            lifted = [i for i in h if h[i] - z0[i] > cfg.success_height]
+            rise = max((h[i] - z0[i] for i in target_ids), default=0.0)
+            return Execution(outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out)
+
+        watch = lambda: self._bad_contact(targets)  # noqa: E731
+        hit = self._follow([np.array(HOME), q_pre], cfg.transit_time, GRIPPER_OPEN, watch)
+        hit = hit or self._follow([q_pre, *approach], cfg.approach_time, GRIPPER_OPEN, watch)
+        hit = hit or self._follow([approach[-1]], cfg.settle_time, GRIPPER_OPEN, watch)
+        if hit:
+            return result("collision", hit)
+        if frames:
+            out["grasp"] = self.render("side")
+        self._follow([approach[-1]], cfg.close_time, GRIPPER_CLOSED)
+        self._follow([approach[-1], *lift], cfg.lift_time, GRIPPER_CLOSED)
+        h_lift = self.heights()
+        self._follow([lift[-1]], cfg.hold_time, GRIPPER_CLOSED)
+        if frames:
+            out["lift"] = self.render("side")
+        h = self.heights()
+        if any(h[i] - z0[i] > cfg.success_height for i in target_ids):
+            return result("success")
+        if any(h_lift[i] - z0[i] > cfg.success_height / 2 for i in target_ids):
+            return result("slip")
+        if any(h[i] - z0[i] > cfg.success_height for i in h):
+            return result("wrong object")
+        return result("missed")
