@@ -65,6 +65,7 @@ def add_robot(spec: mujoco.MjSpec, cfg: RobotConfig) -> None:
     apply_grasp_options(spec)
     arm = kinova_gen3()
     apply_grasp_options(arm)  # as the 2F-85's own file has them (attach keeps the parent's options)
+    arm.option.integrator = spec.option.integrator  # the scene's (implicitfast in scenegen) wins anyway
     gripper = robotiq_2f85()
     bracelet = arm.body("bracelet_link")
     mount = bracelet.add_frame(pos=list(MOUNT_POS), quat=list(MOUNT_QUAT))

@@ -1,0 +1,177 @@
+"""Seeded grasp trials: (scene, target) -> plan -> robot pose -> execution -> outcome, and their summary.
+
+Trial ``(class c, clutter k, repeat t)`` of a run with seed ``S`` builds the scenegen scene of seed
+``SeedSequence([S, index of c in the five classes, k, t])`` holding ``c`` (the named target) and ``k``
+random distractors (which may include another ``c``: lifting any instance of the class counts). The
+results file holds only what the seed determines; wall times go to ``timing.json``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from math import sqrt
+
+import numpy as np
+
+from grasp_eval.execute import ExecConfig, Executor
+from grasp_eval.grasp_pose import NoDepthError, grasp_pose
+from grasp_eval.planners import Observation, Planner
+from grasp_eval.robot import RobotConfig
+from graspkit.formats.categories import CATEGORY_IDS
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    planner: str = "oracle"
+    objects: tuple[str, ...] = tuple(CATEGORY_IDS)
+    trials: int = 10  # per class and clutter level
+    clutter: tuple[int, ...] = (0, 3, 6)
+    seed: int = 0
+    suite: str | None = None  # "nightly" for the fixed, versioned suite
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    execution: ExecConfig = field(default_factory=ExecConfig)
+    grasp_trials: int = 3  # scenegen's simulated label trials per object (the oracle's labels)
+    pictures: int = 6  # trials drawn in the report
+
+    def __post_init__(self) -> None:
+        from graspkit.errors import UserError
+
+        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
+        if not self.objects or unknown:
+            raise UserError(f"unknown or no objects {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        if self.trials < 1:
+            raise UserError(f"--trials must be >= 1, got {self.trials}")
+        if not self.clutter or any(not 0 <= k <= 12 for k in self.clutter):
+            raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {self.clutter}")
+        if self.seed < 0:
+            raise UserError(f"--seed must be >= 0, got {self.seed}")
+
+    def trial_keys(self) -> list[tuple[str, int, int]]:
+        return [(c, k, t) for c in self.objects for k in self.clutter for t in range(self.trials)]
+
+    def scene_seed(self, target: str, clutter: int, repeat: int) -> int:
+        ss = np.random.SeedSequence([self.seed, list(CATEGORY_IDS).index(target), clutter, repeat])
+        return int(ss.generate_state(1)[0] & 0x7FFFFFFF)
+
+
+@dataclass
+class TrialResult:
+    record: dict  # deterministic: what results.jsonl holds
+    timing: dict  # seconds
+    pictures: dict = field(default_factory=dict)  # name -> image
+
+
+def run_trial(
+    cfg: RunConfig, planner: Planner, target: str, clutter: int, repeat: int, pictures: bool = False
+) -> TrialResult:
+    from scenegen.config import SceneConfig
+    from scenegen.scene import make_scene
+
+    t0 = time.perf_counter()
+    seed = cfg.scene_seed(target, clutter, repeat)
+    scene = make_scene(SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=cfg.grasp_trials))
+    t_scene = time.perf_counter() - t0
+    record = {
+        "target": target,
+        "clutter": clutter,
+        "repeat": repeat,
+        "scene_seed": seed,
+        "planner": planner.name,
+        "instances": [i.name for i in scene.layout.instances],
+    }
+    obs = Observation(scene.frame.rgb, scene.frame.depth, scene.layout.camera.K, truth=scene)
+    t1 = time.perf_counter()
+    plan = planner.plan(obs, target)
+    t_plan = time.perf_counter() - t1
+    timing = {"scene_s": t_scene, "plan_s": t_plan, "ik_s": 0.0, "sim_s": 0.0}
+    out = TrialResult(record, timing)
+    if pictures:
+        out.pictures["camera"] = scene.frame.rgb
+        out.pictures["plan"] = plan
+    if plan.rect is None:
+        record.update(outcome=plan.cause, grasp=None)
+        timing["wall_s"] = time.perf_counter() - t0
+        return out
+    record["grasp"] = {**plan.rect.to_json(), "quality": round(plan.quality, 4)}
+    classes = {i.instance_id: i.name for i in scene.layout.instances}
+    ex = Executor(scene.spec, classes, cfg.robot, cfg.execution)
+    # Camera to robot: the hand-eye transform T_rc (here the simulation's true one).
+    robot_from_camera = np.linalg.inv(ex.world_from_robot) @ scene.layout.camera.world_from_camera
+    table_z = scene.cfg.table_height - cfg.robot.base_pos[2]
+    try:
+        pose = grasp_pose(plan.rect, scene.frame.depth, scene.layout.camera.K, robot_from_camera, table_z, plan.depth)
+    except NoDepthError as e:
+        record.update(outcome="no depth", detail=str(e))
+        timing["wall_s"] = time.perf_counter() - t0
+        return out
+    result = ex.execute(pose.grasp, pose.pregrasp, target, np.random.default_rng(seed), frames=pictures)
+    lifted = [classes[i] for i in result.lifted]
+    record.update(
+        outcome=result.outcome,
+        detail=result.detail,
+        lifted=lifted,
+        target_rise_m=round(result.target_rise, 4),
+        tool_pose_robot=np.round(pose.grasp, 5).tolist(),
+    )
+    timing.update(ik_s=result.ik_s, sim_s=result.sim_s, wall_s=time.perf_counter() - t0)
+    out.pictures.update(result.frames)
+    return out
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _rate(records: list[dict]) -> dict:
+    n = len(records)
+    k = sum(r["outcome"] == "success" for r in records)
+    lo, hi = wilson(k, n)
+    return {
+        "trials": n,
+        "successes": k,
+        "success_rate": round(k / n, 4) if n else None,
+        "ci95": [round(lo, 4), round(hi, 4)],
+    }
+
+
+def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
+    causes: dict[str, int] = {}
+    for r in records:
+        if r["outcome"] != "success":
+            causes[r["outcome"]] = causes.get(r["outcome"], 0) + 1
+    per_class = {c: _rate([r for r in records if r["target"] == c]) for c in cfg.objects}
+    per_clutter = {str(k): _rate([r for r in records if r["clutter"] == k]) for k in cfg.clutter}
+    per_class_clutter = {
+        c: {str(k): _rate([r for r in records if r["target"] == c and r["clutter"] == k]) for k in cfg.clutter}
+        for c in cfg.objects
+    }
+    overall = _rate(records)
+    wall = [t["wall_s"] for t in timings]
+    return {
+        "planner": cfg.planner,
+        "suite": cfg.suite,
+        "seed": cfg.seed,
+        "success_rate": overall["success_rate"],
+        "overall": overall,
+        "per_class": per_class,
+        "per_clutter": per_clutter,
+        "per_class_clutter": per_class_clutter,
+        "failure_causes": dict(sorted(causes.items(), key=lambda kv: -kv[1])),
+        "wrong_object_lifts": sum(r["outcome"] == "wrong object" for r in records),
+        "timing_s": {
+            "median_wall_per_trial": round(float(np.median(wall)), 3) if wall else None,
+            "total_wall": round(float(np.sum(wall)), 1),
+            **{
+                f"median_{k}": round(float(np.median([t[k] for t in timings])), 4)
+                for k in ("scene_s", "plan_s", "ik_s", "sim_s")
+            },
+        },
+    }

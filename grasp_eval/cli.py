@@ -1,0 +1,77 @@
+"""``grasp-eval``: the grasp-success benchmark on the simulated Kinova Gen3 (thin wrapper over grasp_eval.report)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from graspkit.cli import OneLineParser, run
+from graspkit.errors import UserError, gl_error
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="grasp-eval", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    r = sub.add_parser("run", help="seeded grasp trials -> results.jsonl, summary.json, report.html")
+    r.add_argument("--planner", default="oracle", help="oracle (ground-truth masks + simulated grasp labels)")
+    r.add_argument("--objects", default="cola,cup,handset,apple,pear", help="target classes, comma-separated")
+    r.add_argument("--trials", type=int, default=10, help="trials per class and clutter level (default 10)")
+    r.add_argument("--clutter", default="0,3,6", help="distractor counts, comma-separated (default 0,3,6)")
+    r.add_argument("--seed", type=int, default=0, help="drives every scene (default 0)")
+    r.add_argument("--suite", choices=("nightly",), default=None, help="the fixed, versioned nightly suite")
+    r.add_argument(
+        "--history", type=Path, default=None, help="history file for --suite (default reports/history.jsonl)"
+    )
+    r.add_argument("--out", type=Path, required=True, help="report folder, e.g. reports/2026-12-13")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        from grasp_eval.benchmark import RunConfig
+        from grasp_eval.report import nightly_config, run_benchmark
+    except (ImportError, AttributeError, OSError) as exc:
+        if "pinocchio" in str(exc):
+            raise UserError("Pinocchio is not installed; pip install 'graspkit[grasp]'") from None
+        raise gl_error(exc) from None
+    if args.suite == "nightly":
+        cfg = nightly_config(args.planner)
+        history = args.history or Path("reports/history.jsonl")
+    else:
+        try:
+            clutter = tuple(int(v) for v in args.clutter.split(","))
+        except ValueError:
+            raise UserError(f"--clutter must be whole numbers like 0,3,6, got {args.clutter!r}") from None
+        cfg = RunConfig(
+            planner=args.planner,
+            objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
+            trials=args.trials,
+            clutter=clutter,
+            seed=args.seed,
+        )
+        history = args.history
+    from grasp_eval.planners import make_planner
+
+    make_planner(cfg.planner)  # a bad --planner fails before any work
+    t0 = time.perf_counter()
+    s = run_benchmark(cfg, args.out, history=history, overwrite=args.overwrite)
+    o = s["overall"]
+    print(
+        f"grasp-eval: {o['successes']}/{o['trials']} successes ({o['success_rate']:.3f}, 95% CI {o['ci95']}) "
+        f"in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
+    )
+    print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
+    print(f"  look at {args.out / 'report.html'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    return run("grasp-eval", lambda: _run(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""Run a benchmark into a folder: results.jsonl, summary.json, timing.json, report.html, images/.
+
+``report.html`` stands alone (inline SVG charts, PNGs beside it): success rate per class and per clutter
+level with 95% Wilson intervals, failure causes, timing, pictures of sample trials (the camera view with
+the chosen grasp, the side view at the grasp and after the lift) and, for ``--suite nightly``, the trend
+over the history file with a flag when the rate falls by more than the noise (two standard errors
+below the mean of the earlier runs).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import html
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from grasp_eval.benchmark import RunConfig, run_trial, summarise
+from grasp_eval.planners import make_planner
+from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
+
+#: The nightly suite: fixed and versioned; change it only with a new version.
+NIGHTLY = {
+    "version": 1,
+    "objects": ("cola", "cup", "handset", "apple", "pear"),
+    "clutter": (0, 3, 6),
+    "trials": 4,
+    "seed": 0,
+}
+
+
+def nightly_config(planner: str) -> RunConfig:
+    n = NIGHTLY
+    return RunConfig(
+        planner=planner,
+        objects=n["objects"],
+        clutter=n["clutter"],
+        trials=n["trials"],
+        seed=n["seed"],
+        suite=f"nightly-v{n['version']}",
+    )
+
+
+def run_benchmark(
+    cfg: RunConfig, out: Path, history: Path | None = None, overwrite: bool = False, progress: bool = True
+) -> dict:
+    """Run every trial of ``cfg`` and write the report folder ``out`` atomically. Returns the summary."""
+    from tqdm import tqdm
+
+    planner = make_planner(cfg.planner)
+    keys = cfg.trial_keys()
+    picture_keys = set(keys[:: max(1, len(keys) // max(cfg.pictures, 1))][: cfg.pictures])
+    with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:
+        (tmp / "images").mkdir()
+        records, timings, shown = [], [], []
+        bar = tqdm(keys, desc=f"grasp-eval {cfg.planner}", unit="trial", disable=not progress)
+        for n, (target, clutter, repeat) in enumerate(bar):
+            res = run_trial(cfg, planner, target, clutter, repeat, pictures=(target, clutter, repeat) in picture_keys)
+            res.record["trial"] = n
+            records.append(res.record)
+            timings.append({"trial": n, **{k: round(v, 4) for k, v in res.timing.items()}})
+            if res.pictures:
+                shown.append(_save_pictures(tmp / "images", n, res))
+            ok = sum(r["outcome"] == "success" for r in records)
+            bar.set_postfix(success=f"{ok}/{len(records)}")
+        (tmp / "results.jsonl").write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
+        write_json(tmp / "timing.json", {"trials": timings})
+        summary = summarise(cfg, records, timings)
+        write_json(tmp / "summary.json", summary)
+        write_json(tmp / "config.json", {"config": cfg, "versions": versions(("pin",))})
+        trend = []
+        if history is not None and cfg.suite:
+            trend = _append_history(history, cfg, summary)
+        (tmp / "report.html").write_text(_html(cfg, summary, records, shown, trend))
+    return summary
+
+
+def _save_pictures(folder: Path, n: int, res) -> dict:
+    from scenegen.overlay import draw_rect
+
+    names = {}
+    cam = res.pictures["camera"].copy()
+    plan = res.pictures["plan"]
+    if plan.rect is not None:
+        draw_rect(cam, plan.rect, thickness=2)
+    for key, img in (("camera", cam), ("grasp", res.pictures.get("grasp")), ("lift", res.pictures.get("lift"))):
+        if img is None:
+            continue
+        name = f"trial{n:04d}_{key}.png"
+        cv2.imwrite(str(folder / name), cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR))
+        names[key] = f"images/{name}"
+    return {"trial": n, "record": res.record, "images": names}
+
+
+def _append_history(history: Path, cfg: RunConfig, summary: dict) -> list[dict]:
+    """Append this run to the history file (JSON lines) and return the runs of the same suite and planner."""
+    history = Path(history)
+    history.parent.mkdir(parents=True, exist_ok=True)
+    entry = {
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "suite": cfg.suite,
+        "planner": cfg.planner,
+        "success_rate": summary["success_rate"],
+        "trials": summary["overall"]["trials"],
+        "per_class": {k: v["success_rate"] for k, v in summary["per_class"].items()},
+        "versions": {k: v for k, v in versions().items() if k in ("graspkit", "mujoco")},
+    }
+    with history.open("a") as f:
+        f.write(dumps(entry).replace("\n", " ") + "\n")
+    runs = [json.loads(line) for line in history.read_text().splitlines() if line.strip()]
+    return [r for r in runs if r["suite"] == cfg.suite and r["planner"] == cfg.planner]
+
+
+def drop_flag(trend: list[dict]) -> str | None:
+    """A message when the newest run's rate is more than two standard errors below the earlier mean."""
+    if len(trend) < 2:
+        return None
+    prev = np.array([r["success_rate"] for r in trend[:-1]], float)
+    p, n = float(prev.mean()), trend[-1]["trials"]
+    se = np.sqrt(max(p * (1 - p), 1e-4) / max(n, 1))
+    now = trend[-1]["success_rate"]
+    if now < p - 2 * se:
+        return (
+            f"DROP: success rate {now:.3f} is below the earlier mean {p:.3f} by more than 2 standard errors ({se:.3f})"
+        )
+    return None
+
+
+def _bars(title: str, rows: dict[str, dict]) -> str:
+    """An inline SVG bar chart of success rates with their 95% intervals."""
+    w, bar_h, gap, left = 460, 18, 8, 90
+    h = 30 + len(rows) * (bar_h + gap)
+    parts = [
+        f'<svg width="{w}" height="{h}" xmlns="http://www.w3.org/2000/svg" font-size="12" font-family="sans-serif">'
+    ]
+    parts.append(f'<text x="0" y="14" font-weight="bold">{html.escape(title)}</text>')
+    scale = w - left - 60
+    for i, (name, r) in enumerate(rows.items()):
+        y = 24 + i * (bar_h + gap)
+        rate = r["success_rate"] or 0.0
+        lo, hi = r["ci95"]
+        parts.append(f'<text x="0" y="{y + 13}">{html.escape(name)}</text>')
+        parts.append(f'<rect x="{left}" y="{y}" width="{scale}" height="{bar_h}" fill="#eee"/>')
+        parts.append(f'<rect x="{left}" y="{y}" width="{rate * scale:.1f}" height="{bar_h}" fill="#4a8"/>')
+        parts.append(
+            f'<line x1="{left + lo * scale:.1f}" x2="{left + hi * scale:.1f}" y1="{y + bar_h / 2}" y2="{y + bar_h / 2}" stroke="#222" stroke-width="2"/>'
+        )
+        parts.append(f'<text x="{left + scale + 6}" y="{y + 13}">{rate:.2f} (n={r["trials"]})</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _html(cfg: RunConfig, summary: dict, records: list[dict], shown: list[dict], trend: list[dict]) -> str:
+    e = html.escape
+    causes = "".join(f"<tr><td>{e(k)}</td><td>{v}</td></tr>" for k, v in summary["failure_causes"].items()) or (
+        "<tr><td colspan=2>none</td></tr>"
+    )
+    grid_head = "".join(f"<th>clutter {k}</th>" for k in cfg.clutter)
+    grid = "".join(
+        f"<tr><td>{e(c)}</td>"
+        + "".join(
+            f"<td>{r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] n={r['trials']}</td>"
+            for r in summary["per_class_clutter"][c].values()
+        )
+        + "</tr>"
+        for c in cfg.objects
+    )
+    timing = "".join(f"<tr><td>{e(k)}</td><td>{v}</td></tr>" for k, v in summary["timing_s"].items())
+    pics = "".join(
+        f"<figure><figcaption>trial {s['trial']}: {e(s['record']['target'])}, clutter {s['record']['clutter']}: "
+        f"<b>{e(str(s['record']['outcome']))}</b></figcaption>"
+        + "".join(f'<img src="{src}" alt="{k}" height="240">' for k, src in s["images"].items())
+        + "</figure>"
+        for s in shown
+    )
+    trend_html = ""
+    if trend:
+        flag = drop_flag(trend)
+        rows = "".join(
+            f"<tr><td>{e(r['date'])}</td><td>{r['success_rate']:.3f}</td><td>{r['trials']}</td></tr>"
+            for r in trend[-20:]
+        )
+        trend_html = (
+            f"<h2>Trend ({e(cfg.suite or '')})</h2>"
+            + (f'<p style="color:#b00"><b>{e(flag)}</b></p>' if flag else "<p>No drop beyond noise.</p>")
+            + f"<table><tr><th>date</th><th>success rate</th><th>trials</th></tr>{rows}</table>"
+        )
+    o = summary["overall"]
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>graspkit grasp benchmark</title>
+<style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}
+figure{{display:inline-block;margin:6px}}</style></head><body>
+<h1>Grasp benchmark: planner {e(cfg.planner)}</h1>
+<p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; suite {e(str(cfg.suite))}.
+Success: an instance of the named class at least {cfg.execution.success_height} m above where it lay after the lift
+and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
+<h2>Overall: {o["success_rate"]:.3f} [{o["ci95"][0]:.3f}, {o["ci95"][1]:.3f}] ({o["successes"]}/{o["trials"]})</h2>
+{_bars("Success rate per class", summary["per_class"])}
+{_bars("Success rate per clutter level (distractors)", summary["per_clutter"])}
+<h2>Per class and clutter level</h2><table><tr><th>class</th>{grid_head}</tr>{grid}</table>
+<h2>Failure causes</h2><table><tr><th>cause</th><th>trials</th></tr>{causes}</table>
+<h2>Timing (seconds)</h2><table>{timing}</table>
+{trend_html}
+<h2>Sample trials</h2>{pics}
+</body></html>
+"""

@@ -1,0 +1,186 @@
+"""Grasp benchmark: Gen3 + 2F-85 model, Pinocchio kinematics vs MuJoCo, execution outcomes, reports."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from grasp_eval.benchmark import RunConfig, wilson
+from grasp_eval.cli import main as cli_main
+from grasp_eval.execute import Executor
+from grasp_eval.grasp_pose import grasp_pose
+from grasp_eval.kinematics import ArmKinematics, UnreachableError
+from grasp_eval.planners import Observation, OraclePlanner
+from grasp_eval.report import drop_flag, run_benchmark
+from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xml, tcp_in_bracelet
+from scenegen.config import SceneConfig
+from scenegen.scene import make_scene
+
+ROBOT = RobotConfig()
+
+
+@pytest.fixture(scope="module")
+def arm():
+    spec = mujoco.MjSpec()
+    add_robot(spec, ROBOT)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    return model, data, RobotHandles(model), ArmKinematics(gen3_xml(), tcp_in_bracelet(model, data))
+
+
+def test_pinocchio_fk_matches_mujoco(arm):
+    model, data, h, kin = arm
+    rng = np.random.default_rng(0)
+    world_from_robot = ROBOT.world_from_robot()
+    worst = 0.0
+    for _ in range(50):
+        q = rng.uniform(kin.lower, kin.upper)
+        data.qpos[h.qpos] = q
+        mujoco.mj_kinematics(model, data)
+        pose = world_from_robot @ kin.fk(q)
+        worst = max(worst, np.linalg.norm(pose[:3, 3] - data.site_xpos[h.tcp]))
+        np.testing.assert_allclose(pose[:3, :3], data.site_xmat[h.tcp].reshape(3, 3), atol=1e-9)
+    assert worst < 1e-6
+
+
+def test_ik_reaches_random_reachable_poses_within_limits(arm):
+    *_, kin = arm
+    rng = np.random.default_rng(1)
+    ok = 0
+    for _ in range(50):
+        target = kin.fk(rng.uniform(kin.lower, kin.upper))
+        r = kin.ik(target, np.array(HOME), rng)
+        ok += r.ok
+        assert np.all(r.q[kin.limited] >= kin.lower[kin.limited] - 1e-9)
+        assert np.all(r.q[kin.limited] <= kin.upper[kin.limited] + 1e-9)
+        if r.ok:
+            np.testing.assert_allclose(kin.fk(r.q)[:3, 3], target[:3, 3], atol=2e-4)
+    assert ok >= 49
+
+
+def test_unreachable_pose_is_a_clear_failure(arm):
+    *_, kin = arm
+    target = np.eye(4)
+    target[:3, 3] = [2.0, 0.0, 0.3]
+    assert not kin.ik(target, np.array(HOME), np.random.default_rng(0)).ok
+    with pytest.raises(UnreachableError, match="cannot reach"):
+        kin.ik_or_raise(target, np.array(HOME), np.random.default_rng(0))
+
+
+@pytest.fixture(scope="module")
+def two_objects():
+    """A cola and an apple, with simulation-verified grasp labels."""
+    return make_scene(SceneConfig(objects=("cola", "apple"), seed=2))
+
+
+def _execute(scene, rect_plan, target, executor=None):
+    classes = {i.instance_id: i.name for i in scene.layout.instances}
+    ex = executor or Executor(scene.spec, classes, ROBOT)
+    robot_from_camera = np.linalg.inv(ex.world_from_robot) @ scene.layout.camera.world_from_camera
+    pose = grasp_pose(
+        rect_plan.rect, scene.frame.depth, scene.layout.camera.K, robot_from_camera, 0.0, depth=rect_plan.depth
+    )
+    return ex.execute(pose.grasp, pose.pregrasp, target, np.random.default_rng(0))
+
+
+def _oracle(scene, target):
+    return OraclePlanner().plan(
+        Observation(scene.frame.rgb, scene.frame.depth, scene.layout.camera.K, truth=scene), target
+    )
+
+
+def test_oracle_grasp_lifts_the_named_object(two_objects):
+    r = _execute(two_objects, _oracle(two_objects, "cola"), "cola")
+    assert r.outcome == "success"
+    assert r.target_rise > 0.05
+
+
+def test_grasp_on_the_wrong_object_is_a_wrong_object_failure(two_objects):
+    apple_plan = _oracle(two_objects, "apple")  # the planner hands over the apple's grasp for "cola"
+    r = _execute(two_objects, apple_plan, "cola")
+    assert r.outcome == "wrong object"
+    assert r.target_rise < 0.01
+
+
+def test_grasp_in_empty_space_fails(two_objects):
+    scene, plan = two_objects, _oracle(two_objects, "cola")
+    # The table point within reach farthest from both objects, seen by the camera.
+    grid = np.stack(np.meshgrid(np.linspace(-0.15, 0.15, 13), np.linspace(-0.15, 0.15, 13)), -1).reshape(-1, 2)
+    objects = np.array([i.pos[:2] for i in scene.layout.instances])
+    spot = grid[np.argmax(np.min(np.linalg.norm(grid[:, None] - objects[None], axis=2), axis=1))]
+    px, _ = scene.layout.camera.project(np.array([[spot[0], spot[1], scene.cfg.table_height]]))
+    empty = dataclasses.replace(
+        plan, rect=dataclasses.replace(plan.rect, x=float(px[0, 0]), y=float(px[0, 1])), depth=None
+    )
+    r = _execute(scene, empty, "cola")
+    assert r.outcome in ("missed", "collision")
+
+
+def test_the_success_check_can_fail_with_slippery_pads(two_objects):
+    scene = two_objects
+    classes = {i.instance_id: i.name for i in scene.layout.instances}
+    ex = Executor(scene.spec, classes, ROBOT)
+    ex.model.geom_friction[np.flatnonzero(ex.h.is_pad), 0] = 0.02  # pads have contact priority
+    r = _execute(scene, _oracle(scene, "cola"), "cola", executor=ex)
+    assert r.outcome in ("slip", "missed")
+
+
+def test_same_seed_same_results_and_the_report(tmp_path):
+    cfg = RunConfig(objects=("apple",), trials=1, clutter=(1,), seed=5, pictures=1)
+    a = run_benchmark(cfg, tmp_path / "a", progress=False)
+    assert (
+        cli_main(
+            [
+                "run",
+                "--objects",
+                "apple",
+                "--trials",
+                "1",
+                "--clutter",
+                "1",
+                "--seed",
+                "5",
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "a/results.jsonl").read_bytes() == (tmp_path / "b/results.jsonl").read_bytes()
+    summary = json.loads((tmp_path / "b/summary.json").read_text())
+    assert summary["success_rate"] == a["success_rate"]
+    assert set(summary["per_class"]) == {"apple"}
+    assert set(summary["per_clutter"]) == {"1"}
+    html = (tmp_path / "a/report.html").read_text()
+    assert "Success rate per class" in html
+    assert (tmp_path / "a/images/trial0000_camera.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--planner", "psychic"], "unknown planner"),
+        (["--clutter", "0,x"], "--clutter"),
+        (["--objects", "spoon"], "unknown or no objects"),
+        (["--trials", "0"], "--trials"),
+    ],
+)
+def test_bad_input_is_one_line(tmp_path, capsys, args, message):
+    assert cli_main(["run", "--out", str(tmp_path / "r"), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_wilson_interval_and_drop_flag():
+    lo, hi = wilson(19, 20)
+    assert lo < 0.95 < hi
+    assert wilson(0, 10)[0] == 0.0
+    steady = [{"success_rate": 0.95, "trials": 60}] * 5
+    assert drop_flag([*steady, {"success_rate": 0.93, "trials": 60}]) is None
+    assert "DROP" in drop_flag([*steady, {"success_rate": 0.70, "trials": 60}])
