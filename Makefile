@@ -13,7 +13,7 @@ endif
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0 -e '.[perception,ray,reconstruct,dev]'
+	$(PY) -m pip install -q torch==2.13.0 -e '.[perception,ray,reconstruct,grasp,dev]'
 	touch $@
 
 install: $(VENV)/.installed

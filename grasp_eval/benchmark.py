@@ -32,6 +32,7 @@ class RunConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     execution: ExecConfig = field(default_factory=ExecConfig)
     grasp_trials: int = 3  # scenegen's simulated label trials per object (the oracle's labels)
+    hand_eye: str = "true"  # T_rc: "true" (the simulation's) or "calibrated" (grasp_eval.calibration, per scene camera)
     pictures: int = 6  # trials drawn in the report
 
     def __post_init__(self) -> None:
@@ -46,6 +47,8 @@ class RunConfig:
             raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {self.clutter}")
         if self.seed < 0:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
+        if self.hand_eye not in ("true", "calibrated"):
+            raise UserError(f"--hand-eye must be true or calibrated, got {self.hand_eye!r}")
 
     def trial_keys(self) -> list[tuple[str, int, int]]:
         return [(c, k, t) for c in self.objects for k in self.clutter for t in range(self.trials)]
@@ -96,8 +99,20 @@ def run_trial(
     record["grasp"] = {**plan.rect.to_json(), "quality": round(plan.quality, 4)}
     classes = {i.instance_id: i.name for i in scene.layout.instances}
     ex = Executor(scene.spec, classes, cfg.robot, cfg.execution)
-    # Camera to robot: the hand-eye transform T_rc (here the simulation's true one).
+    # Camera to robot: the hand-eye transform T_rc, the simulation's own or estimated from board views.
     robot_from_camera = np.linalg.inv(ex.world_from_robot) @ scene.layout.camera.world_from_camera
+    if cfg.hand_eye == "calibrated":
+        from grasp_eval.calibration import calibrate
+
+        t2 = time.perf_counter()
+        cal = calibrate(scene.layout.camera, scene.cfg.width, scene.cfg.height, cfg.robot, np.random.default_rng(seed))
+        timing["calibration_s"] = time.perf_counter() - t2
+        robot_from_camera = cal.robot_from_camera
+        record["hand_eye"] = {
+            "views": cal.views,
+            "translation_error_mm": round(cal.translation_error_mm, 3),
+            "rotation_error_deg": round(cal.rotation_error_deg, 4),
+        }
     table_z = scene.cfg.table_height - cfg.robot.base_pos[2]
     try:
         pose = grasp_pose(plan.rect, scene.frame.depth, scene.layout.camera.K, robot_from_camera, table_z, plan.depth)
@@ -154,6 +169,17 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
         for c in cfg.objects
     }
     overall = _rate(records)
+    cal = [r["hand_eye"] for r in records if "hand_eye" in r]
+    hand_eye = (
+        {
+            "calibrated_scenes": len(cal),
+            "median_translation_error_mm": round(float(np.median([c["translation_error_mm"] for c in cal])), 3),
+            "max_translation_error_mm": round(float(np.max([c["translation_error_mm"] for c in cal])), 3),
+            "median_rotation_error_deg": round(float(np.median([c["rotation_error_deg"] for c in cal])), 4),
+        }
+        if cal
+        else "true transform"
+    )
     wall = [t["wall_s"] for t in timings]
     return {
         "planner": cfg.planner,
@@ -166,6 +192,7 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
         "per_class_clutter": per_class_clutter,
         "failure_causes": dict(sorted(causes.items(), key=lambda kv: -kv[1])),
         "wrong_object_lifts": sum(r["outcome"] == "wrong object" for r in records),
+        "hand_eye": hand_eye,
         "timing_s": {
             "median_wall_per_trial": round(float(np.median(wall)), 3) if wall else None,
             "total_wall": round(float(np.sum(wall)), 1),

@@ -20,6 +20,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--trials", type=int, default=10, help="trials per class and clutter level (default 10)")
     r.add_argument("--clutter", default="0,3,6", help="distractor counts, comma-separated (default 0,3,6)")
     r.add_argument("--seed", type=int, default=0, help="drives every scene (default 0)")
+    r.add_argument(
+        "--hand-eye",
+        choices=("true", "calibrated"),
+        default="true",
+        help="T_rc: the true one or estimated from board views",
+    )
     r.add_argument("--suite", choices=("nightly",), default=None, help="the fixed, versioned nightly suite")
     r.add_argument(
         "--history", type=Path, default=None, help="history file for --suite (default reports/history.jsonl)"
@@ -51,6 +57,7 @@ def _run(args: argparse.Namespace) -> int:
             trials=args.trials,
             clutter=clutter,
             seed=args.seed,
+            hand_eye=args.hand_eye,
         )
         history = args.history
     from grasp_eval.planners import make_planner

@@ -200,6 +200,7 @@ and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
 {_bars("Success rate per clutter level (distractors)", summary["per_clutter"])}
 <h2>Per class and clutter level</h2><table><tr><th>class</th>{grid_head}</tr>{grid}</table>
 <h2>Failure causes</h2><table><tr><th>cause</th><th>trials</th></tr>{causes}</table>
+<h2>Hand-eye transform</h2><p>{e(json.dumps(summary["hand_eye"]))}</p>
 <h2>Timing (seconds)</h2><table>{timing}</table>
 {trend_html}
 <h2>Sample trials</h2>{pics}

@@ -23,10 +23,10 @@ import cv2
 import numpy as np
 
 from graspkit.camera import Camera
+from graspkit.charuco import BoardConfig, write_board_mesh
 from graspkit.errors import UserError
 from graspkit.meshes import load_mesh
 from graspkit.provenance import atomic_output_dir, versions, write_json
-from reconstruct.board import BoardConfig
 
 
 @dataclass(frozen=True)
@@ -65,32 +65,6 @@ def _uv(path: Path) -> np.ndarray | None:
     """Per-vertex UVs (V, 2) of the mesh at ``path``, or None if it has none."""
     uv = getattr(load_mesh(path, process=False).visual, "uv", None)
     return None if uv is None else np.asarray(uv)
-
-
-def _board_slab_obj(path: Path, size: tuple[float, float], thickness: float = 0.002) -> None:
-    """A thin box whose top face (z = 0) carries the board texture: uv (0, 0) at world (-W/2, -H/2)."""
-    w, h = size
-    top = [(-w / 2, -h / 2, 0), (w / 2, -h / 2, 0), (w / 2, h / 2, 0), (-w / 2, h / 2, 0)]
-    bottom = [(x, y, -thickness) for x, y, _ in top]
-    uv = [(0, 0), (1, 0), (1, 1), (0, 1)] * 2
-    faces = [
-        (1, 2, 3),
-        (1, 3, 4),
-        (5, 7, 6),
-        (5, 8, 7),
-        (1, 5, 6),
-        (1, 6, 2),
-        (2, 6, 7),
-        (2, 7, 3),
-        (3, 7, 8),
-        (3, 8, 4),
-        (4, 8, 5),
-        (4, 5, 1),
-    ]
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in top + bottom]
-    lines += [f"vt {u} {v}" for u, v in uv]
-    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces]
-    path.write_text("\n".join(lines) + "\n")
 
 
 def _scene_xml(mesh: Path, texture: Path | None, board_obj: Path, board_png: Path, cfg: CaptureConfig) -> str:
@@ -165,7 +139,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         work.mkdir()
         board_png = work / "board.png"
         cv2.imwrite(str(board_png), cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
-        _board_slab_obj(work / "board.obj", cfg.board.size)
+        write_board_mesh(work / "board.obj", cfg.board)
         model = mujoco.MjModel.from_xml_string(_scene_xml(mesh, texture, work / "board.obj", board_png, cfg))
         data = mujoco.MjData(model)
         cams = camera_poses(cfg, rng)

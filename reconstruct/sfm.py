@@ -19,8 +19,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from graspkit.charuco import BoardConfig, estimate_pose_with
 from graspkit.errors import UserError
-from reconstruct.board import BoardConfig, estimate_pose_with
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import assets
-from reconstruct.board import BoardConfig, board_to_world, detect, estimate_pose
+from graspkit.charuco import BoardConfig, board_to_world, detect, estimate_pose
 from reconstruct.capture import CaptureConfig, capture
 
 CFG = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 55.0), views_per_ring=2)

@@ -177,6 +177,19 @@ def test_bad_input_is_one_line(tmp_path, capsys, args, message):
     assert not (tmp_path / "r").exists()
 
 
+def test_hand_eye_calibration_recovers_the_camera_transform():
+    from grasp_eval.calibration import calibrate
+    from scenegen.layout import sample_layout
+
+    cfg = SceneConfig(objects=("cola",), seed=0)
+    _, _, camera = sample_layout(cfg, np.random.default_rng(0))
+    cal = calibrate(camera, cfg.width, cfg.height, ROBOT, np.random.default_rng(0))
+    assert cal.views >= 10
+    assert cal.translation_error_mm < 5.0
+    assert cal.rotation_error_deg < 1.0
+    assert cal.reprojection_px < 0.5
+
+
 def test_wilson_interval_and_drop_flag():
     lo, hi = wilson(19, 20)
     assert lo < 0.95 < hi

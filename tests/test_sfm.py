@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import assets
-from reconstruct.board import BoardConfig
+from graspkit.charuco import BoardConfig
 from reconstruct.capture import CaptureConfig, capture
 from reconstruct.sfm import align_to_board, run_sfm, umeyama
 

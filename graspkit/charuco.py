@@ -1,4 +1,5 @@
-"""The ChArUco calibration board that gives a capture its metric scale, up axis and ground plane.
+"""The ChArUco calibration board: a capture's metric scale, up axis and ground plane (reconstruct), and
+the target of the hand-eye calibration (grasp_eval).
 
 Board frame (OpenCV's): origin at the board's top-left chessboard corner as printed, x to the right,
 y down the printed page, z into the board. In the capture scene the board lies on the plane z = 0 with
@@ -102,3 +103,30 @@ def estimate_pose_with(
     cam_from_board[:3, :3], _ = cv2.Rodrigues(rvec)
     cam_from_board[:3, 3] = tvec.ravel()
     return board_to_world(cfg) @ np.linalg.inv(cam_from_board)
+
+
+def write_board_mesh(path: Path, cfg: BoardConfig, thickness: float = 0.002) -> None:
+    """OBJ of a thin slab whose top face (z = 0, normal +z) carries the board texture, centred on the
+    origin: uv (0, 0) at (-W/2, -H/2), so the printed page's "up" is +y (as :func:`board_to_world`)."""
+    w, h = cfg.size
+    top = [(-w / 2, -h / 2, 0), (w / 2, -h / 2, 0), (w / 2, h / 2, 0), (-w / 2, h / 2, 0)]
+    bottom = [(x, y, -thickness) for x, y, _ in top]
+    uv = [(0, 0), (1, 0), (1, 1), (0, 1)] * 2
+    faces = [
+        (1, 2, 3),
+        (1, 3, 4),
+        (5, 7, 6),
+        (5, 8, 7),
+        (1, 5, 6),
+        (1, 6, 2),
+        (2, 6, 7),
+        (2, 7, 3),
+        (3, 7, 8),
+        (3, 8, 4),
+        (4, 8, 5),
+        (4, 5, 1),
+    ]
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in top + bottom]
+    lines += [f"vt {u} {v}" for u, v in uv]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces]
+    Path(path).write_text("\n".join(lines) + "\n")
