@@ -120,14 +120,15 @@ def run_trial(
         record.update(outcome="no depth", detail=str(e))
         timing["wall_s"] = time.perf_counter() - t0
         return out
-    result = ex.execute(pose.grasp, pose.pregrasp, target, np.random.default_rng(seed), frames=pictures)
+    result = ex.execute(pose.alternatives, target, np.random.default_rng(seed), frames=pictures)
     lifted = [classes[i] for i in result.lifted]
     record.update(
         outcome=result.outcome,
         detail=result.detail,
         lifted=lifted,
         target_rise_m=round(result.target_rise, 4),
-        tool_pose_robot=np.round(pose.grasp, 5).tolist(),
+        approach=result.approach,
+        tool_pose_robot=np.round(pose.grasp if result.approach != "vertical" else pose.vertical[0], 5).tolist(),
     )
     timing.update(ik_s=result.ik_s, sim_s=result.sim_s, wall_s=time.perf_counter() - t0)
     out.pictures.update(result.frames)

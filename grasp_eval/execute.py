@@ -3,7 +3,7 @@
 Sequence (arm under its own position servos, following joint targets set every step):
 
 1. from Menagerie's ``home`` pose, a joint-space move (smoothstep, ``transit_time``) to the pre-grasp;
-2. a straight-line approach in Cartesian space: ``approach_steps`` waypoints solved by IK, each seeded
+2. a straight-line approach in Cartesian space (the first candidate pose whose IK succeeds): ``approach_steps`` waypoints solved by IK, each seeded
    by the previous one;
 3. close the gripper; lift ``lift`` metres straight up (world z) through IK waypoints; hold.
 
@@ -11,7 +11,7 @@ Outcome: ``success`` when an instance of the target class ends at least ``succes
 it lay, after the hold; otherwise the first cause seen: ``ik failure``, ``collision`` (the robot touched
 the table, a non-target object, or the target with anything but the pads, before the gripper closed),
 ``wrong object`` (something else came up, no target instance did), ``slip`` (a target instance rose
-and fell back), ``missed`` (nothing rose).
+and fell back), ``missed`` (nothing rose), ``unstable`` (MuJoCo reported a diverging simulation).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from assets.robots import GRIPPER_CLOSED, GRIPPER_OPEN
 from grasp_eval.kinematics import ArmKinematics, IKConfig
 from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xml, tcp_in_bracelet
 
-OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed")
+OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed", "unstable")
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,7 @@ class Execution:
     ik_s: float = 0.0
     sim_s: float = 0.0
     frames: dict = field(default_factory=dict)  # name -> (H, W, 3) uint8 renders, when asked
+    approach: str = ""  # which candidate pose was executed
 
 
 class Executor:
@@ -146,46 +148,63 @@ class Executor:
             return r.render().copy()
 
     # --- one grasp ----------------------------------------------------------------------------
+    def _plan_joints(self, grasp_robot, pregrasp_robot, rng) -> tuple[np.ndarray, list, list]:
+        """IK of the pre-grasp, the approach and the lift waypoints (raises UnreachableError)."""
+        cfg = self.cfg
+        up = self.world_from_robot[:3, :3].T @ np.array([0.0, 0.0, cfg.lift])
+        q_pre = self.kin.ik_or_raise(pregrasp_robot, np.array(HOME), rng, cfg.ik)
+        approach, q = [], q_pre
+        for s in np.linspace(0, 1, cfg.approach_steps + 1)[1:]:
+            pose = pregrasp_robot.copy()
+            pose[:3, 3] = pregrasp_robot[:3, 3] + s * (grasp_robot[:3, 3] - pregrasp_robot[:3, 3])
+            q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
+            approach.append(q)
+        lift = []
+        for s in np.linspace(0, 1, cfg.lift_steps + 1)[1:]:
+            pose = grasp_robot.copy()
+            pose[:3, 3] = grasp_robot[:3, 3] + s * up
+            q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
+            lift.append(q)
+        return q_pre, approach, lift
+
     def execute(
         self,
-        grasp_robot: np.ndarray,
-        pregrasp_robot: np.ndarray,
+        candidates: list[tuple[str, np.ndarray, np.ndarray]],
         target: str,
         rng: np.random.Generator,
         frames: bool = False,
     ) -> Execution:
+        """Execute the first of ``candidates`` ((name, grasp, pregrasp) tool poses in the robot frame)
+        whose IK succeeds."""
+        from grasp_eval.kinematics import UnreachableError
+
         cfg = self.cfg
         self.reset()
         targets = {self.body_of[i] for i, n in self.classes.items() if n == target}
         target_ids = [i for i, n in self.classes.items() if n == target]
         z0 = self.heights()
         t0 = time.perf_counter()
-        up = self.world_from_robot[:3, :3].T @ np.array([0.0, 0.0, cfg.lift])
-        try:
-            q_pre = self.kin.ik_or_raise(pregrasp_robot, np.array(HOME), rng, cfg.ik)
-            approach, q = [], q_pre
-            for s in np.linspace(0, 1, cfg.approach_steps + 1)[1:]:
-                pose = pregrasp_robot.copy()
-                pose[:3, 3] = pregrasp_robot[:3, 3] + s * (grasp_robot[:3, 3] - pregrasp_robot[:3, 3])
-                q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
-                approach.append(q)
-            lift = []
-            for s in np.linspace(0, 1, cfg.lift_steps + 1)[1:]:
-                pose = grasp_robot.copy()
-                pose[:3, 3] = grasp_robot[:3, 3] + s * up
-                q = self.kin.ik_or_raise(pose, q, rng, cfg.ik)
-                lift.append(q)
-        except Exception as e:  # UnreachableError: the plan is not executable
-            return Execution("ik failure", [], 0.0, str(e), ik_s=time.perf_counter() - t0)
+        errors = []
+        for name, grasp_robot, pregrasp_robot in candidates:
+            try:
+                q_pre, approach, lift = self._plan_joints(grasp_robot, pregrasp_robot, rng)
+                break
+            except UnreachableError as e:
+                errors.append(f"{name}: {e}")
+        else:
+            return Execution("ik failure", [], 0.0, "; ".join(errors), ik_s=time.perf_counter() - t0)
+        used = name
         ik_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         out = {}
 
         def result(outcome: str, detail: str = "") -> Execution:
+            if self.data.warning.number[_BADQACC] > 0:
+                outcome, detail = "unstable", "MuJoCo reported bad accelerations and reset the simulation"
             h = self.heights()
             lifted = [i for i in h if h[i] - z0[i] > cfg.success_height]
             rise = max((h[i] - z0[i] for i in target_ids), default=0.0)
-            return Execution(outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out)
+            return Execution(outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out, used)
 
         watch = lambda: self._bad_contact(targets)  # noqa: E731
         hit = self._follow([np.array(HOME), q_pre], cfg.transit_time, GRIPPER_OPEN, watch)

@@ -6,6 +6,12 @@ in): tool +z = camera +z, tool +y = the closing direction of the rectangle, turn
 depth: the plan's own depth, else the depth image's median around the centre plus ``depth_offset``
 (the pads go that far below the surface the camera sees). Finally it is moved back along the approach
 where the closed fingertips would touch the table (the robot knows its table's height).
+
+The Gen3 cannot take every tilted approach: near its base it cannot come in tilted away from itself,
+far out not tilted towards itself. So a second, **vertical** (top-down) pose with the same tool point
+and the closing axis turned horizontal is given as a fallback (``GraspPose.alternatives``); the executor
+takes the first whose IK succeeds. The camera looks down within 25 degrees of vertical, so the two
+differ by at most that.
 """
 
 from __future__ import annotations
@@ -26,6 +32,15 @@ class GraspPose:
     pregrasp: np.ndarray  # ``pregrasp_distance`` back along the approach
     width: float  # metres between the jaws at the grasp depth (the rectangle's opening)
     depth: float  # metres along the optical axis used for the grasp point
+    vertical: tuple[np.ndarray, np.ndarray] | None = None  # (grasp, pregrasp) coming straight down
+
+    @property
+    def alternatives(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(name, grasp, pregrasp) in the order to try: along the camera axis, then vertical."""
+        out = [("camera axis", self.grasp, self.pregrasp)]
+        if self.vertical is not None:
+            out.append(("vertical", *self.vertical))
+        return out
 
 
 class NoDepthError(ValueError):
@@ -64,8 +79,22 @@ def grasp_pose(
     rot = r_rc @ rot_c
     width = rect.opening * z_c / K[0, 0]
     pinch = clear_of_table(r_rc @ p_c + t_rc, rot, min(width, 0.085), table_z_robot)
+    grasp, pre = _poses(rot, pinch, pregrasp_distance)
+    # Vertical fallback: tool z straight down (robot z is up), closing axis made horizontal.
+    y = rot[:, 1] - rot[2, 1] * np.array([0.0, 0.0, 1.0])
+    vertical = None
+    if np.linalg.norm(y) > 1e-6:
+        y /= np.linalg.norm(y)
+        z = np.array([0.0, 0.0, -1.0])
+        rot_v = np.column_stack([np.cross(y, z), y, z])
+        pinch_v = clear_of_table(r_rc @ p_c + t_rc, rot_v, min(width, 0.085), table_z_robot)
+        vertical = _poses(rot_v, pinch_v, pregrasp_distance)
+    return GraspPose(grasp, pre, float(width), float(z_c), vertical)
+
+
+def _poses(rot: np.ndarray, pinch: np.ndarray, back: float) -> tuple[np.ndarray, np.ndarray]:
     grasp = np.eye(4)
     grasp[:3, :3], grasp[:3, 3] = rot, pinch
     pre = grasp.copy()
-    pre[:3, 3] = pinch - rot[:, 2] * pregrasp_distance
-    return GraspPose(grasp, pre, float(width), float(z_c))
+    pre[:3, 3] = pinch - rot[:, 2] * back
+    return grasp, pre

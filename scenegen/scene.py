@@ -61,8 +61,12 @@ class Scene:
         return [g for g, t in zip(self.grasps, self.trials, strict=True) if t is None or t.success]
 
     def negatives(self) -> list[Grasp]:
-        """Grasps that failed in simulation."""
-        return [g for g, t in zip(self.grasps, self.trials, strict=True) if t is not None and not t.success]
+        """Grasps that failed in simulation (not those whose simulation diverged)."""
+        return [
+            g
+            for g, t in zip(self.grasps, self.trials, strict=True)
+            if t is not None and not t.success and t.outcome != "unstable"
+        ]
 
 
 def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
@@ -124,7 +128,7 @@ def write_scene(
     write_json(folder / "coco.json", scene.coco)
     write_json(folder / "camera.json", scene.layout.camera.to_json())
     labels = [
-        {**g.to_json(), "trial": None if t is None else t.to_json(), "label": int(t is None or t.success)}
+        {**g.to_json(), "trial": None if t is None else t.to_json(), "label": _label(t)}
         for g, t in zip(scene.grasps, scene.trials, strict=True)
     ]
     write_json(folder / "grasps.json", {"grasps": labels, "conventions": _GRASP_NOTE})
@@ -183,7 +187,7 @@ def write_scene(
             "depth_noisy.png": "the same in uint16 millimetres",
             "instance_mask.png": "uint16, 0 = background, else instance_id",
             "coco.json": "COCO instances: visible RLE masks; amodal masks in amodal_segmentation",
-            "grasps.json": "grasp labels with 3-D contacts; label 1/0 and the simulated trial (null: untried)",
+            "grasps.json": "grasp labels with 3-D contacts; label 1/0 (null: simulation diverged) and the trial (null: untried)",
             "camera.json": "intrinsics K and world_from_camera (OpenCV frame)",
             "overlay.png": "masks, boxes and grasps drawn on the RGB",
         },
@@ -196,6 +200,13 @@ _GRASP_NOTE = (
     "rect: pixels (x right, y down); angle: closing direction, radians from +x towards +y, in [-pi/2, pi/2); "
     "opening: rectangle length along the closing direction; jaw: finger width in pixels. 3-D values: world frame, metres."
 )
+
+
+def _label(trial: Trial | None) -> int | None:
+    """1: positive (succeeded, or untried analytic), 0: negative, None: its simulation diverged."""
+    if trial is not None and trial.outcome == "unstable":
+        return None
+    return int(trial is None or trial.success)
 
 
 def build_scene(cfg: SceneConfig, out: Path, overwrite: bool = False) -> Path:

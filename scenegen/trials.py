@@ -14,7 +14,8 @@ happened. One trial, all in the scene's world frame:
    rose with it; else the first failure seen: ``collision`` (the gripper touched the table or another
    object on the way in), ``blocked`` (the gripper ran into the target on the way in: a palm or fingertip contact with the target, or a pad pressed in deeper than 3 mm),
    ``missed`` (the object never left the table), ``slip`` (lifted, then lost in the hold or
-   the shake), ``neighbour`` (another object came up too).
+   the shake), ``neighbour`` (another object came up too); ``unstable`` when MuJoCo reported a
+   diverging simulation (a physics failure, not a grasp failure: such grasps get no label).
 
 Trials are deterministic: MuJoCo's simulation is, and nothing here draws random numbers.
 """
@@ -42,7 +43,8 @@ from scenegen.grasps import Grasp
 from scenegen.layout import Layout
 
 PREFIX = "gripper_"
-OUTCOMES = ("success", "collision", "blocked", "missed", "slip", "neighbour")
+OUTCOMES = ("success", "collision", "blocked", "missed", "slip", "neighbour", "unstable")
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,12 @@ class GripperTrials:
         return {i: float(self.data.xipos[b][2]) for i, b in self._bodies.items()}
 
     def try_grasp(self, grasp: Grasp, approach: np.ndarray) -> Trial:
+        trial = self._try(grasp, approach)
+        if self.data.warning.number[_BADQACC] > 0:
+            return Trial("unstable", 0.0)
+        return trial
+
+    def _try(self, grasp: Grasp, approach: np.ndarray) -> Trial:
         cfg, m, d = self.cfg, self.model, self.data
         mujoco.mj_resetData(m, d)
         pinch, rot = gripper_frame(grasp, approach, cfg.table_height)

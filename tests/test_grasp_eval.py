@@ -84,7 +84,7 @@ def _execute(scene, rect_plan, target, executor=None):
     pose = grasp_pose(
         rect_plan.rect, scene.frame.depth, scene.layout.camera.K, robot_from_camera, 0.0, depth=rect_plan.depth
     )
-    return ex.execute(pose.grasp, pose.pregrasp, target, np.random.default_rng(0))
+    return ex.execute(pose.alternatives, target, np.random.default_rng(0))
 
 
 def _oracle(scene, target):
