@@ -1,0 +1,93 @@
+"""``perception``: train and evaluate the grasp network (GR-ConvNet, improved or original)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from graspkit.cli import OneLineParser, run
+from graspkit.errors import UserError
+
+WEIGHTS = Path(__file__).resolve().parent / "weights"
+SHIPPED_GRASP = WEIGHTS / "grasp_improved.safetensors"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="perception", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    t = sub.add_parser("train-grasp", help="train GR-ConvNet (improved by default); rerun to resume")
+    t.add_argument("--data", required=True, help="scenegen dataset folder (train/, val/), or a Cornell / Jacquard root")
+    t.add_argument("--source", default="generated", choices=("generated", "cornell", "jacquard"))
+    t.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/grasp-improved")
+    t.add_argument("--original", action="store_true", help="the original GR-ConvNet (no ASPP, no channel attention)")
+    t.add_argument("--channels", type=int, default=32, help="channel size (GR-ConvNet: 32)")
+    t.add_argument("--epochs", type=int, default=30)
+    t.add_argument("--batch", type=int, default=8)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--depth", default="noisy", choices=("noisy", "perfect"), help="generated data: which depth")
+    t.add_argument("--split-by", default="image", choices=("image", "object"), help="Cornell / Jacquard split")
+    t.add_argument("--seed", type=int, default=0)
+    e = sub.add_parser("eval-grasp", help="grasp accuracy (IoU > 0.25, angle < 30 deg) on a split")
+    e.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
+    e.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
+    e.add_argument("--depth", default="noisy", choices=("noisy", "perfect"))
+    e.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
+    return p
+
+
+def _train(args: argparse.Namespace) -> int:
+    from perception.grasp_net import GraspNetConfig
+    from perception.train_grasp import TrainGraspConfig, train_grasp
+
+    cfg = TrainGraspConfig(
+        data=str(args.data),
+        source=args.source,
+        depth=args.depth,
+        net=GraspNetConfig(improved=not args.original, channels=args.channels),
+        epochs=args.epochs,
+        batch=args.batch,
+        lr=args.lr,
+        seed=args.seed,
+        split_by=args.split_by,
+    )
+    t0 = time.perf_counter()
+    result = train_grasp(cfg, args.out)
+    print(f"perception: trained in {time.perf_counter() - t0:.0f} s; last validation {json.dumps(result)}")
+    print(f"  weights {args.out / 'best.safetensors'}; curves {args.out / 'curves.png'}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from perception.grasp_data import generated_split
+    from perception.train_grasp import evaluate, load_weights
+
+    weights = args.weights or SHIPPED_GRASP
+    if args.weights is None and not SHIPPED_GRASP.exists():
+        raise UserError("no shipped grasp weights in this version yet; pass --weights runs/NAME/best.safetensors")
+    model = load_weights(weights)
+    files = generated_split(args.data, args.depth)
+    net = (
+        json.loads(Path(weights).with_suffix(".json").read_text())
+        if Path(weights).with_suffix(".json").exists()
+        else {}
+    )
+    metrics = {"weights": str(weights), "split": str(args.data), **evaluate(model, files, 224, 0.5)}
+    metrics["net"] = net.get("net")
+    text = json.dumps(metrics, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    return run("perception", lambda: _train(args) if args.command == "train-grasp" else _eval(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""DG-BCM (sec. 3.3, eq. 11): detection-grasping for a named object by box coordinate matching.
+
+Both networks run on the same RGB-D frame. Detections go into a dictionary label -> [detection]; the
+grasp network's rectangles are sorted by quality; the answer is the highest-quality rectangle whose
+centre lies inside a box of the named class (``rule="box"``, the paper's), or inside its instance mask
+(``rule="mask"``, not in the paper: in clutter a box often holds a neighbour's grasp). Otherwise a clear
+'not found': no detection of the class, or no grasp centre inside its boxes / masks.
+
+Pixels are (x, y); boxes (x0, y0, x1, y1) in pixels, inclusive of x0, y0 and exclusive of x1, y1;
+masks (H, W) bool.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspkit.formats.grasp import GraspRect
+
+NO_DETECTION = "no detection"
+NO_GRASP_IN_BOX = "no grasp in box"
+
+
+@dataclass(frozen=True)
+class Detection:
+    label: str
+    score: float
+    box: tuple[float, float, float, float]
+    mask: np.ndarray | None = field(default=None, repr=False)
+
+    def contains(self, x: float, y: float, rule: str) -> bool:
+        if rule == "mask":
+            if self.mask is None:
+                raise ValueError("mask matching needs detections with masks")
+            xi, yi = round(x), round(y)
+            h, w = self.mask.shape
+            return 0 <= xi < w and 0 <= yi < h and bool(self.mask[yi, xi])
+        x0, y0, x1, y1 = self.box
+        return x0 <= x < x1 and y0 <= y < y1
+
+
+@dataclass(frozen=True)
+class Match:
+    grasp: GraspRect | None
+    quality: float = 0.0
+    detection: Detection | None = None
+    cause: str | None = None  # NO_DETECTION or NO_GRASP_IN_BOX when grasp is None
+
+    @property
+    def found(self) -> bool:
+        return self.grasp is not None
+
+
+def by_label(detections: list[Detection]) -> dict[str, list[Detection]]:
+    """Eq. (11)'s dictionary: label -> its detections, highest score first."""
+    out: dict[str, list[Detection]] = {}
+    for d in sorted(detections, key=lambda d: -d.score):
+        out.setdefault(d.label, []).append(d)
+    return out
+
+
+def match(detections: list[Detection], grasps: list[tuple[GraspRect, float]], target: str, rule: str = "box") -> Match:
+    """The highest-quality grasp whose centre lies in a detection of ``target`` (``rule`` box or mask)."""
+    if rule not in ("box", "mask"):
+        raise ValueError(f"rule must be box or mask, got {rule!r}")
+    boxes = by_label(detections).get(target, [])
+    if not boxes:
+        return Match(None, cause=NO_DETECTION)
+    for g, q in sorted(grasps, key=lambda gq: -gq[1]):
+        for d in boxes:
+            if d.contains(g.x, g.y, rule):
+                return Match(g, q, d)
+    return Match(None, cause=NO_GRASP_IN_BOX)
+
+
+Detector = Callable[[np.ndarray], list[Detection]]
+
+
+class DGBCM:
+    """``plan(rgb, depth, target)``: the detector and the grasp network on one frame, then :func:`match`.
+
+    ``detector(rgb) -> [Detection]`` (the SOLOv2 inference API); ``grasp_model`` a GraspNet; the grasp
+    network sees the frame at ``scale`` (rectangles are mapped back to full-resolution pixels) and gives
+    up to ``candidates`` quality peaks ``min_distance`` apart."""
+
+    def __init__(
+        self,
+        detector: Detector,
+        grasp_model,
+        rule: str = "box",
+        scale: float = 0.5,
+        candidates: int = 60,
+        min_distance: int = 4,
+        bf16: bool = True,
+    ):
+        self.detector, self.model, self.rule = detector, grasp_model, rule
+        self.scale, self.candidates, self.min_distance, self.bf16 = scale, candidates, min_distance, bf16
+
+    def grasps(self, rgb: np.ndarray, depth: np.ndarray) -> list[tuple[GraspRect, float]]:
+        import cv2
+
+        from perception.grasp_data import normalise_input
+        from perception.grasp_metric import detect_grasps
+        from perception.train_grasp import predict_maps
+
+        h, w = depth.shape
+        sh, sw = (round(h * self.scale) // 4) * 4, (round(w * self.scale) // 4) * 4
+        rgb_s = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA)
+        depth_s = cv2.resize(depth, (sw, sh), interpolation=cv2.INTER_NEAREST)
+        q, ang, wid = predict_maps(self.model, normalise_input(rgb_s, depth_s), self.bf16)
+        fx, fy = w / sw, h / sh
+        out = []
+        for r, quality in detect_grasps(q, ang, wid, n=self.candidates, min_distance=self.min_distance, threshold=0.1):
+            out.append(
+                (
+                    GraspRect((r.x + 0.5) * fx - 0.5, (r.y + 0.5) * fy - 0.5, r.angle, r.opening * fx, r.jaw * fx),
+                    quality,
+                )
+            )
+        return out
+
+    def plan(self, rgb: np.ndarray, depth: np.ndarray, target: str) -> Match:
+        return match(self.detector(rgb), self.grasps(rgb, depth), target, self.rule)

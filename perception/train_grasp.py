@@ -1,0 +1,292 @@
+"""Train and evaluate the grasp network (GR-ConvNet or the improved one), resumable, on the CPU.
+
+``train_grasp(cfg, out)`` writes into ``out`` (e.g. ``runs/grasp-improved``):
+
+    config.json          the resolved config, versions
+    last.pt              model + optimiser + position (epoch, batch): rerun the same command to resume
+    last.safetensors     the weights at the end of the last epoch (fp16)
+    best.safetensors     the weights of the best validation accuracy so far (fp16), best.json beside it
+    log.csv, curves.png  loss per logged step and validation accuracy per epoch
+
+Adam (lr 1e-3, as GR-ConvNet), batch 8, bf16 autocast and channels_last (both nearly halve a step on
+an AVX-512-BF16 CPU), one seed for the weights, the order of the images and the augmentation.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.provenance import versions, write_json
+from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
+from perception.grasp_metric import correct, detect_grasps, post_process
+from perception.grasp_net import GraspNetConfig
+
+
+@dataclass(frozen=True)
+class TrainGraspConfig:
+    data: str  # a scenegen dataset folder (with train/ and val/), or a Cornell / Jacquard root
+    source: str = "generated"  # generated | cornell | jacquard
+    depth: str = "noisy"  # generated data: "noisy" (the sensor model) or "perfect" depth
+    net: GraspNetConfig = field(default_factory=GraspNetConfig)
+    epochs: int = 30
+    batch: int = 8
+    lr: float = 1e-3
+    crop: int = 224
+    scale: float = 0.5  # image scale the network works at (our 640x480 scenes -> 320x240)
+    seed: int = 0
+    augment: bool = True  # GR-ConvNet's rotation and zoom, and a random crop shift
+    bf16: bool = True
+    threads: int = 2
+    val_fraction: float = 0.1  # Cornell / Jacquard only (generated data has its val split)
+    split_by: str = "image"  # Cornell / Jacquard: "image" or "object"
+    val_images: int = 200  # validation images evaluated each epoch (the first ones)
+    eval_every: int = 1  # epochs
+    log_every: int = 20  # steps
+    checkpoint_every: int = 200  # steps (and at each epoch's end)
+
+    def __post_init__(self) -> None:
+        if self.source not in ("generated", "cornell", "jacquard"):
+            raise UserError(f"--source must be generated, cornell or jacquard, got {self.source!r}")
+        if self.depth not in ("noisy", "perfect"):
+            raise UserError(f"--depth must be noisy or perfect, got {self.depth!r}")
+        if self.epochs < 1 or self.batch < 1 or self.lr <= 0:
+            raise UserError("--epochs and --batch must be >= 1 and --lr > 0")
+        if self.crop % 4:
+            raise UserError(f"--crop must be a multiple of 4, got {self.crop}")
+
+
+def grasp_files(cfg: TrainGraspConfig) -> tuple[list, list]:
+    root = Path(cfg.data)
+    if not root.exists():
+        raise UserError(f"{root} does not exist: give a dataset folder")
+    if cfg.source == "generated":
+        return generated_split(root / "train", cfg.depth), generated_split(root / "val", cfg.depth)
+    files = cornell(root) if cfg.source == "cornell" else jacquard(root)
+    return split_files(files, cfg.val_fraction, cfg.split_by, cfg.seed)
+
+
+def _torch(threads: int):
+    import torch
+
+    torch.set_num_threads(threads)
+    return torch
+
+
+def make_model(net: GraspNetConfig):
+    from perception.grasp_net import GraspNet
+
+    return GraspNet(net)
+
+
+def predict_maps(model, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, H, W) input -> post-processed (quality, angle, opening in pixels) maps (H, W)."""
+    import torch
+
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        t = torch.from_numpy(x[None]).contiguous(memory_format=torch.channels_last)
+        q, cos, sin, w = (o.float()[0, 0].numpy() for o in model(t))
+    return post_process(q, cos, sin, w)
+
+
+def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
+    """GR-ConvNet's accuracy: the top quality peak of each image against its rectangles (crop at the
+    grasps' centre, no augmentation); plus the latency of a forward pass."""
+    model.eval()
+    ds = GraspDataset(files, crop=crop, scale=scale, augment=False, cache=False, channels=channels)
+    hits, n, times = 0, 0, []
+    for i in range(len(ds)):
+        x, _t, rects = ds[i]
+        if not rects:
+            continue
+        t0 = time.perf_counter()
+        q, ang, w = predict_maps(model, x, bf16)
+        times.append(time.perf_counter() - t0)
+        found = detect_grasps(q, ang, w, n=1)
+        n += 1
+        hits += bool(found) and correct(found[0][0], rects)
+    return {
+        "accuracy": hits / n if n else 0.0,
+        "images": n,
+        "latency_ms": 1000 * float(np.median(times)) if times else None,
+    }
+
+
+def _plot(out: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    steps = [r for r in rows if r["loss"] != ""]
+    ax[0].plot([r["step"] for r in steps], [float(r["loss"]) for r in steps])
+    ax[0].set(xlabel="step", ylabel="loss (smooth L1, sum of 4 maps)", yscale="log")
+    evals = [r for r in rows if r["val_accuracy"] != ""]
+    ax[1].plot([r["epoch"] for r in evals], [float(r["val_accuracy"]) for r in evals], marker="o")
+    ax[1].set(xlabel="epoch", ylabel="validation accuracy", ylim=(0, 1))
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=80)
+    plt.close(fig)
+
+
+def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
+    """Train (or resume) into ``out``. ``max_steps`` stops early (tests). Returns the last evaluation."""
+    from tqdm import tqdm
+
+    torch = _torch(cfg.threads)
+    from perception.grasp_net import grasp_loss
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    cfg_file = out / "config.json"
+    if cfg_file.exists():
+        old = json.loads(cfg_file.read_text())["config"]
+        if old != resolved:
+            raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
+    else:
+        write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    train_files, val_files = grasp_files(cfg)
+    channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
+    ds = GraspDataset(
+        train_files, crop=cfg.crop, scale=cfg.scale, augment=cfg.augment, seed=cfg.seed, channels=channels
+    )
+    torch.manual_seed(cfg.seed)
+    model = make_model(cfg.net).to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    epoch, start_batch, step, best = 0, 0, 0, -1.0
+    ckpt = out / "last.pt"
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        epoch, start_batch, step, best = state["epoch"], state["batch"], state["step"], state["best"]
+        torch.set_rng_state(state["torch_rng"])
+    log = out / "log.csv"
+    fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
+    if not log.exists():
+        with log.open("w", newline="") as f:
+            csv.DictWriter(f, fields).writeheader()
+
+    def save(ep: int, batch: int) -> None:
+        tmp = ckpt.with_suffix(".tmp")
+        torch.save(
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": ep,
+                "batch": batch,
+                "step": step,
+                "best": best,
+                "torch_rng": torch.get_rng_state(),
+            },
+            tmp,
+        )
+        tmp.replace(ckpt)
+
+    n_batches = len(ds) // cfg.batch
+    last_eval: dict = {}
+    t_start = time.perf_counter()
+    while epoch < cfg.epochs:
+        ds.epoch = epoch
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(ds))
+        model.train()
+        bar = tqdm(
+            range(start_batch, n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch"
+        )
+        for b in bar:
+            items = [ds[int(k)] for k in order[b * cfg.batch : (b + 1) * cfg.batch]]
+            x = torch.from_numpy(np.stack([it[0] for it in items])).contiguous(memory_format=torch.channels_last)
+            y = torch.from_numpy(np.stack([it[1] for it in items]))
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                pred = model(x)
+            loss, parts = grasp_loss(pred, y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
+            if step % cfg.log_every == 0:
+                with log.open("a", newline="") as f:
+                    csv.DictWriter(f, fields).writerow(
+                        {
+                            "epoch": epoch,
+                            "step": step,
+                            "loss": round(float(loss.detach()), 6),
+                            **{k: round(v, 6) for k, v in parts.items()},
+                            "val_accuracy": "",
+                            "seconds": round(time.perf_counter() - t_start, 1),
+                        }
+                    )
+            if step % cfg.checkpoint_every == 0:
+                save(epoch, b + 1)
+            if max_steps is not None and step >= max_steps:
+                save(epoch, b + 1)
+                return {"steps": step}
+        start_batch = 0
+        epoch += 1
+        save_weights(model, out / "last.safetensors", cfg.net, {"epoch": epoch, "step": step})
+        if epoch % cfg.eval_every and epoch < cfg.epochs:
+            save(epoch, 0)
+            continue
+        last_eval = evaluate(model, val_files[: cfg.val_images], cfg.crop, cfg.scale, cfg.bf16, channels)
+        with log.open("a", newline="") as f:
+            csv.DictWriter(f, fields).writerow(
+                {
+                    "epoch": epoch,
+                    "step": step,
+                    "loss": "",
+                    "quality": "",
+                    "cos": "",
+                    "sin": "",
+                    "width": "",
+                    "val_accuracy": round(last_eval["accuracy"], 4),
+                    "seconds": round(time.perf_counter() - t_start, 1),
+                }
+            )
+        if last_eval["accuracy"] > best:
+            best = last_eval["accuracy"]
+            save_weights(model, out / "best.safetensors", cfg.net, {"epoch": epoch, "step": step, **last_eval})
+        save(epoch, 0)
+        with log.open() as f:
+            _plot(out, list(csv.DictReader(f)))
+    return last_eval
+
+
+def save_weights(model, path: Path, net: GraspNetConfig, info: dict) -> None:
+    """fp16 safetensors with the network config in its metadata, and a JSON beside it."""
+    from safetensors.torch import save_file
+
+    tensors = {
+        k: (v.detach().half() if v.is_floating_point() else v).contiguous() for k, v in model.state_dict().items()
+    }
+    tmp = path.with_suffix(".tmp")
+    save_file(tensors, str(tmp), metadata={"net": json.dumps(dataclasses.asdict(net)), "info": json.dumps(info)})
+    tmp.replace(path)
+    write_json(path.with_suffix(".json"), {"net": net, **info})
+
+
+def load_weights(path: Path):
+    """A GraspNet in eval mode from ``save_weights``' file (fp32 on the CPU)."""
+    from safetensors import safe_open
+
+    torch = _torch(2)
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"no weights at {path}")
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+        state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    net = json.loads(meta["net"])
+    net["aspp_rates"] = tuple(net["aspp_rates"])
+    model = make_model(GraspNetConfig(**net))
+    model.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
+    return model.eval().to(memory_format=torch.channels_last)
