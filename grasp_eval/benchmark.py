@@ -34,6 +34,7 @@ class RunConfig:
     grasp_trials: int = 3  # scenegen's simulated label trials per object (the oracle's labels)
     hand_eye: str = "true"  # T_rc: "true" (the simulation's) or "calibrated" (grasp_eval.calibration, per scene camera)
     pictures: int = 6  # trials drawn in the report
+    grasp_weights: str | None = None  # DG-BCM planners: grasp-network weights (default: the shipped ones)
 
     def __post_init__(self) -> None:
         from graspkit.errors import UserError
@@ -83,7 +84,8 @@ def run_trial(
         "planner": planner.name,
         "instances": [i.name for i in scene.layout.instances],
     }
-    obs = Observation(scene.frame.rgb, scene.frame.depth, scene.layout.camera.K, truth=scene)
+    # What the robot's sensor gives: RGB and the structured-light depth model (noise, dropout).
+    obs = Observation(scene.frame.rgb, scene.noisy_depth, scene.layout.camera.K, truth=scene)
     t1 = time.perf_counter()
     plan = planner.plan(obs, target)
     t_plan = time.perf_counter() - t1
@@ -115,7 +117,7 @@ def run_trial(
         }
     table_z = scene.cfg.table_height - cfg.robot.base_pos[2]
     try:
-        pose = grasp_pose(plan.rect, scene.frame.depth, scene.layout.camera.K, robot_from_camera, table_z, plan.depth)
+        pose = grasp_pose(plan.rect, obs.depth, scene.layout.camera.K, robot_from_camera, table_z, plan.depth)
     except NoDepthError as e:
         record.update(outcome="no depth", detail=str(e))
         timing["wall_s"] = time.perf_counter() - t0

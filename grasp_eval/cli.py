@@ -15,7 +15,10 @@ def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="grasp-eval", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     r = sub.add_parser("run", help="seeded grasp trials -> results.jsonl, summary.json, report.html")
-    r.add_argument("--planner", default="oracle", help="oracle (ground-truth masks + simulated grasp labels)")
+    r.add_argument(
+        "--planner", default="oracle", help="oracle (ground truth), dgbcm-box or dgbcm-mask (grasp network + matching)"
+    )
+    r.add_argument("--grasp-weights", default=None, help="DG-BCM: grasp-network weights (default: the shipped ones)")
     r.add_argument("--objects", default="cola,cup,handset,apple,pear", help="target classes, comma-separated")
     r.add_argument("--trials", type=int, default=10, help="trials per class and clutter level (default 10)")
     r.add_argument("--clutter", default="0,3,6", help="distractor counts, comma-separated (default 0,3,6)")
@@ -58,11 +61,12 @@ def _run(args: argparse.Namespace) -> int:
             clutter=clutter,
             seed=args.seed,
             hand_eye=args.hand_eye,
+            grasp_weights=args.grasp_weights,
         )
         history = args.history
     from grasp_eval.planners import make_planner
 
-    make_planner(cfg.planner)  # a bad --planner fails before any work
+    make_planner(cfg.planner, cfg.grasp_weights)  # a bad --planner or missing weights fail before any work
     t0 = time.perf_counter()
     s = run_benchmark(cfg, args.out, history=history, overwrite=args.overwrite)
     o = s["overall"]

@@ -92,12 +92,62 @@ class FixedPlanner:
         return self._plan
 
 
-PLANNERS = {"oracle": OraclePlanner}
+def ground_truth_detections(scene) -> list:
+    """The scene's visible instances as DG-BCM detections (label, score 1, box, mask): a perfect detector,
+    standing in for SOLOv2 until its weights ship."""
+    from perception.dgbcm import Detection
+
+    mask = scene.frame.instance_mask
+    out = []
+    for inst in scene.layout.instances:
+        m = mask == inst.instance_id
+        if not m.any():
+            continue
+        ys, xs = np.nonzero(m)
+        out.append(
+            Detection(inst.name, 1.0, (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)), m)
+        )
+    return out
 
 
-def make_planner(name: str) -> Planner:
+class DgbcmPlanner:
+    """DG-BCM (perception.dgbcm): grasp network + detections, matched by box (the paper) or by mask.
+    Detector: the scene's ground truth (``detector="truth"``) until the SOLOv2 issue ships its model."""
+
+    def __init__(self, rule: str, grasp_weights: str | None = None, detector: str = "truth"):
+        from graspkit.errors import UserError
+        from perception.cli import SHIPPED_GRASP
+        from perception.dgbcm import DGBCM
+        from perception.train_grasp import load_weights
+
+        weights = grasp_weights or SHIPPED_GRASP
+        if grasp_weights is None and not SHIPPED_GRASP.exists():
+            raise UserError("no shipped grasp weights yet; pass --grasp-weights runs/NAME/best.safetensors")
+        if detector != "truth":
+            raise UserError("only the ground-truth detector exists yet (SOLOv2 is issue 5)")
+        self.name = f"dgbcm-{rule}"
+        self.rule = rule
+        self._dgbcm = DGBCM(lambda _rgb: [], load_weights(weights), rule=rule)
+
+    def plan(self, obs: Observation, target: str) -> Plan:
+        detections = ground_truth_detections(obs.truth)
+        from perception.dgbcm import match
+
+        grasps = self._dgbcm.grasps(obs.rgb, obs.depth)
+        m = match(detections, grasps, target, self.rule)
+        if not m.found:
+            return Plan(None, cause=m.cause)
+        return Plan(m.grasp, m.quality, None, info={"detection": m.detection.label, "candidates": len(grasps)})
+
+
+PLANNERS = {"oracle": OraclePlanner, "dgbcm-box": "box", "dgbcm-mask": "mask"}
+
+
+def make_planner(name: str, grasp_weights: str | None = None) -> Planner:
     from graspkit.errors import UserError
 
     if name not in PLANNERS:
         raise UserError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
+    if name.startswith("dgbcm"):
+        return DgbcmPlanner(PLANNERS[name], grasp_weights)
     return PLANNERS[name]()

@@ -150,10 +150,10 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     cfg_file = out / "config.json"
     if cfg_file.exists():
         old = json.loads(cfg_file.read_text())["config"]
-        if old != resolved:
+        if {**old, "epochs": 0} != {**resolved, "epochs": 0}:
             raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
-    else:
-        write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    # The number of epochs may grow between runs: a finished run trains on when asked for more.
+    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
     train_files, val_files = grasp_files(cfg)
     channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
     ds = GraspDataset(

@@ -197,3 +197,31 @@ def test_wilson_interval_and_drop_flag():
     steady = [{"success_rate": 0.95, "trials": 60}] * 5
     assert drop_flag([*steady, {"success_rate": 0.93, "trials": 60}]) is None
     assert "DROP" in drop_flag([*steady, {"success_rate": 0.70, "trials": 60}])
+
+
+def test_dgbcm_mask_planner_returns_a_grasp_on_the_named_object(two_objects, tmp_path):
+    import torch
+
+    from grasp_eval.planners import make_planner
+    from perception.grasp_net import GraspNet, GraspNetConfig
+    from perception.train_grasp import save_weights
+
+    torch.manual_seed(0)
+    net = GraspNetConfig(channels=8)
+    save_weights(GraspNet(net).eval(), tmp_path / "w.safetensors", net, {})
+    scene = two_objects
+    obs = Observation(scene.frame.rgb, scene.noisy_depth, scene.layout.camera.K, truth=scene)
+    for rule in ("box", "mask"):
+        plan = make_planner(f"dgbcm-{rule}", str(tmp_path / "w.safetensors")).plan(obs, "apple")
+        if plan.rect is None:  # untrained weights may find nothing there; then the cause says so
+            assert plan.cause in ("no grasp in box", "no detection")
+            continue
+        apple = next(i.instance_id for i in scene.layout.instances if i.name == "apple")
+        m = scene.frame.instance_mask == apple
+        ys, xs = np.nonzero(m)
+        x, y = round(plan.rect.x), round(plan.rect.y)
+        if rule == "mask":
+            assert m[y, x]
+        else:
+            assert xs.min() <= x <= xs.max()
+            assert ys.min() <= y <= ys.max()
