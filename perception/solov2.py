@@ -1,0 +1,290 @@
+"""SOLOv2 (Wang et al. 2020) with the paper's CBAM improvement (sec. 3.1) switchable for the ablation.
+
+Input (N, 3, H, W) RGB in [0, 1] (ImageNet-normalised inside), H and W multiples of 32. Levels P2..P6 of
+the FPN each carry an S x S grid (``grids``); an instance belongs to the levels whose scale range holds
+sqrt(its box area) (pixels of the network input), and the grid cells of its centre region (the mass
+centre +- ``sigma`` times half its box, at most 3 x 3 cells) predict it:
+
+- category branch: the level's feature resized to S x S, ``head_convs`` conv-GN-ReLU, C sigmoid outputs;
+- kernel branch: the same plus two coordinate channels, E outputs = a 1x1 dynamic conv kernel per cell;
+- mask-feature branch: P2..P5 (+ coordinates at P5) brought to 1/4 resolution and summed, E channels F;
+- mask of a cell = sigmoid(kernel * F) at 1/4 resolution.
+
+Loss (eq. 2-3): Focal loss (alpha 0.25, gamma 2) on the categories, normalised by the positives, plus
+lambda (3) times the Dice loss of the positives' masks. Inference: cells above ``score_threshold``,
+their masks only (fast), mask score = category score x mean probability inside the mask, Matrix NMS
+(Gaussian, sigma 2), top ``max_detections``.
+
+Two head sizes: ``"standard"`` (4 x 512 channels, E = 256; the paper's, with ResNet-50) and ``"light"``
+(2 x 256, E = 128; the CPU default, as the SOLOv2 authors' own Light models).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F  # noqa: N812 (the PyTorch idiom)
+
+from perception.backbone import FPN, ResNet
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class SOLOv2Config:
+    num_classes: int = 5
+    depth: int = 18  # ResNet-18 (CPU default) or 50 (the paper)
+    cbam: bool = True  # False: the original SOLOv2 (the ablation)
+    head: str = "light"  # "light" or "standard"
+    grids: tuple[int, ...] = (24, 20, 16, 12, 8)
+    scale_ranges: tuple[tuple[float, float], ...] = ((1, 48), (24, 96), (48, 192), (96, 384), (192, 4096))
+    sigma: float = 0.2
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
+    dice_weight: float = 3.0
+    score_threshold: float = 0.1
+    mask_threshold: float = 0.5
+    nms_sigma: float = 2.0
+    nms_pre: int = 200
+    update_threshold: float = 0.05
+    max_detections: int = 50
+
+    @property
+    def head_channels(self) -> int:
+        return 512 if self.head == "standard" else 256
+
+    @property
+    def head_convs(self) -> int:
+        return 4 if self.head == "standard" else 2
+
+    @property
+    def kernel_channels(self) -> int:
+        return 256 if self.head == "standard" else 128
+
+
+def _cgr(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.GroupNorm(32, cout), nn.ReLU(inplace=True))
+
+
+def coords(x: torch.Tensor) -> torch.Tensor:
+    """(N, 2, H, W) normalised x, y coordinates in [-1, 1] for a feature map x."""
+    n, _c, h, w = x.shape
+    ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype)
+    xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype)
+    yy, xx = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([xx, yy])[None].expand(n, -1, -1, -1)
+
+
+class SOLOv2(nn.Module):
+    def __init__(self, cfg: SOLOv2Config = SOLOv2Config()):
+        super().__init__()
+        self.cfg = cfg
+        self.backbone = ResNet(cfg.depth, spatial_attention=cfg.cbam)
+        self.fpn = FPN(self.backbone.out_channels, 256, channel_attention=cfg.cbam)
+        ch, e = cfg.head_channels, cfg.kernel_channels
+        self.cate_convs = nn.Sequential(*[_cgr(256 if k == 0 else ch, ch) for k in range(cfg.head_convs)])
+        self.kernel_convs = nn.Sequential(*[_cgr(258 if k == 0 else ch, ch) for k in range(cfg.head_convs)])
+        self.cate_out = nn.Conv2d(ch, cfg.num_classes, 3, padding=1)
+        self.kernel_out = nn.Conv2d(ch, e, 3, padding=1)
+        nn.init.constant_(self.cate_out.bias, -4.595)  # prior 0.01, as the Focal loss paper
+        # Unified mask feature branch (1/4 resolution): level k is upsampled k times.
+        self.mask_levels = nn.ModuleList()
+        for k in range(4):
+            cin = 258 if k == 3 else 256
+            if k == 0:
+                self.mask_levels.append(_cgr(cin, 128))
+                continue
+            ops: list[nn.Module] = []
+            for j in range(k):
+                ops += [
+                    _cgr(cin if j == 0 else 128, 128),
+                    nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                ]
+            self.mask_levels.append(nn.Sequential(*ops))
+        self.mask_out = nn.Sequential(nn.Conv2d(128, e, 1, bias=False), nn.GroupNorm(32, e), nn.ReLU(inplace=True))
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
+        """-> (category logits per level (N, C, S, S), kernels per level (N, E, S, S), mask features (N, E, H/4, W/4))."""
+        feats = self.fpn(self.backbone((x - self.mean) / self.std))
+        cates, kernels = [], []
+        for k, (feat, s) in enumerate(zip(feats, self.cfg.grids, strict=True)):
+            # SOLO: P2 is downsampled for the heads
+            f = F.interpolate(feat, scale_factor=0.5, mode="bilinear", align_corners=False) if k == 0 else feat
+            kf = F.interpolate(torch.cat([f, coords(f)], 1), size=(s, s), mode="bilinear", align_corners=False)
+            kernels.append(self.kernel_out(self.kernel_convs(kf)))
+            cf = kf[:, :-2]
+            cates.append(self.cate_out(self.cate_convs(cf)))
+        size = feats[0].shape[-2:]
+        mf = 0
+        for k in range(4):
+            f = feats[k] if k < 3 else torch.cat([feats[3], coords(feats[3])], 1)
+            y = self.mask_levels[k](f)
+            mf = mf + (y if y.shape[-2:] == size else F.interpolate(y, size=size, mode="bilinear", align_corners=False))
+        return cates, kernels, self.mask_out(mf)
+
+
+# --- targets and loss ---------------------------------------------------------------------------
+def targets_for_level(
+    masks: torch.Tensor,
+    labels: torch.Tensor,
+    s: int,
+    scale: tuple[float, float],
+    sigma: float,
+    feat_size: tuple[int, int],
+):
+    """One image, one level. ``masks`` (K, H, W) bool at input resolution, ``labels`` (K,) in 0..C-1.
+
+    Returns (cate (S, S) long with -1 = background, positive cell indices (P,), their masks (P, h, w)
+    float at ``feat_size``)."""
+    cate = torch.full((s, s), -1, dtype=torch.long)
+    cells, tmasks = [], []
+    if len(masks) == 0:
+        return cate, torch.zeros(0, dtype=torch.long), torch.zeros((0, *feat_size))
+    h, w = masks.shape[-2:]
+    small = F.interpolate(masks[:, None].float(), size=feat_size, mode="bilinear", align_corners=False)[:, 0] > 0.5
+    for k in range(len(masks)):
+        m = masks[k]
+        ys, xs = torch.nonzero(m, as_tuple=True)
+        if len(ys) == 0:
+            continue
+        bh, bw = float(ys.max() - ys.min() + 1), float(xs.max() - xs.min() + 1)
+        if not scale[0] <= (bh * bw) ** 0.5 <= scale[1]:
+            continue
+        cy, cx = float(ys.float().mean()), float(xs.float().mean())  # mass centre
+        hh, hw = 0.5 * sigma * bh, 0.5 * sigma * bw
+        ci, cj = int(cy / h * s), int(cx / w * s)
+        top, bot = max(0, int((cy - hh) / h * s), ci - 1), min(s - 1, int((cy + hh) / h * s), ci + 1)
+        left, right = max(0, int((cx - hw) / w * s), cj - 1), min(s - 1, int((cx + hw) / w * s), cj + 1)
+        for i in range(top, bot + 1):
+            for j in range(left, right + 1):
+                cate[i, j] = int(labels[k])
+                cells.append(i * s + j)
+                tmasks.append(small[k].float())
+    if not cells:
+        return cate, torch.zeros(0, dtype=torch.long), torch.zeros((0, *feat_size))
+    return cate, torch.tensor(cells, dtype=torch.long), torch.stack(tmasks)
+
+
+def dice_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(P, h, w) probabilities vs targets -> (P,) 1 - 2|X.Y| / (|X|^2 + |Y|^2) (SOLO's form)."""
+    p, t = pred.flatten(1), target.flatten(1)
+    return 1 - 2 * (p * t).sum(1) / ((p * p).sum(1) + (t * t).sum(1) + 1e-3)
+
+
+def solo_loss(
+    model: SOLOv2,
+    outputs,
+    batch_masks: list[torch.Tensor],
+    batch_labels: list[torch.Tensor],
+    input_size: tuple[int, int],
+):
+    """Focal + lambda * Dice over a batch. Returns (total, {"focal": ..., "dice": ...})."""
+    cfg = model.cfg
+    cates, kernels, mf = outputs
+    feat_size = mf.shape[-2:]
+    cate_logits, cate_targets, pred_masks, tgt_masks = [], [], [], []
+    for b in range(mf.shape[0]):
+        for lvl, s in enumerate(cfg.grids):
+            cate, cells, tm = targets_for_level(
+                batch_masks[b], batch_labels[b], s, cfg.scale_ranges[lvl], cfg.sigma, feat_size
+            )
+            cate_logits.append(cates[lvl][b].permute(1, 2, 0).reshape(-1, cfg.num_classes))
+            cate_targets.append(cate.reshape(-1))
+            if len(cells):
+                kern = kernels[lvl][b].reshape(kernels[lvl].shape[1], -1)[:, cells].T  # (P, E)
+                logits = torch.einsum("pe,ehw->phw", kern.float(), mf[b].float())
+                pred_masks.append(torch.sigmoid(logits))
+                tgt_masks.append(tm)
+    logits = torch.cat(cate_logits).float()
+    tgt = torch.cat(cate_targets)
+    onehot = torch.zeros_like(logits)
+    pos = tgt >= 0
+    onehot[pos, tgt[pos]] = 1.0
+    p = torch.sigmoid(logits)
+    ce = F.binary_cross_entropy_with_logits(logits, onehot, reduction="none")
+    p_t = p * onehot + (1 - p) * (1 - onehot)
+    alpha = cfg.focal_alpha * onehot + (1 - cfg.focal_alpha) * (1 - onehot)
+    focal = (alpha * (1 - p_t) ** cfg.focal_gamma * ce).sum() / (pos.sum() + 1)
+    dice = (
+        torch.cat([dice_loss(pm, tm) for pm, tm in zip(pred_masks, tgt_masks, strict=True)]).mean()
+        if pred_masks
+        else logits.sum() * 0
+    )
+    return focal + cfg.dice_weight * dice, {"focal": float(focal.detach()), "dice": float(dice.detach())}
+
+
+# --- inference ----------------------------------------------------------------------------------
+def matrix_nms(
+    masks: torch.Tensor, labels: torch.Tensor, scores: torch.Tensor, sigma: float = 2.0, kernel: str = "gaussian"
+) -> torch.Tensor:
+    """SOLOv2's Matrix NMS. ``masks`` (N, H, W) binary, ``scores`` sorted high to low. Returns the decayed
+    scores (N,): each mask's score times min over higher-scored masks i of the same class of
+    f(IoU(i, j)) / f(max IoU of i with the masks above it), f(x) = exp(-sigma x^2) or 1 - x."""
+    n = len(scores)
+    if n == 0:
+        return scores
+    m = masks.reshape(n, -1).float()
+    area = m.sum(1)
+    inter = m @ m.T
+    union = area[:, None] + area[None, :] - inter
+    iou = (inter / union.clamp(min=1e-6)).triu(diagonal=1)
+    same = (labels[:, None] == labels[None, :]).float().triu(diagonal=1)
+    decay_iou = iou * same
+    compensate = decay_iou.max(0).values[:, None].expand(n, n)
+    if kernel == "gaussian":
+        decay = torch.exp(-sigma * decay_iou**2) / torch.exp(-sigma * compensate**2)
+    else:
+        decay = (1 - decay_iou) / (1 - compensate).clamp(min=1e-6)
+    return scores * decay.min(0).values
+
+
+@dataclass(frozen=True)
+class Instance:
+    label: int  # 0..C-1
+    score: float
+    mask: torch.Tensor  # (H, W) bool at input resolution
+
+
+@torch.no_grad()
+def predict(model: SOLOv2, image: torch.Tensor) -> list[Instance]:
+    """One (3, H, W) image in [0, 1] -> instances, highest score first. Masks are computed only for
+    the grid cells above the score threshold."""
+    cfg = model.cfg
+    h, w = image.shape[-2:]
+    cates, kernels, mf = model(image[None])
+    mf = mf[0].float()
+    scores_all, labels_all, kerns, strides = [], [], [], []
+    for lvl in range(len(cfg.grids)):
+        prob = torch.sigmoid(cates[lvl][0].float()).permute(1, 2, 0).reshape(-1, cfg.num_classes)
+        idx = torch.nonzero(prob > cfg.score_threshold)
+        if len(idx) == 0:
+            continue
+        scores_all.append(prob[idx[:, 0], idx[:, 1]])
+        labels_all.append(idx[:, 1])
+        kerns.append(kernels[lvl][0].float().reshape(kernels[lvl].shape[1], -1)[:, idx[:, 0]].T)
+        strides.append(torch.full((len(idx),), 8.0 * 2 ** min(lvl, 3)))
+    if not scores_all:
+        return []
+    scores, labels, kern, stride = torch.cat(scores_all), torch.cat(labels_all), torch.cat(kerns), torch.cat(strides)
+    probs = torch.sigmoid(torch.einsum("pe,ehw->phw", kern, mf))
+    masks = probs > cfg.mask_threshold
+    area = masks.flatten(1).sum(1).float()
+    keep = area > stride / 4  # at least a few pixels at 1/4 resolution
+    if not keep.any():
+        return []
+    masks, probs, scores, labels, area = masks[keep], probs[keep], scores[keep], labels[keep], area[keep]
+    maskness = (probs * masks).flatten(1).sum(1) / area
+    scores = scores * maskness
+    order = torch.argsort(scores, descending=True)[: cfg.nms_pre]
+    masks, probs, scores, labels = masks[order], probs[order], scores[order], labels[order]
+    scores = matrix_nms(masks, labels, scores, cfg.nms_sigma)
+    keep = scores >= cfg.update_threshold
+    masks, probs, scores, labels = masks[keep], probs[keep], scores[keep], labels[keep]
+    order = torch.argsort(scores, descending=True)[: cfg.max_detections]
+    probs = F.interpolate(probs[order][None], size=(h, w), mode="bilinear", align_corners=False)[0]
+    return [Instance(int(labels[o]), float(scores[o]), probs[k] > cfg.mask_threshold) for k, o in enumerate(order)]

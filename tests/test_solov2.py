@@ -1,0 +1,137 @@
+"""SOLOv2 with CBAM: Matrix NMS against a brute-force reference, where the attention sits, targets, loss."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from perception.attention import ChannelAttention, SpatialAttention
+from perception.backbone import ResNet, load_torchvision_weights
+from perception.solov2 import SOLOv2, SOLOv2Config, matrix_nms, predict, solo_loss, targets_for_level
+
+
+def _brute_force_matrix_nms(masks, labels, scores, sigma):
+    n = len(scores)
+    m = masks.reshape(n, -1).float()
+
+    def iou(i, j):
+        inter = float((m[i] * m[j]).sum())
+        return inter / float(m[i].sum() + m[j].sum() - inter)
+
+    def f(x):
+        return np.exp(-sigma * x * x)
+
+    out = []
+    for j in range(n):
+        decay = 1.0
+        for i in range(j):
+            if labels[i] != labels[j]:
+                continue
+            comp = max([iou(k, i) for k in range(i) if labels[k] == labels[i]] or [0.0])
+            decay = min(decay, f(iou(i, j)) / f(comp))
+        out.append(float(scores[j]) * decay)
+    return np.array(out)
+
+
+def test_matrix_nms_matches_brute_force():
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        n = 12
+        masks = torch.zeros(n, 20, 20, dtype=torch.bool)
+        for k in range(n):
+            y, x = torch.randint(0, 12, (2,), generator=g)
+            h, w = torch.randint(4, 9, (2,), generator=g)
+            masks[k, y : y + h, x : x + w] = True
+        labels = torch.randint(0, 3, (n,), generator=g)
+        scores = torch.sort(torch.rand(n, generator=g), descending=True).values
+        got = matrix_nms(masks, labels, scores, sigma=2.0).numpy()
+        np.testing.assert_allclose(got, _brute_force_matrix_nms(masks, labels, scores, 2.0), rtol=1e-5, atol=1e-6)
+
+
+def test_matrix_nms_suppresses_a_duplicate_not_another_class():
+    a = torch.zeros(3, 10, 10, dtype=torch.bool)
+    a[:, 2:8, 2:8] = True
+    out = matrix_nms(a, torch.tensor([0, 0, 1]), torch.tensor([0.9, 0.8, 0.7]))
+    assert out[0] == pytest.approx(0.9)
+    assert out[1] == pytest.approx(0.8 * np.exp(-2.0))  # IoU 1 with a higher-scored mask of its class
+    assert out[2] == pytest.approx(0.7)
+
+
+def test_cbam_sits_where_the_paper_puts_it():
+    model = SOLOv2(SOLOv2Config(cbam=True))
+    assert len(model.backbone.sams) == 4  # after ResNet stages 1-4
+    assert all(isinstance(s, SpatialAttention) for s in model.backbone.sams)
+    assert len(model.fpn.cams) == 5  # after each FPN level P2-P6
+    assert all(isinstance(c, ChannelAttention) for c in model.fpn.cams)
+    plain = SOLOv2(SOLOv2Config(cbam=False))
+    assert plain.backbone.sams is None
+    assert plain.fpn.cams is None
+    # The SAM after stage k multiplies that stage's output: hook and compare.
+    seen = {}
+    model.backbone.layer2.register_forward_hook(lambda _m, _i, o: seen.setdefault("stage", o))
+    model.backbone.sams[1].register_forward_hook(lambda _m, i, _o: seen.setdefault("sam_in", i[0]))
+    model.eval()
+    with torch.no_grad():
+        model.backbone(torch.rand(1, 3, 64, 64))
+    torch.testing.assert_close(seen["stage"], seen["sam_in"])
+
+
+def test_backbone_has_torchvision_parameter_names_and_loads_them(tmp_path):
+    plain = ResNet(18)
+    keys = set(plain.state_dict())
+    for k in (
+        "conv1.weight",
+        "bn1.running_var",
+        "layer1.0.conv2.weight",
+        "layer2.0.downsample.0.weight",
+        "layer4.1.bn2.bias",
+    ):
+        assert k in keys
+    state = {**plain.state_dict(), "fc.weight": torch.zeros(1000, 512), "fc.bias": torch.zeros(1000)}
+    torch.save(state, tmp_path / "resnet18.pth")
+    with_sam = ResNet(18, spatial_attention=True)
+    missing = load_torchvision_weights(with_sam, tmp_path / "resnet18.pth")
+    assert missing
+    assert all(k.startswith("sams.") for k in missing)
+    torch.testing.assert_close(with_sam.layer3[0].conv1.weight, plain.layer3[0].conv1.weight)
+    assert len(ResNet(50).state_dict()) > len(keys)
+
+
+def test_targets_put_an_instance_on_its_centre_cells_of_its_level():
+    masks = torch.zeros(1, 256, 256, dtype=torch.bool)
+    masks[0, 100:140, 60:100] = True  # 40 x 40 px, centre (80, 120)
+    cate, cells, tmasks = targets_for_level(masks, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64))
+    assert cate[int(120 / 256 * 16), int(80 / 256 * 16)] == 3
+    assert 1 <= len(cells) <= 9
+    assert tmasks.shape == (len(cells), 64, 64)
+    assert tmasks[0].sum() == pytest.approx(100, abs=12)  # 10 x 10 at 1/4 resolution
+    cate2, cells2, _ = targets_for_level(masks, torch.tensor([3]), 16, (96, 384), 0.2, (64, 64))
+    assert len(cells2) == 0  # too small for that level
+    assert (cate2 == -1).all()
+
+
+def test_loss_falls_on_one_image_and_inference_runs():
+    torch.manual_seed(0)
+    cfg = SOLOv2Config(grids=(12, 10, 8, 6, 4))
+    model = SOLOv2(cfg)
+    x = torch.rand(1, 3, 128, 128)
+    masks = torch.zeros(2, 128, 128, dtype=torch.bool)
+    masks[0, 20:50, 20:50] = True
+    masks[1, 70:110, 60:110] = True
+    labels = torch.tensor([1, 4])
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(15):
+        loss, _parts = solo_loss(model, model(x), [masks], [labels], (128, 128))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.7 * losses[0]
+    model.eval()
+    out = predict(model, x[0])
+    assert isinstance(out, list)
+    for inst in out:
+        assert inst.mask.shape == (128, 128)
+        assert 0 <= inst.label < 5
