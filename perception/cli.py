@@ -1,4 +1,4 @@
-"""``perception``: train and evaluate the grasp network (GR-ConvNet, improved or original)."""
+"""``perception``: train and evaluate the detector (SOLOv2) and the grasp network (GR-ConvNet), improved or original."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from graspkit.errors import UserError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights"
 SHIPPED_GRASP = WEIGHTS / "grasp_improved.safetensors"
+SHIPPED_DETECTOR = WEIGHTS / "solov2_improved.safetensors"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -30,6 +31,20 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--depth", default="noisy", choices=("noisy", "perfect"), help="generated data: which depth")
     t.add_argument("--split-by", default="image", choices=("image", "object"), help="Cornell / Jacquard split")
     t.add_argument("--seed", type=int, default=0)
+    d = sub.add_parser("train-detector", help="train SOLOv2 (CBAM by default); rerun to resume")
+    d.add_argument("--data", required=True, help="scenegen dataset folder (train/, val/)")
+    d.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/solov2-improved")
+    d.add_argument("--original", action="store_true", help="the original SOLOv2 (no CBAM)")
+    d.add_argument("--depth", type=int, default=18, choices=(18, 34, 50), help="ResNet depth (paper: 50)")
+    d.add_argument("--head", default="light", choices=("light", "standard"), help="head size (paper: standard)")
+    d.add_argument("--epochs", type=int, default=24)
+    d.add_argument("--batch", type=int, default=4)
+    d.add_argument("--lr", type=float, default=0.01)
+    d.add_argument("--seed", type=int, default=0)
+    v = sub.add_parser("eval-detector", help="COCO mAP (pycocotools) of SOLOv2 on a split")
+    v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
+    v.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
+    v.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
     e = sub.add_parser("eval-grasp", help="grasp accuracy (IoU > 0.25, angle < 30 deg) on a split")
     e.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     e.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
@@ -84,9 +99,50 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_detector(args: argparse.Namespace) -> int:
+    from perception.solov2 import SOLOv2Config
+    from perception.train_detector import TrainDetectorConfig, train_detector
+
+    cfg = TrainDetectorConfig(
+        data=str(args.data),
+        model=SOLOv2Config(depth=args.depth, cbam=not args.original, head=args.head),
+        epochs=args.epochs,
+        batch=args.batch,
+        lr=args.lr,
+        seed=args.seed,
+    )
+    t0 = time.perf_counter()
+    result = train_detector(cfg, args.out)
+    print(f"perception: trained in {time.perf_counter() - t0:.0f} s; last validation {json.dumps(result)}")
+    return 0
+
+
+def _eval_detector(args: argparse.Namespace) -> int:
+    from perception.train_detector import evaluate_detector, load_detector
+
+    weights = args.weights or SHIPPED_DETECTOR
+    if args.weights is None and not SHIPPED_DETECTOR.exists():
+        raise UserError("no shipped detector weights in this version yet; pass --weights runs/NAME/best.safetensors")
+    metrics = {"weights": str(weights), "split": str(args.data), **evaluate_detector(load_detector(weights), args.data)}
+    text = json.dumps(metrics, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+COMMANDS = {
+    "train-grasp": _train,
+    "eval-grasp": _eval,
+    "train-detector": _train_detector,
+    "eval-detector": _eval_detector,
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    return run("perception", lambda: _train(args) if args.command == "train-grasp" else _eval(args))
+    return run("perception", lambda: COMMANDS[args.command](args))
 
 
 if __name__ == "__main__":

@@ -135,3 +135,60 @@ def test_loss_falls_on_one_image_and_inference_runs():
     for inst in out:
         assert inst.mask.shape == (128, 128)
         assert 0 <= inst.label < 5
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    from scenegen.dataset import DatasetConfig, build_dataset
+
+    out = tmp_path_factory.mktemp("det") / "ds"
+    build_dataset(
+        DatasetConfig(
+            objects=("cola", "apple"), scenes=4, split=(0.5, 0.5, 0.0), grasp_trials=0, grasp_turned_trials=0
+        ),
+        out,
+    )
+    return out
+
+
+def test_coco_eval_of_the_ground_truth_is_one(tiny_dataset):
+    from perception.train_detector import CocoSplit, coco_metrics
+
+    split = CocoSplit(tiny_dataset / "val")
+    anns = split.coco.loadAnns(split.coco.getAnnIds())
+    results = [
+        {
+            "image_id": a["image_id"],
+            "category_id": a["category_id"],
+            "segmentation": a["segmentation"],
+            "bbox": a["bbox"],
+            "score": 1.0,
+        }
+        for a in anns
+    ]
+    m = coco_metrics(split.coco, split.ids, results)
+    assert m["segm_mAP"] == pytest.approx(1.0)
+    assert m["bbox_mAP50"] == pytest.approx(1.0)
+
+
+def test_detector_training_resumes_and_weights_round_trip(tiny_dataset, tmp_path):
+    import csv
+
+    from perception.train_detector import TrainDetectorConfig, detect, load_detector, train_detector
+
+    cfg = TrainDetectorConfig(
+        data=str(tiny_dataset), epochs=2, batch=1, warmup_steps=2, log_every=1, val_images=1, eval_every=2
+    )
+    run = tmp_path / "det"
+    assert train_detector(cfg, run, progress=False, max_steps=1) == {"steps": 1}
+    metrics = train_detector(cfg, run, progress=False)
+    steps = [int(r["step"]) for r in csv.DictReader((run / "log.csv").open()) if r["loss"]]
+    assert steps == [1, 2, 3, 4]  # resumed after step 1, not restarted
+    assert "segm_mAP50" in metrics
+    model = load_detector(run / "last.safetensors")
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    for label, score, box, mask in detect(model, rgb):
+        assert label in ("cola", "cup", "handset", "apple", "pear")
+        assert 0 <= score <= 1
+        assert mask.shape == (480, 640)
+        assert box[2] > box[0]

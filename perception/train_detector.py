@@ -1,0 +1,353 @@
+"""Train and evaluate SOLOv2 (improved or original) on a generated dataset, resumable, on the CPU.
+
+Data: a ``scenegen dataset`` split's ``coco.json`` (visible RLE masks), read with pycocotools; images at
+``scale`` (0.5: 640x480 -> 320x240, padded to multiples of 32), random horizontal flips when training.
+Schedule (sec. 4.2.1): SGD, momentum 0.9, weight decay 1e-4, linear warm-up then cosine decay of the
+learning rate over the whole run; bf16 autocast. ``train_detector(cfg, out)`` writes ``config.json``,
+``last.pt`` (resume: rerun the same command), ``last.safetensors`` / ``best.safetensors`` (fp16),
+``log.csv`` and ``curves.png``. ``evaluate_detector`` runs pycocotools' COCOeval (segm and bbox) on a
+split at full resolution and reports the paper's Table 1 columns, per-class AP and latency.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.formats.categories import CATEGORY_IDS
+from graspkit.provenance import versions, write_json
+from perception.solov2 import SOLOv2Config
+
+CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
+
+
+@dataclass(frozen=True)
+class TrainDetectorConfig:
+    data: str  # a scenegen dataset folder with train/ and val/
+    model: SOLOv2Config = field(default_factory=SOLOv2Config)
+    epochs: int = 24
+    batch: int = 4
+    lr: float = 0.01
+    momentum: float = 0.9
+    weight_decay: float = 1e-4
+    warmup_steps: int = 200
+    scale: float = 0.5
+    seed: int = 0
+    bf16: bool = True
+    threads: int = 2
+    flip: bool = True
+    val_images: int = 60
+    eval_every: int = 2  # epochs
+    log_every: int = 20
+    checkpoint_every: int = 200
+
+
+def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
+    h, w = x.shape[:2]
+    ph, pw = -h % mult, -w % mult
+    return np.pad(x, ((0, ph), (0, pw)) + ((0, 0),) * (x.ndim - 2))
+
+
+class CocoSplit:
+    """Images and instance masks of one split (pycocotools)."""
+
+    def __init__(self, split_dir: Path):
+        from pycocotools.coco import COCO
+
+        self.dir = Path(split_dir)
+        ann = self.dir / "coco.json"
+        if not ann.exists():
+            raise UserError(f"{ann} is missing: give a split folder of a scenegen dataset (e.g. data/v1/val)")
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.coco = COCO(str(ann))
+        self.ids = sorted(self.coco.getImgIds())
+        self.label_of = {CATEGORY_IDS[c]: k for k, c in enumerate(CLASSES)}
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def load(self, k: int, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb (H', W', 3) uint8, masks (K, H', W') bool, labels (K,)) at ``scale``, padded to /32."""
+        info = self.coco.loadImgs(self.ids[k])[0]
+        rgb = cv2.cvtColor(cv2.imread(str(self.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
+        anns = self.coco.loadAnns(self.coco.getAnnIds(imgIds=self.ids[k], iscrowd=False))
+        size = (round(rgb.shape[1] * scale), round(rgb.shape[0] * scale))
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        masks = [cv2.resize(self.coco.annToMask(a), size, interpolation=cv2.INTER_NEAREST) for a in anns]
+        keep = [i for i, m in enumerate(masks) if m.any()]
+        masks = np.stack([masks[i] for i in keep]).astype(bool) if keep else np.zeros((0, size[1], size[0]), bool)
+        labels = np.array([self.label_of[anns[i]["category_id"]] for i in keep], np.int64)
+        return (
+            _pad(rgb),
+            np.stack([_pad(m) for m in masks]) if len(masks) else np.zeros((0, *_pad(rgb).shape[:2]), bool),
+            labels,
+        )
+
+
+def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (0.1 + 0.9 * step / cfg.warmup_steps)
+    t = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
+    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+
+
+def save_detector(model, path: Path, info: dict) -> None:
+    from safetensors.torch import save_file
+
+    tensors = {
+        k: (v.detach().half() if v.is_floating_point() else v).contiguous() for k, v in model.state_dict().items()
+    }
+    meta = {"model": json.dumps(dataclasses.asdict(model.cfg)), "info": json.dumps(info)}
+    tmp = path.with_suffix(".tmp")
+    save_file(tensors, str(tmp), metadata=meta)
+    tmp.replace(path)
+    write_json(path.with_suffix(".json"), {"model": model.cfg, **info})
+
+
+def load_detector(path: Path):
+    import torch
+    from safetensors import safe_open
+
+    from perception.solov2 import SOLOv2
+
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"no detector weights at {path}")
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+        state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    m = json.loads(meta["model"])
+    m["grids"] = tuple(m["grids"])
+    m["scale_ranges"] = tuple(tuple(r) for r in m["scale_ranges"])
+    model = SOLOv2(SOLOv2Config(**m))
+    model.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
+    return model.eval().to(memory_format=torch.channels_last)
+
+
+def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> list[tuple[str, float, tuple, np.ndarray]]:
+    """The inference API DG-BCM uses: (H, W, 3) uint8 RGB -> [(label, score, box (x0, y0, x1, y1) in
+    pixels, mask (H, W) bool)], highest score first. One image, CPU."""
+    import torch
+
+    from perception.solov2 import predict
+
+    h, w = rgb.shape[:2]
+    small = _pad(cv2.resize(rgb, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA))
+    x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        instances = predict(model, x.contiguous())
+    out = []
+    sh, sw = round(h * scale), round(w * scale)
+    for inst in instances:
+        m = inst.mask[:sh, :sw].numpy().astype(np.uint8)
+        m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+        ys, xs = np.nonzero(m)
+        if len(xs) == 0:
+            continue
+        out.append(
+            (
+                CLASSES[inst.label],
+                inst.score,
+                (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
+                m,
+            )
+        )
+    return out
+
+
+def evaluate_detector(model, split_dir: Path, limit: int | None = None, scale: float = 0.5) -> dict:
+    """pycocotools COCOeval (segm, bbox) on a split: mAP, mAP@0.5, mAP@0.75, per-class AP, latency."""
+    from pycocotools import mask as mask_utils
+
+    split = CocoSplit(split_dir)
+    ids = split.ids[:limit] if limit else split.ids
+    results, times = [], []
+    for img_id in ids:
+        info = split.coco.loadImgs(img_id)[0]
+        rgb = cv2.cvtColor(cv2.imread(str(split.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
+        t0 = time.perf_counter()
+        dets = detect(model, rgb, scale)
+        times.append(time.perf_counter() - t0)
+        for label, score, box, m in dets:
+            rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
+            rle["counts"] = rle["counts"].decode("ascii")
+            x0, y0, x1, y1 = box
+            results.append(
+                {
+                    "image_id": img_id,
+                    "category_id": CATEGORY_IDS[label],
+                    "segmentation": rle,
+                    "score": score,
+                    "bbox": [x0, y0, x1 - x0, y1 - y0],
+                }
+            )
+    out = {"images": len(ids), "latency_ms": round(1000 * float(np.median(times)), 1) if times else None}
+    return {**out, **coco_metrics(split.coco, ids, results)}
+
+
+def coco_metrics(coco, ids: list[int], results: list[dict]) -> dict:
+    """COCOeval segm and bbox of ``results`` (COCO result dicts) on images ``ids`` of ``coco``."""
+    from pycocotools.cocoeval import COCOeval
+
+    out: dict = {}
+    for kind in ("segm", "bbox"):
+        if not results:
+            out.update({f"{kind}_mAP": 0.0, f"{kind}_mAP50": 0.0, f"{kind}_mAP75": 0.0})
+            continue
+        with contextlib.redirect_stdout(io.StringIO()):
+            dt = coco.loadRes(results)
+            ev = COCOeval(coco, dt, kind)
+            ev.params.imgIds = ids
+            ev.evaluate()
+            ev.accumulate()
+            ev.summarize()
+        out[f"{kind}_mAP"], out[f"{kind}_mAP50"], out[f"{kind}_mAP75"] = (round(float(v), 4) for v in ev.stats[:3])
+        prec = ev.eval["precision"]  # (T, R, K, A, M)
+        per = {}
+        for k, cat in enumerate(ev.params.catIds):
+            p = prec[:, :, k, 0, -1]
+            per[coco.cats[int(cat)]["name"]] = round(float(p[p > -1].mean()), 4) if (p > -1).any() else None
+        out[f"{kind}_AP_per_class"] = per
+    return out
+
+
+def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
+    import torch
+    from tqdm import tqdm
+
+    from perception.solov2 import SOLOv2, solo_loss
+
+    torch.set_num_threads(cfg.threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    cfg_file = out / "config.json"
+    if cfg_file.exists():
+        old = json.loads(cfg_file.read_text())["config"]
+        if {**old, "epochs": 0} != {**resolved, "epochs": 0}:
+            raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
+    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    train = CocoSplit(Path(cfg.data) / "train")
+    val_dir = Path(cfg.data) / "val"
+    torch.manual_seed(cfg.seed)
+    model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
+    opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    epoch, start_batch, step, best = 0, 0, 0, -1.0
+    ckpt = out / "last.pt"
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        epoch, start_batch, step, best = state["epoch"], state["batch"], state["step"], state["best"]
+    n_batches = len(train) // cfg.batch
+    total = cfg.epochs * n_batches
+    log = out / "log.csv"
+    fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
+    if not log.exists():
+        with log.open("w", newline="") as f:
+            csv.DictWriter(f, fields).writeheader()
+
+    def save(ep: int, batch: int) -> None:
+        tmp = ckpt.with_suffix(".tmp")
+        torch.save(
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": ep,
+                "batch": batch,
+                "step": step,
+                "best": best,
+            },
+            tmp,
+        )
+        tmp.replace(ckpt)
+
+    t_start = time.perf_counter()
+    last: dict = {}
+    while epoch < cfg.epochs:
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(train))
+        model.train()
+        bar = tqdm(
+            range(start_batch, n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch"
+        )
+        for b in bar:
+            rng = np.random.default_rng([cfg.seed, epoch, b])
+            imgs, masks, labels = [], [], []
+            for k in order[b * cfg.batch : (b + 1) * cfg.batch]:
+                rgb, m, lab = train.load(int(k), cfg.scale)
+                if cfg.flip and rng.uniform() < 0.5:
+                    rgb, m = rgb[:, ::-1], m[:, :, ::-1]
+                imgs.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0)
+                masks.append(torch.from_numpy(np.ascontiguousarray(m)))
+                labels.append(torch.from_numpy(lab))
+            x = torch.stack(imgs).contiguous(memory_format=torch.channels_last)
+            for g in opt.param_groups:
+                g["lr"] = _lr(cfg, step, total)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                outputs = model(x)
+            loss, parts = solo_loss(model, outputs, masks, labels, tuple(x.shape[-2:]))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 35.0)
+            opt.step()
+            step += 1
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+            if step % cfg.log_every == 0:
+                with log.open("a", newline="") as f:
+                    csv.DictWriter(f, fields).writerow(
+                        {
+                            "epoch": epoch,
+                            "step": step,
+                            "lr": round(_lr(cfg, step, total), 6),
+                            "loss": round(float(loss.detach()), 5),
+                            **{k: round(v, 5) for k, v in parts.items()},
+                            "segm_mAP": "",
+                            "segm_mAP50": "",
+                            "seconds": round(time.perf_counter() - t_start, 1),
+                        }
+                    )
+            if step % cfg.checkpoint_every == 0:
+                save(epoch, b + 1)
+            if max_steps is not None and step >= max_steps:
+                save(epoch, b + 1)
+                return {"steps": step}
+        start_batch = 0
+        epoch += 1
+        save_detector(model, out / "last.safetensors", {"epoch": epoch, "step": step})
+        if epoch % cfg.eval_every == 0 or epoch == cfg.epochs:
+            model.eval()
+            last = evaluate_detector(model, val_dir, cfg.val_images, cfg.scale)
+            with log.open("a", newline="") as f:
+                csv.DictWriter(f, fields).writerow(
+                    {
+                        "epoch": epoch,
+                        "step": step,
+                        "lr": "",
+                        "loss": "",
+                        "focal": "",
+                        "dice": "",
+                        "segm_mAP": last["segm_mAP"],
+                        "segm_mAP50": last["segm_mAP50"],
+                        "seconds": round(time.perf_counter() - t_start, 1),
+                    }
+                )
+            if last["segm_mAP"] > best:
+                best = last["segm_mAP"]
+                save_detector(
+                    model,
+                    out / "best.safetensors",
+                    {"epoch": epoch, "step": step, **{k: v for k, v in last.items() if not isinstance(v, dict)}},
+                )
+        save(epoch, 0)
+    return last
