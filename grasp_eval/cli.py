@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -16,7 +17,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     r = sub.add_parser("run", help="seeded grasp trials -> results.jsonl, summary.json, report.html")
     r.add_argument(
-        "--planner", default="oracle", help="oracle (ground truth), dgbcm-box or dgbcm-mask (grasp network + matching)"
+        "--planner",
+        default="oracle",
+        help="oracle (ground truth), dgbcm-box, dgbcm-mask (grasp network + matching); several, comma-separated, "
+        "run side by side",
     )
     r.add_argument("--grasp-weights", default=None, help="DG-BCM: grasp-network weights (default: the shipped ones)")
     r.add_argument("--objects", default="cola,cup,handset,apple,pear", help="target classes, comma-separated")
@@ -38,44 +42,65 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _config(args: argparse.Namespace, planner: str):
+    from grasp_eval.benchmark import RunConfig
+    from grasp_eval.report import nightly_config
+
+    if args.suite == "nightly":
+        cfg = nightly_config(planner)
+        return dataclasses.replace(cfg, grasp_weights=args.grasp_weights)
+    try:
+        clutter = tuple(int(v) for v in args.clutter.split(","))
+    except ValueError:
+        raise UserError(f"--clutter must be whole numbers like 0,3,6, got {args.clutter!r}") from None
+    return RunConfig(
+        planner=planner,
+        objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
+        trials=args.trials,
+        clutter=clutter,
+        seed=args.seed,
+        hand_eye=args.hand_eye,
+        grasp_weights=args.grasp_weights,
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
     try:
-        from grasp_eval.benchmark import RunConfig
-        from grasp_eval.report import nightly_config, run_benchmark
+        from grasp_eval.report import run_benchmark, write_comparison
     except (ImportError, AttributeError, OSError) as exc:
         if "pinocchio" in str(exc):
             raise UserError("Pinocchio is not installed; pip install 'graspkit[grasp]'") from None
         raise gl_error(exc) from None
-    if args.suite == "nightly":
-        cfg = nightly_config(args.planner)
-        history = args.history or Path("reports/history.jsonl")
-    else:
-        try:
-            clutter = tuple(int(v) for v in args.clutter.split(","))
-        except ValueError:
-            raise UserError(f"--clutter must be whole numbers like 0,3,6, got {args.clutter!r}") from None
-        cfg = RunConfig(
-            planner=args.planner,
-            objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
-            trials=args.trials,
-            clutter=clutter,
-            seed=args.seed,
-            hand_eye=args.hand_eye,
-            grasp_weights=args.grasp_weights,
-        )
-        history = args.history
     from grasp_eval.planners import make_planner
 
-    make_planner(cfg.planner, cfg.grasp_weights)  # a bad --planner or missing weights fail before any work
-    t0 = time.perf_counter()
-    s = run_benchmark(cfg, args.out, history=history, overwrite=args.overwrite)
-    o = s["overall"]
-    print(
-        f"grasp-eval: {o['successes']}/{o['trials']} successes ({o['success_rate']:.3f}, 95% CI {o['ci95']}) "
-        f"in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
-    )
-    print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
-    print(f"  look at {args.out / 'report.html'}")
+    planners = [p.strip() for p in args.planner.split(",") if p.strip()]
+    configs = [_config(args, p) for p in planners]
+    for cfg in configs:
+        make_planner(cfg.planner, cfg.grasp_weights)  # a bad --planner or missing weights fail before any work
+    history = args.history or (Path("reports/history.jsonl") if args.suite else None)
+    if len(set(planners)) != len(planners):
+        raise UserError("a planner is named twice in --planner")
+    if len(configs) > 1:
+        if args.out.exists() and not args.overwrite:
+            raise UserError(f"{args.out} already exists; pass --overwrite or choose another --out")
+        args.out.mkdir(parents=True, exist_ok=True)
+    summaries = {}
+    for cfg in configs:
+        out = args.out if len(configs) == 1 else args.out / cfg.planner
+        t0 = time.perf_counter()
+        s = run_benchmark(cfg, out, history=history, overwrite=args.overwrite)
+        summaries[cfg.planner] = s
+        o = s["overall"]
+        print(
+            f"grasp-eval {cfg.planner}: {o['successes']}/{o['trials']} successes ({o['success_rate']:.3f}, 95% CI {o['ci95']}) "
+            f"in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
+        )
+        print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
+    if len(configs) > 1:
+        write_comparison(args.out, summaries)
+        print(f"  look at {args.out / 'index.html'} (planners side by side) and {args.out}/<planner>/report.html")
+    else:
+        print(f"  look at {args.out / 'report.html'}")
     return 0
 
 

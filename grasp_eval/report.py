@@ -206,3 +206,41 @@ and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
 <h2>Sample trials</h2>{pics}
 </body></html>
 """
+
+
+def write_comparison(out: Path, summaries: dict[str, dict]) -> None:
+    """``out/index.html`` and ``out/comparison.json``: the planners' success rates side by side."""
+    out = Path(out)
+    e = html.escape
+    first = next(iter(summaries.values()))
+    classes, levels = list(first["per_class"]), list(first["per_clutter"])
+    head = "".join(f"<th>{e(c)}</th>" for c in classes) + "".join(f"<th>clutter {e(k)}</th>" for k in levels)
+    rows = ""
+    for name, s in summaries.items():
+        cells = "".join(f"<td>{s['per_class'][c]['success_rate']:.2f}</td>" for c in classes)
+        cells += "".join(f"<td>{s['per_clutter'][k]['success_rate']:.2f}</td>" for k in levels)
+        causes = ", ".join(f"{k} {v}" for k, v in s["failure_causes"].items()) or "none"
+        rows += (
+            f'<tr><td><a href="{e(name)}/report.html">{e(name)}</a></td><td>{s["success_rate"]:.3f}</td>{cells}'
+            f"<td>{s['wrong_object_lifts']}</td><td>{e(causes)}</td></tr>"
+        )
+    (out / "index.html").write_text(
+        f"""<!doctype html><html><head><meta charset="utf-8"><title>graspkit planners</title>
+<style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}</style>
+</head><body><h1>Grasp benchmark: planners side by side</h1>
+<table><tr><th>planner</th><th>overall</th>{head}<th>wrong-object lifts</th><th>failure causes</th></tr>{rows}</table>
+</body></html>
+"""
+    )
+    write_json(
+        out / "comparison.json",
+        {
+            k: {
+                "success_rate": v["success_rate"],
+                "per_class": v["per_class"],
+                "per_clutter": v["per_clutter"],
+                "failure_causes": v["failure_causes"],
+            }
+            for k, v in summaries.items()
+        },
+    )
