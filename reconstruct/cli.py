@@ -30,6 +30,20 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--height", type=int, default=768)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r = sub.add_parser("run", help="photos of an object on a ChArUco board -> a MuJoCo asset folder")
+    r.add_argument("photos", type=Path, help="folder of photos (or a capture folder holding images/)")
+    r.add_argument("--name", required=True, help="asset name, e.g. cola")
+    r.add_argument("--out", type=Path, required=True, help="asset folder to write, e.g. assets/cola")
+    r.add_argument("--board", type=Path, default=None, help="board description JSON (default PHOTOS/board.json)")
+    r.add_argument("--density", type=float, default=1000.0, help="kg/m^3 of the solid (default 1000)")
+    r.add_argument("--reference", type=Path, default=None, help="reference mesh: adds quality figures")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing asset folder")
+    r.add_argument(
+        "--poses",
+        type=Path,
+        default=None,
+        help="cameras.json of known poses (a capture's): skip SfM, to test dense + clean",
+    )
     e = sub.add_parser("evaluate", help="Chamfer, F-score and volume error of an asset against a reference mesh")
     e.add_argument("asset_dir", type=Path, help="asset folder (holds meshes/<name>_watertight.obj)")
     e.add_argument("--reference", type=Path, required=True, help="reference mesh (same frame, metres)")
@@ -48,6 +62,23 @@ def _main(args: argparse.Namespace) -> int:
         cfg = CaptureConfig(seed=args.seed, width=args.width, height=args.height, views_per_ring=args.views_per_ring)
         out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
         print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
+        return 0
+    if args.command == "run":
+        import json
+
+        from graspkit.charuco import BoardConfig
+        from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
+
+        cfg = ReconstructConfig(name=args.name, density=args.density)
+        board = BoardConfig.load(args.board) if args.board else None
+        facts = reconstruct_asset(cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses)
+        print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
+        print("  " + json.dumps(facts["reconstruction"]))
+        if "quality_vs_reference" in facts:
+            q = facts["quality_vs_reference"]
+            print(
+                f"  vs reference: chamfer {q['chamfer_mm']:.2f} mm, F@2mm {q['fscore_2mm']:.3f}, volume error {q['volume_error']}"
+            )
         return 0
     if args.command == "evaluate":
         from reconstruct.evaluate import evaluate, format_metrics

@@ -75,8 +75,16 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
         extraction_options=extraction,
         device=pycolmap.Device.cpu,
     )
-    pycolmap.match_exhaustive(database, device=pycolmap.Device.cpu)
-    models = pycolmap.incremental_mapping(database, images, work / "sparse")
+    # Seeded and, for the mapping, single-threaded: the same photos give the same model (with two mapping
+    # threads two runs on one capture gave different poses, and one of them no closed surface).
+    pycolmap.set_random_seed(0)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = num_threads
+    pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.random_seed = 0
+    mapping.num_threads = 1
+    models = pycolmap.incremental_mapping(database, images, work / "sparse", options=mapping)
     if not models:
         raise UserError(
             f"structure from motion registered no images in {images}: the object and background need texture and "

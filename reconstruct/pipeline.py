@@ -1,0 +1,241 @@
+"""``reconstruct run``: photos of an object on a ChArUco board -> a MuJoCo asset, as one straight pipeline.
+
+check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the board -> dense surface
+(SGBM pairs fused in a TSDF) -> clean (Poisson, cut and capped on the board, decimated, watertight) ->
+colour (the mean colour of the object as the photos see it) -> CoACD hulls, mass and inertia -> MJCF asset
+(``assets.mjcf.write_asset``: the same format as the procedural assets) with a provenance README and,
+given ``--reference``, the quality figures against it. Nothing is written unless every stage succeeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.charuco import BoardConfig
+from graspkit.errors import UserError
+from graspkit.formats.categories import CATEGORY_IDS
+from reconstruct.clean import CleanConfig
+from reconstruct.dense import DenseConfig
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+@dataclass(frozen=True)
+class ReconstructConfig:
+    name: str
+    density: float = 1000.0  # kg/m^3 of the watertight mesh
+    friction: tuple[float, float, float] = (0.8, 0.01, 0.001)
+    min_views: int = 12
+    min_registered_fraction: float = 0.6
+    coacd_threshold: float = 0.05
+    coacd_max_hulls: int = 16
+    # Neighbour pairs 5-20 cm apart: on 48 views at 640x480 with SfM poses, 5-30 cm kept 13 pairs and the
+    # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
+    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20)))
+    clean: CleanConfig = field(default_factory=CleanConfig)
+
+    def __post_init__(self) -> None:
+        if not self.name or not self.name.replace("_", "").isalnum():
+            raise UserError(f"--name must be letters, digits and underscores, got {self.name!r}")
+        if not 100 <= self.density <= 20000:
+            raise UserError(f"--density must be 100..20000 kg/m^3, got {self.density}")
+
+
+def photo_folder(photos: Path) -> Path:
+    """The folder holding the images: ``photos`` itself or its ``images/`` (as ``reconstruct capture`` writes)."""
+    photos = Path(photos)
+    if not photos.is_dir():
+        raise UserError(f"{photos} is not a folder of photos")
+    sub = photos / "images"
+    return sub if sub.is_dir() else photos
+
+
+def check_photos(images: Path, min_views: int) -> list[str]:
+    names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not names:
+        raise UserError(f"no JPEG or PNG photos in {images}; point at the folder of photos")
+    for n in names:
+        if cv2.imread(str(images / n)) is None:
+            raise UserError(f"cannot read the photo {images / n} (corrupt or not an image); remove or replace it")
+    if len(names) < min_views:
+        raise UserError(
+            f"only {len(names)} photos in {images}; take at least {min_views} (about 20-70, in rings around the object)"
+        )
+    return names
+
+
+def _mean_colour(images: Path, poses: dict[str, np.ndarray], K: np.ndarray, mesh) -> tuple[float, float, float]:
+    """Mean RGB (0-1) of the mesh's surface points as seen in the photos (points projected into each view,
+    the upper half of the surface only: the capped bottom was never seen)."""
+    pts = mesh.sample(4000, seed=0) if hasattr(mesh, "sample") else mesh.vertices
+    pts = np.asarray(pts)
+    pts = pts[pts[:, 2] > 0.005]
+    colours = []
+    for name, world_from_cam in sorted(poses.items())[::4]:
+        img = cv2.imread(str(images / name))
+        if img is None:
+            continue
+        cam = np.linalg.inv(world_from_cam)
+        pc = pts @ cam[:3, :3].T + cam[:3, 3]
+        front = pc[:, 2] > 0
+        px = pc[front] @ K.T
+        px = px[:, :2] / px[:, 2:]
+        h, w = img.shape[:2]
+        ok = (px[:, 0] >= 0) & (px[:, 0] < w - 1) & (px[:, 1] >= 0) & (px[:, 1] < h - 1)
+        xy = np.round(px[ok]).astype(int)
+        colours.append(img[xy[:, 1], xy[:, 0], ::-1].astype(float) / 255.0)
+    if not colours:
+        return (0.7, 0.7, 0.7)
+    c = np.median(np.concatenate(colours), axis=0)
+    return (float(c[0]), float(c[1]), float(c[2]))
+
+
+def _known(cameras: Path, names: list[str]):
+    """SfM-like results from a capture's true camera poses."""
+    import json
+
+    from reconstruct.sfm import BoardAlignment, SfmResult, Similarity
+
+    views = json.loads(cameras.read_text())["views"]
+    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in views if Path(v["image"]).name in names}
+    if not poses:
+        raise UserError(f"{cameras} names none of the photos")
+    sfm = SfmResult(np.array(views[0]["K"]), 0.0, poses, np.zeros((0, 3)), len(names), 0.0)
+    return sfm, BoardAlignment(Similarity(1.0, np.eye(3), np.zeros(3)), len(poses), 0.0), poses
+
+
+def reconstruct_asset(
+    cfg: ReconstructConfig,
+    photos: Path,
+    out: Path,
+    board: BoardConfig | None = None,
+    reference: Path | None = None,
+    overwrite: bool = False,
+    known_poses: Path | None = None,
+) -> dict:
+    """Run every stage; write the asset folder ``out`` (atomically). Returns the facts and timings.
+
+    ``known_poses``: a ``cameras.json`` (as ``reconstruct capture`` writes: K and world_from_camera in
+    metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone."""
+    from assets.mjcf import AssetSpec, Material, write_asset
+    from reconstruct.clean import clean_mesh
+    from reconstruct.dense import fuse
+    from reconstruct.sfm import align_to_board, run_sfm
+
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise UserError(f"{out} already exists; pass --overwrite or choose another --out")
+    images = photo_folder(photos)
+    if board is None:
+        board_file = Path(photos) / "board.json"
+        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
+    names = check_photos(images, cfg.min_views)
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    if known_poses is not None:
+        sfm, alignment, poses = _known(Path(known_poses), names)
+    else:
+        with tempfile.TemporaryDirectory(prefix="reconstruct-") as work:
+            sfm = run_sfm(images, Path(work) / "sfm")
+        times["sfm_s"] = time.perf_counter() - t
+        registered = len(sfm.world_from_camera)
+        if registered < cfg.min_registered_fraction * len(names):
+            raise UserError(
+                f"structure from motion registered only {registered} of {len(names)} photos: the object or the "
+                "background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
+            )
+        t = time.perf_counter()
+        alignment = align_to_board(sfm, images, board)
+        poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
+        times["board_s"] = time.perf_counter() - t
+    registered = len(poses)
+    # Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
+    # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
+    t = time.perf_counter()
+    solid, failure = None, None
+    for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
+        dense = dataclasses.replace(cfg.dense, baseline=baseline)
+        fused, pairs = fuse(images, sfm.K, sfm.radial, poses, dense)
+        try:
+            solid = clean_mesh(fused, cfg.clean)
+            break
+        except UserError as e:
+            failure = e
+    if solid is None:
+        raise failure
+    times["dense_and_clean_s"] = time.perf_counter() - t
+    colour = _mean_colour(images, poses, sfm.K, solid)
+    category = CATEGORY_IDS.get(cfg.name, 0)
+    spec = AssetSpec(
+        name=cfg.name,
+        category_id=category,
+        density=cfg.density,
+        friction=cfg.friction,
+        description=f"{cfg.name}, reconstructed from {len(names)} photos on a ChArUco board",
+        coacd_threshold=cfg.coacd_threshold,
+        coacd_max_hulls=cfg.coacd_max_hulls,
+        # A reconstructed surface is bumpier than a procedural one, and its hulls cover a little more
+        # (1.15 on the 48-view test capture of the cola, against 1.03 for the procedural can).
+        hull_volume_ratio_max=1.2,
+    )
+    facts = {
+        "reconstruction": {
+            "photos": len(names),
+            "registered": registered,
+            "sfm_points": len(sfm.points),
+            "reprojection_error_px": round(sfm.mean_reprojection_error, 4),
+            "board_views": alignment.n_views,
+            "board_centre_residual_mm": round(1000 * alignment.centre_residual_m, 3),
+            "metric_scale": round(alignment.similarity.scale, 6),
+            "stereo_pairs": pairs,
+            "stereo_baseline_m": list(dense.baseline),
+            "seconds": {k: round(v, 1) for k, v in times.items()},
+            "colour_rgb": [round(c, 4) for c in colour],
+        }
+    }
+    pose_note = f" (known camera poses from {Path(known_poses).name}, not SfM)" if known_poses else ""
+    steps = [
+        f"`reconstruct run {photos} --name {cfg.name} --out {out}`{pose_note}: {len(names)} photos of the object standing on a "
+        f"{board.squares_x}x{board.squares_y} ChArUco board ({board.square_length * 1000:.0f} mm squares).",
+        f"pycolmap SfM on the CPU: {registered}/{len(names)} photos registered, {len(sfm.points)} points, "
+        f"reprojection error {sfm.mean_reprojection_error:.2f} px.",
+        f"Metric scale, up axis and ground plane from the board seen in {alignment.n_views} photos "
+        f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS).",
+        f"Dense: OpenCV StereoSGBM on {pairs} rectified neighbour pairs, fused in an Open3D TSDF "
+        f"(voxel {cfg.dense.voxel * 1000:.1f} mm, baselines {dense.baseline[0] * 100:.0f}-{dense.baseline[1] * 100:.0f} cm).",
+        f"Clean: Poisson (depth {cfg.clean.poisson_depth}), cut and capped on the board plane, decimated to "
+        f"{len(solid.faces)} faces, watertight. Colour: the median colour of the photos (no texture atlas yet).",
+        f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
+    ]
+    if reference is not None:
+        from graspkit.meshes import load_mesh
+        from reconstruct.evaluate import EvalConfig, compare_meshes
+
+        metrics = compare_meshes(solid, load_mesh(reference), EvalConfig())
+        facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
+        steps.append(
+            f"Against the reference {Path(reference).name}: Chamfer {metrics['chamfer_mm']:.2f} mm, "
+            f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "
+            f"volume error {100 * metrics['volume_error']:.1f}%."
+        )
+    material = Material(rgba=(*colour, 1.0), specular=0.3, shininess=0.3)
+    if out.exists():
+        shutil.rmtree(out)
+    write_asset(
+        spec,
+        solid,
+        [(cfg.name, solid.vertices, solid.faces, None, cfg.name)],
+        {cfg.name: material},
+        out,
+        steps,
+        extra_facts=facts,
+    )
+    return facts
