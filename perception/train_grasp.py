@@ -127,10 +127,10 @@ def _plot(out: Path, rows: list[dict]) -> None:
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     steps = [r for r in rows if r["loss"] != ""]
-    ax[0].plot([r["step"] for r in steps], [float(r["loss"]) for r in steps])
+    ax[0].plot([int(r["step"]) for r in steps], [float(r["loss"]) for r in steps])
     ax[0].set(xlabel="step", ylabel="loss (smooth L1, sum of 4 maps)", yscale="log")
     evals = [r for r in rows if r["val_accuracy"] != ""]
-    ax[1].plot([r["epoch"] for r in evals], [float(r["val_accuracy"]) for r in evals], marker="o")
+    ax[1].plot([int(r["epoch"]) for r in evals], [float(r["val_accuracy"]) for r in evals], marker="o")
     ax[1].set(xlabel="epoch", ylabel="validation accuracy", ylim=(0, 1))
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=80)
