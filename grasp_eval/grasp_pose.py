@@ -3,8 +3,8 @@
 The grasp comes **along the camera's optical axis** (the direction its labels were made and verified
 in): tool +z = camera +z, tool +y = the closing direction of the rectangle, turned into the camera frame
 (x right, y down in the image plane). The tool point is the back-projected rectangle centre at the grasp
-depth: the plan's own depth, else the depth image's median around the centre plus ``depth_offset``
-(the pads go that far below the surface the camera sees). Finally it is moved back along the approach
+depth: the plan's own depth, else the near surface under the rectangle (10th percentile of the depth
+readings inside it) plus ``depth_offset`` (the pads go that far below the surface the camera sees). Finally it is moved back along the approach
 where the closed fingertips would touch the table (the robot knows its table's height).
 
 The Gen3 cannot take every tilted approach: near its base it cannot come in tilted away from itself,
@@ -58,6 +58,19 @@ def centre_depth(depth: np.ndarray, x: float, y: float, radius: int = 3) -> floa
     return float(np.median(valid))
 
 
+def rect_depth(depth: np.ndarray, rect: GraspRect, percentile: float = 10.0) -> float:
+    """The near surface under a grasp rectangle: the ``percentile`` of the valid depth readings inside it.
+    The centre pixel alone is wrong for open objects: at a cup's centre the camera sees its bottom."""
+    import cv2
+
+    mask = np.zeros(depth.shape, np.uint8)
+    cv2.fillPoly(mask, [np.round(rect.corners()).astype(np.int32)], 1)
+    values = depth[(mask > 0) & (depth > 0)]
+    if values.size == 0:
+        return centre_depth(depth, rect.x, rect.y)
+    return float(np.percentile(values, percentile))
+
+
 def grasp_pose(
     rect: GraspRect,
     depth_image: np.ndarray,
@@ -70,7 +83,7 @@ def grasp_pose(
 ) -> GraspPose:
     """``rect`` in pixels; ``K`` (3, 3); ``robot_from_camera`` (4, 4) (OpenCV camera frame); the table top
     at z = ``table_z_robot`` in the robot frame."""
-    z_c = depth if depth is not None else centre_depth(depth_image, rect.x, rect.y) + depth_offset
+    z_c = depth if depth is not None else rect_depth(depth_image, rect) + depth_offset
     p_c = z_c * np.linalg.solve(K, np.array([rect.x, rect.y, 1.0]))
     closing_c = np.array([np.cos(rect.angle), np.sin(rect.angle), 0.0])
     approach_c = np.array([0.0, 0.0, 1.0])
