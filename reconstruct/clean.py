@@ -39,7 +39,11 @@ def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     o3m.compute_vertex_normals()
     pcd = o3d.geometry.PointCloud(o3m.vertices)
     pcd.normals = o3m.vertex_normals
-    poisson, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=cfg.poisson_depth)
+    # One thread: multi-threaded Poisson is not bit-stable, and a run-to-run difference decided whether the
+    # surface closed on a test capture.
+    poisson, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=cfg.poisson_depth, n_threads=1
+    )
     density = np.asarray(density)
     if cfg.density_quantile > 0:
         poisson.remove_vertices_by_mask(density < np.quantile(density, cfg.density_quantile))

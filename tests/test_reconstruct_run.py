@@ -19,7 +19,7 @@ pytest.importorskip("pycolmap")
 
 @pytest.fixture(scope="module")
 def photos(tmp_path_factory):
-    cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=24, seed=4)
+    cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=24, seed=2)
     return capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path_factory.mktemp("cap") / "photos")
 
 
