@@ -53,6 +53,16 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _report(metrics: dict, out: Path | None) -> int:
+    """Print the metrics as JSON and write them to ``out`` when given."""
+    text = json.dumps(metrics, indent=2)
+    print(text)
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from perception.grasp_net import GraspNetConfig
     from perception.train_grasp import TrainGraspConfig, train_grasp
@@ -91,12 +101,7 @@ def _eval(args: argparse.Namespace) -> int:
     )
     metrics = {"weights": str(weights), "split": str(args.data), **evaluate(model, files, 224, 0.5)}
     metrics["net"] = net.get("net")
-    text = json.dumps(metrics, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    return 0
+    return _report(metrics, args.out)
 
 
 def _train_detector(args: argparse.Namespace) -> int:
@@ -124,12 +129,7 @@ def _eval_detector(args: argparse.Namespace) -> int:
     if args.weights is None and not SHIPPED_DETECTOR.exists():
         raise UserError("no shipped detector weights in this version yet; pass --weights runs/NAME/best.safetensors")
     metrics = {"weights": str(weights), "split": str(args.data), **evaluate_detector(load_detector(weights), args.data)}
-    text = json.dumps(metrics, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    return 0
+    return _report(metrics, args.out)
 
 
 COMMANDS = {

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import io
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,7 +24,7 @@ import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
-from graspkit.provenance import versions, write_json
+from perception.runs import load_fp16, open_run, save_fp16
 from perception.solov2 import SOLOv2Config
 
 CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
@@ -103,35 +101,19 @@ def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
 
 
 def save_detector(model, path: Path, info: dict) -> None:
-    from safetensors.torch import save_file
-
-    tensors = {
-        k: (v.detach().half() if v.is_floating_point() else v).contiguous() for k, v in model.state_dict().items()
-    }
-    meta = {"model": json.dumps(dataclasses.asdict(model.cfg)), "info": json.dumps(info)}
-    tmp = path.with_suffix(".tmp")
-    save_file(tensors, str(tmp), metadata=meta)
-    tmp.replace(path)
-    write_json(path.with_suffix(".json"), {"model": model.cfg, **info})
+    save_fp16(model, path, "model", model.cfg, info)
 
 
 def load_detector(path: Path):
     import torch
-    from safetensors import safe_open
 
     from perception.solov2 import SOLOv2
 
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"no detector weights at {path}")
-    with safe_open(str(path), framework="pt") as f:
-        meta = f.metadata()
-        state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
-    m = json.loads(meta["model"])
+    state, m = load_fp16(path, "model", "detector weights")
     m["grids"] = tuple(m["grids"])
     m["scale_ranges"] = tuple(tuple(r) for r in m["scale_ranges"])
     model = SOLOv2(SOLOv2Config(**m))
-    model.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
+    model.load_state_dict(state)
     return model.eval().to(memory_format=torch.channels_last)
 
 
@@ -229,15 +211,7 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     from perception.solov2 import SOLOv2, solo_loss
 
     torch.set_num_threads(cfg.threads)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
-    cfg_file = out / "config.json"
-    if cfg_file.exists():
-        old = json.loads(cfg_file.read_text())["config"]
-        if {**old, "epochs": 0} != {**resolved, "epochs": 0}:
-            raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
-    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    out = open_run(out, cfg)
     train = CocoSplit(Path(cfg.data) / "train")
     val_dir = Path(cfg.data) / "val"
     torch.manual_seed(cfg.seed)

@@ -15,8 +15,6 @@ an AVX-512-BF16 CPU), one seed for the weights, the order of the images and the 
 from __future__ import annotations
 
 import csv
-import dataclasses
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from graspkit.errors import UserError
-from graspkit.provenance import versions, write_json
 from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
 from perception.grasp_metric import correct, detect_grasps, post_process
 from perception.grasp_net import GraspNetConfig
+from perception.runs import load_fp16, open_run, save_fp16
 
 
 @dataclass(frozen=True)
@@ -144,16 +142,7 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     torch = _torch(cfg.threads)
     from perception.grasp_net import grasp_loss
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
-    cfg_file = out / "config.json"
-    if cfg_file.exists():
-        old = json.loads(cfg_file.read_text())["config"]
-        if {**old, "epochs": 0} != {**resolved, "epochs": 0}:
-            raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
-    # The number of epochs may grow between runs: a finished run trains on when asked for more.
-    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    out = open_run(out, cfg)
     train_files, val_files = grasp_files(cfg)
     channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
     ds = GraspDataset(
@@ -263,30 +252,14 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
 
 def save_weights(model, path: Path, net: GraspNetConfig, info: dict) -> None:
     """fp16 safetensors with the network config in its metadata, and a JSON beside it."""
-    from safetensors.torch import save_file
-
-    tensors = {
-        k: (v.detach().half() if v.is_floating_point() else v).contiguous() for k, v in model.state_dict().items()
-    }
-    tmp = path.with_suffix(".tmp")
-    save_file(tensors, str(tmp), metadata={"net": json.dumps(dataclasses.asdict(net)), "info": json.dumps(info)})
-    tmp.replace(path)
-    write_json(path.with_suffix(".json"), {"net": net, **info})
+    save_fp16(model, path, "net", net, info)
 
 
 def load_weights(path: Path):
     """A GraspNet in eval mode from ``save_weights``' file (fp32 on the CPU)."""
-    from safetensors import safe_open
-
     torch = _torch(2)
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"no weights at {path}")
-    with safe_open(str(path), framework="pt") as f:
-        meta = f.metadata()
-        state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
-    net = json.loads(meta["net"])
+    state, net = load_fp16(path, "net", "weights")
     net["aspp_rates"] = tuple(net["aspp_rates"])
     model = make_model(GraspNetConfig(**net))
-    model.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
+    model.load_state_dict(state)
     return model.eval().to(memory_format=torch.channels_last)

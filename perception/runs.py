@@ -1,0 +1,51 @@
+"""What both trainers share: a run folder bound to its config, and fp16 safetensors weights."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from graspkit.errors import UserError
+from graspkit.provenance import versions, write_json
+
+
+def open_run(out: Path, cfg) -> Path:
+    """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
+    is refused; only ``epochs`` may differ (a finished run trains on when asked for more)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    cfg_file = out / "config.json"
+    if cfg_file.exists():
+        old = json.loads(cfg_file.read_text())["config"]
+        if {**old, "epochs": 0} != {**resolved, "epochs": 0}:
+            raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
+    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    return out
+
+
+def save_fp16(model, path: Path, key: str, model_cfg, info: dict) -> None:
+    """Weights as fp16 safetensors (atomically), ``model_cfg`` under metadata ``key``, a JSON beside them."""
+    from safetensors.torch import save_file
+
+    tensors = {
+        k: (v.detach().half() if v.is_floating_point() else v).contiguous() for k, v in model.state_dict().items()
+    }
+    tmp = path.with_suffix(".tmp")
+    save_file(tensors, str(tmp), metadata={key: json.dumps(dataclasses.asdict(model_cfg)), "info": json.dumps(info)})
+    tmp.replace(path)
+    write_json(path.with_suffix(".json"), {key: model_cfg, **info})
+
+
+def load_fp16(path: Path, key: str, what: str) -> tuple[dict, dict]:
+    """(fp32 state dict, the model config dict stored under ``key``) from :func:`save_fp16`'s file."""
+    from safetensors import safe_open
+
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"no {what} at {path}")
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+        state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    return {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}, json.loads(meta[key])
