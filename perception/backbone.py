@@ -62,21 +62,26 @@ DEPTHS = {18: (BasicBlock, (2, 2, 2, 2)), 34: (BasicBlock, (3, 4, 6, 3)), 50: (B
 
 
 class ResNet(nn.Module):
-    def __init__(self, depth: int = 18, spatial_attention: bool = False):
+    def __init__(self, depth: int = 18, spatial_attention: bool = False, width: int = 64):
+        """``width``: channels of the stem and of layer1 (torchvision: 64; layers 2-4 double it each);
+        torchvision weights load only at 64."""
         super().__init__()
         if depth not in DEPTHS:
             raise ValueError(f"ResNet depth must be one of {sorted(DEPTHS)}")
+        if width < 8 or width % 8:
+            raise ValueError(f"ResNet width must be a multiple of 8 (torchvision: 64), not {width}")
         block, layers = DEPTHS[depth]
-        self.inplanes = 64
-        self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
+        self.inplanes = width
+        self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, 2, 1)
-        self.layer1 = self._layer(block, 64, layers[0])
-        self.layer2 = self._layer(block, 128, layers[1], 2)
-        self.layer3 = self._layer(block, 256, layers[2], 2)
-        self.layer4 = self._layer(block, 512, layers[3], 2)
-        self.out_channels = tuple(c * block.expansion for c in (64, 128, 256, 512))
+        planes = tuple(width * m for m in (1, 2, 4, 8))
+        self.layer1 = self._layer(block, planes[0], layers[0])
+        self.layer2 = self._layer(block, planes[1], layers[1], 2)
+        self.layer3 = self._layer(block, planes[2], layers[2], 2)
+        self.layer4 = self._layer(block, planes[3], layers[3], 2)
+        self.out_channels = tuple(c * block.expansion for c in planes)
         self.sams = nn.ModuleList([SpatialAttention() for _ in range(4)]) if spatial_attention else None
         for m in self.modules():
             if isinstance(m, nn.Conv2d):

@@ -36,7 +36,11 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/solov2-improved")
     d.add_argument("--original", action="store_true", help="the original SOLOv2 (no CBAM)")
     d.add_argument("--depth", type=int, default=18, choices=(18, 34, 50), help="ResNet depth (paper: 50)")
-    d.add_argument("--head", default="light", choices=("light", "standard"), help="head size (paper: standard)")
+    d.add_argument("--head", default="compact", choices=("compact", "light", "standard"), help="paper: standard")
+    d.add_argument("--width", type=int, default=32, help="ResNet width (torchvision and the paper: 64)")
+    d.add_argument("--fpn-channels", type=int, default=128, help="FPN channels (paper: 256)")
+    d.add_argument("--paper", action="store_true", help="the paper's model: ResNet-50, standard head, width 64")
+    d.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     d.add_argument("--epochs", type=int, default=24)
     d.add_argument("--batch", type=int, default=4)
     d.add_argument("--lr", type=float, default=0.01)
@@ -110,7 +114,18 @@ def _train_detector(args: argparse.Namespace) -> int:
 
     cfg = TrainDetectorConfig(
         data=str(args.data),
-        model=SOLOv2Config(depth=args.depth, cbam=not args.original, head=args.head),
+        model=(
+            SOLOv2Config.paper(cbam=not args.original)
+            if args.paper
+            else SOLOv2Config(
+                depth=args.depth,
+                cbam=not args.original,
+                head=args.head,
+                width=args.width,
+                fpn_channels=args.fpn_channels,
+            )
+        ),
+        threads=args.threads,
         epochs=args.epochs,
         batch=args.batch,
         lr=args.lr,

@@ -15,8 +15,10 @@ lambda (3) times the Dice loss of the positives' masks. Inference: cells above `
 their masks only (fast), mask score = category score x mean probability inside the mask, Matrix NMS
 (Gaussian, sigma 2), top ``max_detections``.
 
-Two head sizes: ``"standard"`` (4 x 512 channels, E = 256; the paper's, with ResNet-50) and ``"light"``
-(2 x 256, E = 128; the CPU default, as the SOLOv2 authors' own Light models).
+Head sizes (``head``): ``"standard"`` (4 x 512 channels, E = 256, 128-channel mask branch; the paper's,
+with ResNet-50), ``"light"`` (2 x 256, E = 128; as the SOLOv2 authors' own Light models) and ``"compact"``
+(2 x 128, E = 64, 64-channel mask branch). ``width`` narrows the ResNet (64 = torchvision's) and
+``fpn_channels`` the FPN (256 = the paper's). ``SOLOv2Config.paper()`` is the paper's model.
 """
 
 from __future__ import annotations
@@ -38,7 +40,12 @@ class SOLOv2Config:
     num_classes: int = 5
     depth: int = 18  # ResNet-18 (CPU default) or 50 (the paper)
     cbam: bool = True  # False: the original SOLOv2 (the ablation)
-    head: str = "light"  # "light" or "standard"
+    # The CPU default (the shipped models): ResNet-18 at half width, a 128-channel FPN and the compact
+    # head: 4.55 M parameters (9 MB in fp16, so both models fit the weights budget), 0.49 s a training
+    # step at batch 4 and 320x256 on 2 cores against 0.92 s for full width + light head (18.1 M).
+    head: str = "compact"  # "standard", "light" or "compact"
+    width: int = 32  # ResNet stem/layer1 channels (torchvision: 64, needed to load its weights)
+    fpn_channels: int = 128  # the paper: 256
     grids: tuple[int, ...] = (24, 20, 16, 12, 8)
     scale_ranges: tuple[tuple[float, float], ...] = ((1, 48), (24, 96), (48, 192), (96, 384), (192, 4096))
     sigma: float = 0.2
@@ -52,17 +59,39 @@ class SOLOv2Config:
     update_threshold: float = 0.05
     max_detections: int = 50
 
+    def __post_init__(self) -> None:
+        if self.head not in HEADS:
+            raise ValueError(f"head must be one of {sorted(HEADS)}, not {self.head!r}")
+        if len(self.grids) != 5 or len(self.scale_ranges) != 5:
+            raise ValueError("grids and scale_ranges need one entry per FPN level P2..P6 (5)")
+        if self.fpn_channels % 32:
+            raise ValueError(f"fpn_channels must be a multiple of 32 (GroupNorm), not {self.fpn_channels}")
+
+    @classmethod
+    def paper(cls, **kw) -> SOLOv2Config:
+        """The paper's model: ResNet-50, standard head, SOLOv2's grids (40, 36, 24, 16, 12)."""
+        base = {"depth": 50, "head": "standard", "width": 64, "fpn_channels": 256, "grids": (40, 36, 24, 16, 12)}
+        return cls(**(base | kw))
+
     @property
     def head_channels(self) -> int:
-        return 512 if self.head == "standard" else 256
+        return HEADS[self.head][0]
 
     @property
     def head_convs(self) -> int:
-        return 4 if self.head == "standard" else 2
+        return HEADS[self.head][1]
 
     @property
     def kernel_channels(self) -> int:
-        return 256 if self.head == "standard" else 128
+        return HEADS[self.head][2]
+
+    @property
+    def mask_channels(self) -> int:
+        return HEADS[self.head][3]
+
+
+# head name -> (channels, convs per branch, kernel size E, mask-branch channels)
+HEADS = {"standard": (512, 4, 256, 128), "light": (256, 2, 128, 128), "compact": (128, 2, 64, 64)}
 
 
 def _cgr(cin: int, cout: int) -> nn.Sequential:
@@ -82,29 +111,30 @@ class SOLOv2(nn.Module):
     def __init__(self, cfg: SOLOv2Config = SOLOv2Config()):
         super().__init__()
         self.cfg = cfg
-        self.backbone = ResNet(cfg.depth, spatial_attention=cfg.cbam)
-        self.fpn = FPN(self.backbone.out_channels, 256, channel_attention=cfg.cbam)
-        ch, e = cfg.head_channels, cfg.kernel_channels
-        self.cate_convs = nn.Sequential(*[_cgr(256 if k == 0 else ch, ch) for k in range(cfg.head_convs)])
-        self.kernel_convs = nn.Sequential(*[_cgr(258 if k == 0 else ch, ch) for k in range(cfg.head_convs)])
+        self.backbone = ResNet(cfg.depth, spatial_attention=cfg.cbam, width=cfg.width)
+        p = cfg.fpn_channels
+        self.fpn = FPN(self.backbone.out_channels, p, channel_attention=cfg.cbam)
+        ch, e, m = cfg.head_channels, cfg.kernel_channels, cfg.mask_channels
+        self.cate_convs = nn.Sequential(*[_cgr(p if k == 0 else ch, ch) for k in range(cfg.head_convs)])
+        self.kernel_convs = nn.Sequential(*[_cgr(p + 2 if k == 0 else ch, ch) for k in range(cfg.head_convs)])
         self.cate_out = nn.Conv2d(ch, cfg.num_classes, 3, padding=1)
         self.kernel_out = nn.Conv2d(ch, e, 3, padding=1)
         nn.init.constant_(self.cate_out.bias, -4.595)  # prior 0.01, as the Focal loss paper
         # Unified mask feature branch (1/4 resolution): level k is upsampled k times.
         self.mask_levels = nn.ModuleList()
         for k in range(4):
-            cin = 258 if k == 3 else 256
+            cin = p + 2 if k == 3 else p
             if k == 0:
-                self.mask_levels.append(_cgr(cin, 128))
+                self.mask_levels.append(_cgr(cin, m))
                 continue
             ops: list[nn.Module] = []
             for j in range(k):
                 ops += [
-                    _cgr(cin if j == 0 else 128, 128),
+                    _cgr(cin if j == 0 else m, m),
                     nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
                 ]
             self.mask_levels.append(nn.Sequential(*ops))
-        self.mask_out = nn.Sequential(nn.Conv2d(128, e, 1, bias=False), nn.GroupNorm(32, e), nn.ReLU(inplace=True))
+        self.mask_out = nn.Sequential(nn.Conv2d(m, e, 1, bias=False), nn.GroupNorm(32, e), nn.ReLU(inplace=True))
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 

@@ -192,3 +192,18 @@ def test_detector_training_resumes_and_weights_round_trip(tiny_dataset, tmp_path
         assert 0 <= score <= 1
         assert mask.shape == (480, 640)
         assert box[2] > box[0]
+
+
+def test_model_sizes_and_the_papers_configuration():
+    n = sum(p.numel() for p in SOLOv2(SOLOv2Config()).parameters())
+    assert 4.0e6 < n < 5.0e6  # the CPU default: 9 MB in fp16, so both models fit the weights budget
+    paper = SOLOv2Config.paper()
+    assert (paper.depth, paper.head, paper.width, paper.fpn_channels) == (50, "standard", 64, 256)
+    model = SOLOv2(paper)
+    assert model.backbone.out_channels == (256, 512, 1024, 2048)
+    assert len(model.cate_convs) == 4
+    assert model.cate_convs[0][0].out_channels == 512
+    with pytest.raises(ValueError, match="head must be one of"):
+        SOLOv2Config(head="huge")
+    with pytest.raises(ValueError, match="multiple of 8"):
+        SOLOv2(SOLOv2Config(width=30))
