@@ -35,6 +35,7 @@ class RunConfig:
     hand_eye: str = "true"  # T_rc: "true" (the simulation's) or "calibrated" (grasp_eval.calibration, per scene camera)
     pictures: int = 6  # trials drawn in the report
     grasp_weights: str | None = None  # DG-BCM planners: grasp-network weights (default: the shipped ones)
+    detector_weights: str | None = None  # DG-BCM planners: SOLOv2 weights (default: the shipped ones)
 
     def __post_init__(self) -> None:
         from graspkit.errors import UserError
@@ -90,6 +91,9 @@ def run_trial(
     plan = planner.plan(obs, target)
     t_plan = time.perf_counter() - t1
     timing = {"scene_s": t_scene, "plan_s": t_plan, "ik_s": 0.0, "sim_s": 0.0}
+    timing.update({k: plan.info[k] for k in ("detect_s", "grasp_net_s") if k in plan.info})
+    if "detections" in plan.info:  # DG-BCM: what the detector saw (label, score)
+        record["detections"] = plan.info["detections"]
     out = TrialResult(record, timing)
     if pictures:
         out.pictures["camera"] = scene.frame.rgb
@@ -201,7 +205,8 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
             "total_wall": round(float(np.sum(wall)), 1),
             **{
                 f"median_{k}": round(float(np.median([t[k] for t in timings])), 4)
-                for k in ("scene_s", "plan_s", "ik_s", "sim_s")
+                for k in ("scene_s", "plan_s", "detect_s", "grasp_net_s", "ik_s", "sim_s")
+                if all(k in t for t in timings) and timings
             },
         },
     }

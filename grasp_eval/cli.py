@@ -18,11 +18,13 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="seeded grasp trials -> results.jsonl, summary.json, report.html")
     r.add_argument(
         "--planner",
-        default="oracle",
-        help="oracle (ground truth), dgbcm-box, dgbcm-mask (grasp network + matching); several, comma-separated, "
-        "run side by side",
+        default=None,
+        help="oracle (ground-truth grasps); dgbcm-box, dgbcm-mask (SOLOv2 + grasp network, matched by box or "
+        "mask); dgbcm-box-gt, dgbcm-mask-gt (ground-truth detections + grasp network); several, comma-separated, "
+        "run side by side (default: oracle; with --suite nightly: oracle,dgbcm-box,dgbcm-mask)",
     )
     r.add_argument("--grasp-weights", default=None, help="DG-BCM: grasp-network weights (default: the shipped ones)")
+    r.add_argument("--detector-weights", default=None, help="DG-BCM: SOLOv2 weights (default: the shipped ones)")
     r.add_argument("--objects", default="cola,cup,handset,apple,pear", help="target classes, comma-separated")
     r.add_argument("--trials", type=int, default=10, help="trials per class and clutter level (default 10)")
     r.add_argument("--clutter", default="0,3,6", help="distractor counts, comma-separated (default 0,3,6)")
@@ -48,7 +50,7 @@ def _config(args: argparse.Namespace, planner: str):
 
     if args.suite == "nightly":
         cfg = nightly_config(planner)
-        return dataclasses.replace(cfg, grasp_weights=args.grasp_weights)
+        return dataclasses.replace(cfg, grasp_weights=args.grasp_weights, detector_weights=args.detector_weights)
     try:
         clutter = tuple(int(v) for v in args.clutter.split(","))
     except ValueError:
@@ -61,6 +63,7 @@ def _config(args: argparse.Namespace, planner: str):
         seed=args.seed,
         hand_eye=args.hand_eye,
         grasp_weights=args.grasp_weights,
+        detector_weights=args.detector_weights,
     )
 
 
@@ -72,11 +75,15 @@ def _run(args: argparse.Namespace) -> int:
             raise UserError("Pinocchio is not installed; pip install 'graspkit[grasp]'") from None
         raise gl_error(exc) from None
     from grasp_eval.planners import make_planner
+    from grasp_eval.report import NIGHTLY
 
-    planners = [p.strip() for p in args.planner.split(",") if p.strip()]
+    default = ",".join(NIGHTLY["planners"]) if args.suite == "nightly" else "oracle"
+    planners = [p.strip() for p in (args.planner or default).split(",") if p.strip()]
     configs = [_config(args, p) for p in planners]
     for cfg in configs:
-        make_planner(cfg.planner, cfg.grasp_weights)  # a bad --planner or missing weights fail before any work
+        make_planner(
+            cfg.planner, cfg.grasp_weights, cfg.detector_weights
+        )  # a bad --planner or missing weights fail before any work
     history = args.history or (Path("reports/history.jsonl") if args.suite else None)
     if len(set(planners)) != len(planners):
         raise UserError("a planner is named twice in --planner")

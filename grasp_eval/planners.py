@@ -7,7 +7,9 @@ the upper bound that the perception planners (DG-BCM, issue 6) plug in beside.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -93,8 +95,7 @@ class FixedPlanner:
 
 
 def ground_truth_detections(scene) -> list:
-    """The scene's visible instances as DG-BCM detections (label, score 1, box, mask): a perfect detector,
-    standing in for SOLOv2 until its weights ship."""
+    """The scene's visible instances as DG-BCM detections (label, score 1, box, mask): a perfect detector."""
     from perception.dgbcm import Detection
 
     mask = scene.frame.instance_mask
@@ -112,42 +113,75 @@ def ground_truth_detections(scene) -> list:
 
 class DgbcmPlanner:
     """DG-BCM (perception.dgbcm): grasp network + detections, matched by box (the paper) or by mask.
-    Detector: the scene's ground truth (``detector="truth"``) until the SOLOv2 issue ships its model."""
 
-    def __init__(self, rule: str, grasp_weights: str | None = None, detector: str = "truth"):
+    ``detector="solov2"``: the SOLOv2 model (the shipped improved one, or ``detector_weights``);
+    ``detector="truth"``: the scene's visible instances, a perfect detector that isolates the grasp
+    network's share of the failures."""
+
+    def __init__(
+        self,
+        rule: str,
+        grasp_weights: str | None = None,
+        detector: str = "solov2",
+        detector_weights: str | None = None,
+        min_score: float = 0.3,
+    ):
         from graspkit.errors import UserError
-        from perception.cli import SHIPPED_GRASP
-        from perception.dgbcm import DGBCM
+        from perception.cli import SHIPPED_DETECTOR, SHIPPED_GRASP
+        from perception.dgbcm import DGBCM, solov2_detector
         from perception.train_grasp import load_weights
 
-        weights = grasp_weights or SHIPPED_GRASP
         if grasp_weights is None and not SHIPPED_GRASP.exists():
-            raise UserError("no shipped grasp weights yet; pass --grasp-weights runs/NAME/best.safetensors")
-        if detector != "truth":
-            raise UserError("only the ground-truth detector exists yet (SOLOv2 is issue 5)")
-        self.name = f"dgbcm-{rule}"
-        self.rule = rule
-        self._dgbcm = DGBCM(lambda _rgb: [], load_weights(weights), rule=rule)
+            raise UserError("no shipped grasp weights; pass --grasp-weights runs/NAME/best.safetensors")
+        self.rule, self.detector = rule, detector
+        self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
+        find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
+        if detector == "solov2":
+            from perception.train_detector import load_detector
+
+            if detector_weights is None and not SHIPPED_DETECTOR.exists():
+                raise UserError("no shipped detector weights; pass --detector-weights runs/NAME/best.safetensors")
+            find = solov2_detector(load_detector(Path(detector_weights or SHIPPED_DETECTOR)), min_score)
+        elif detector != "truth":
+            raise ValueError(f"detector must be solov2 or truth, got {detector!r}")
+        self._dgbcm = DGBCM(find, load_weights(grasp_weights or SHIPPED_GRASP), rule=rule)
 
     def plan(self, obs: Observation, target: str) -> Plan:
-        detections = ground_truth_detections(obs.truth)
         from perception.dgbcm import match
 
+        t0 = time.perf_counter()
+        detections = ground_truth_detections(obs.truth) if self.detector == "truth" else self._dgbcm.detector(obs.rgb)
+        t1 = time.perf_counter()
         grasps = self._dgbcm.grasps(obs.rgb, obs.depth)
+        t2 = time.perf_counter()
         m = match(detections, grasps, target, self.rule)
+        info = {
+            "detections": [(d.label, round(d.score, 3)) for d in detections],
+            "candidates": len(grasps),
+            "detect_s": round(t1 - t0, 4),
+            "grasp_net_s": round(t2 - t1, 4),
+        }
         if not m.found:
-            return Plan(None, cause=m.cause)
-        return Plan(m.grasp, m.quality, None, info={"detection": m.detection.label, "candidates": len(grasps)})
+            return Plan(None, cause=m.cause, info=info)
+        return Plan(m.grasp, m.quality, None, info={"detection": m.detection.label, **info})
 
 
-PLANNERS = {"oracle": OraclePlanner, "dgbcm-box": "box", "dgbcm-mask": "mask"}
+#: planner name -> (matching rule, detector); the oracle has neither.
+PLANNERS = {
+    "oracle": None,
+    "dgbcm-box": ("box", "solov2"),
+    "dgbcm-mask": ("mask", "solov2"),
+    "dgbcm-box-gt": ("box", "truth"),
+    "dgbcm-mask-gt": ("mask", "truth"),
+}
 
 
-def make_planner(name: str, grasp_weights: str | None = None) -> Planner:
+def make_planner(name: str, grasp_weights: str | None = None, detector_weights: str | None = None) -> Planner:
     from graspkit.errors import UserError
 
     if name not in PLANNERS:
-        raise UserError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
-    if name.startswith("dgbcm"):
-        return DgbcmPlanner(PLANNERS[name], grasp_weights)
-    return PLANNERS[name]()
+        raise UserError(f"unknown planner {name!r}; known: {', '.join(PLANNERS)}")
+    if PLANNERS[name] is None:
+        return OraclePlanner()
+    rule, detector = PLANNERS[name]
+    return DgbcmPlanner(rule, grasp_weights, detector, detector_weights)

@@ -23,7 +23,8 @@ from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
 
 #: The nightly suite: fixed and versioned; change it only with a new version.
 NIGHTLY = {
-    "version": 1,
+    "version": 2,  # 2: DG-BCM planners with the SOLOv2 detector beside the oracle
+    "planners": ("oracle", "dgbcm-box", "dgbcm-mask"),
     "objects": ("cola", "cup", "handset", "apple", "pear"),
     "clutter": (0, 3, 6),
     "trials": 4,
@@ -49,7 +50,7 @@ def run_benchmark(
     """Run every trial of ``cfg`` and write the report folder ``out`` atomically. Returns the summary."""
     from tqdm import tqdm
 
-    planner = make_planner(cfg.planner, cfg.grasp_weights)
+    planner = make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights)
     keys = cfg.trial_keys()
     picture_keys = set(keys[:: max(1, len(keys) // max(cfg.pictures, 1))][: cfg.pictures])
     with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:

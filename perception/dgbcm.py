@@ -78,6 +78,18 @@ def match(detections: list[Detection], grasps: list[tuple[GraspRect, float]], ta
 Detector = Callable[[np.ndarray], list[Detection]]
 
 
+def solov2_detector(model, min_score: float = 0.3, scale: float = 0.5) -> Detector:
+    """A :data:`Detector` from a SOLOv2 model (``perception.train_detector.detect``): its instances of score
+    >= ``min_score``, boxes from their masks, in full-resolution pixels."""
+
+    def detector(rgb: np.ndarray) -> list[Detection]:
+        from perception.train_detector import detect
+
+        return [Detection(*d) for d in detect(model, rgb, scale=scale) if d[1] >= min_score]
+
+    return detector
+
+
 class DGBCM:
     """``plan(rgb, depth, target)``: the detector and the grasp network on one frame, then :func:`match`.
 

@@ -167,6 +167,7 @@ def test_same_seed_same_results_and_the_report(tmp_path):
         (["--clutter", "0,x"], "--clutter"),
         (["--objects", "spoon"], "unknown or no objects"),
         (["--trials", "0"], "--trials"),
+        (["--planner", "dgbcm-box", "--detector-weights", "nowhere.safetensors"], "nowhere.safetensors"),
     ],
 )
 def test_bad_input_is_one_line(tmp_path, capsys, args, message):
@@ -199,29 +200,33 @@ def test_wilson_interval_and_drop_flag():
     assert "DROP" in drop_flag([*steady, {"success_rate": 0.70, "trials": 60}])
 
 
-def test_dgbcm_mask_planner_returns_a_grasp_on_the_named_object(two_objects, tmp_path):
+def test_dgbcm_planners_return_a_grasp_on_the_named_object(two_objects, tmp_path):
+    """Ground-truth detections + the shipped grasp network: a grasp whose centre is on the apple (mask) or
+    in its box. The SOLOv2 path runs with an untrained detector: it finds nothing, and says so."""
     import torch
 
     from grasp_eval.planners import make_planner
-    from perception.grasp_net import GraspNet, GraspNetConfig
-    from perception.train_grasp import save_weights
+    from perception.solov2 import SOLOv2, SOLOv2Config
+    from perception.train_detector import save_detector
 
-    torch.manual_seed(0)
-    net = GraspNetConfig(channels=8)
-    save_weights(GraspNet(net).eval(), tmp_path / "w.safetensors", net, {})
     scene = two_objects
     obs = Observation(scene.frame.rgb, scene.noisy_depth, scene.layout.camera.K, truth=scene)
+    apple = next(i.instance_id for i in scene.layout.instances if i.name == "apple")
+    m = scene.frame.instance_mask == apple
+    ys, xs = np.nonzero(m)
     for rule in ("box", "mask"):
-        plan = make_planner(f"dgbcm-{rule}", str(tmp_path / "w.safetensors")).plan(obs, "apple")
-        if plan.rect is None:  # untrained weights may find nothing there; then the cause says so
-            assert plan.cause in ("no grasp in box", "no detection")
-            continue
-        apple = next(i.instance_id for i in scene.layout.instances if i.name == "apple")
-        m = scene.frame.instance_mask == apple
-        ys, xs = np.nonzero(m)
+        plan = make_planner(f"dgbcm-{rule}-gt").plan(obs, "apple")
+        assert plan.rect is not None, plan.cause
+        assert plan.info["detections"] == [(i.name, 1.0) for i in scene.layout.instances]
         x, y = round(plan.rect.x), round(plan.rect.y)
         if rule == "mask":
             assert m[y, x]
         else:
             assert xs.min() <= x <= xs.max()
             assert ys.min() <= y <= ys.max()
+    torch.manual_seed(0)
+    save_detector(SOLOv2(SOLOv2Config()).eval(), tmp_path / "d.safetensors", {})
+    plan = make_planner("dgbcm-box", detector_weights=str(tmp_path / "d.safetensors")).plan(obs, "apple")
+    assert plan.rect is None
+    assert plan.cause == "no detection"
+    assert plan.info["detections"] == []
