@@ -1,6 +1,11 @@
-"""Latency of the grasp network and of DG-BCM per frame on this CPU, as JSON.
+"""Latency of SOLOv2, the grasp network and DG-BCM per frame on this CPU, as JSON.
 
-    python benchmarks/perception_latency.py [--weights W] [--repeats 10]
+    python benchmarks/perception_latency.py [--weights W] [--detector-weights D] [--repeats 10]
+
+SOLOv2 (improved and original, the shipped CPU configuration): the network alone at 640x480 and
+320x240 input (padded to multiples of 32), fp32 and bf16 autocast + channels_last; ``detect()`` on a
+640x480 frame (what DG-BCM calls: the frame is resized to half, masks are brought back to full size);
+one training step at batch 4 and 320x256 (bf16).
 
 Grasp network (improved and original, channel size 32): one forward pass at 224x224 and at 320x240
 (the half-scale frame DG-BCM feeds it), fp32 and bf16 autocast + channels_last; DG-BCM end to end on a
@@ -23,11 +28,13 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from perception.dgbcm import DGBCM, match
+    from perception.cli import SHIPPED_DETECTOR
+    from perception.dgbcm import DGBCM, match, solov2_detector
     from perception.grasp_net import GraspNet, GraspNetConfig
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--weights", default=None)
+    ap.add_argument("--detector-weights", default=None)
     ap.add_argument("--repeats", type=int, default=10)
     args = ap.parse_args()
     torch.set_num_threads(2)
@@ -41,7 +48,48 @@ def main() -> None:
             t.append(time.perf_counter() - t0)
         return round(1000 * float(np.median(t)), 2)
 
-    out = {"threads": 2, "grasp_net_ms": {}}
+    out = {"threads": 2, "solov2_ms": {}, "grasp_net_ms": {}}
+    from perception.solov2 import SOLOv2, SOLOv2Config, solo_loss
+    from perception.train_detector import detect, load_detector
+
+    for cbam in (True, False):
+        det = SOLOv2(SOLOv2Config(cbam=cbam)).eval()
+        name = "improved" if cbam else "original"
+        res = {"parameters": sum(p.numel() for p in det.parameters())}
+        for h, w in ((480, 640), (256, 320)):
+            x = torch.rand(1, 3, h, w)
+            with torch.no_grad():
+                res[f"net_{w}x{h}_fp32"] = timed(lambda: det(x))  # noqa: B023
+                det_cl, x_cl = (
+                    det.to(memory_format=torch.channels_last),
+                    x.contiguous(memory_format=torch.channels_last),
+                )
+                with torch.autocast("cpu", dtype=torch.bfloat16):
+                    res[f"net_{w}x{h}_bf16_channels_last"] = timed(lambda: det_cl(x_cl))  # noqa: B023
+                det = det.to(memory_format=torch.contiguous_format)
+        # Training step: a batch of 4 at 320x256 with two instances per image.
+        train = SOLOv2(SOLOv2Config(cbam=cbam)).train().to(memory_format=torch.channels_last)
+        opt = torch.optim.SGD(train.parameters(), lr=0.01, momentum=0.9)
+        xb = torch.rand(4, 3, 256, 320).contiguous(memory_format=torch.channels_last)
+        masks = [torch.zeros(2, 256, 320, dtype=torch.uint8) for _ in range(4)]
+        for m in masks:
+            m[0, 40:120, 50:110] = 1
+            m[1, 130:220, 180:300] = 1
+        labels = [torch.tensor([0, 3]) for _ in range(4)]
+
+        def step(train=train, opt=opt, xb=xb, masks=masks, labels=labels) -> None:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                outputs = train(xb)
+            loss, _ = solo_loss(train, outputs, masks, labels, (256, 320))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        res["train_step_batch4_320x256_bf16"] = timed(step)
+        out["solov2_ms"][name] = res
+    shipped_detector = None
+    if args.detector_weights or SHIPPED_DETECTOR.exists():
+        shipped_detector = load_detector(args.detector_weights or SHIPPED_DETECTOR)
     for improved in (True, False):
         net = GraspNet(GraspNetConfig(improved=improved)).eval()
         name = "improved" if improved else "original"
@@ -72,9 +120,16 @@ def main() -> None:
     for rule in ("box", "mask"):
         d = DGBCM(lambda _r: [], model, rule=rule)
         dets = ground_truth_detections(scene)
-        out[f"dgbcm_{rule}_frame_ms"] = timed(
+        out[f"dgbcm_{rule}_frame_ms_truth_detections"] = timed(
             lambda d=d, dets=dets, rule=rule: match(dets, d.grasps(scene.frame.rgb, scene.noisy_depth), "cola", rule)
         )
+        if shipped_detector is not None:
+            full = DGBCM(solov2_detector(shipped_detector), model, rule=rule)
+            out[f"dgbcm_{rule}_frame_ms"] = timed(
+                lambda full=full: full.plan(scene.frame.rgb, scene.noisy_depth, "cola")
+            )
+    if shipped_detector is not None:
+        out["solov2_ms"]["detect_640x480_frame_shipped"] = timed(lambda: detect(shipped_detector, scene.frame.rgb))
     print(json.dumps(out, indent=2))
 
 

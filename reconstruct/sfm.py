@@ -65,7 +65,9 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = num_threads
+    # One extraction thread: with two, images enter the database in the order they finish, their ids
+    # differ from run to run and so does the model (the scale of two runs on one capture by 0.05%).
+    extraction.num_threads = 1
     pycolmap.extract_features(
         database,
         images,
@@ -80,7 +82,13 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
     pycolmap.set_random_seed(0)
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = num_threads
-    pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
+    # RANSAC of the two-view verification: COLMAP seeds it from the clock unless told (random_seed -1),
+    # and that alone moved the metric scale of two runs on the same photos by 1.1%.
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = 0
+    pycolmap.match_exhaustive(
+        database, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
+    )
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.random_seed = 0
     mapping.num_threads = 1

@@ -23,10 +23,6 @@ def photos(tmp_path_factory):
     return capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path_factory.mktemp("cap") / "photos")
 
 
-@pytest.mark.skip(
-    reason="not repeatable yet: on the same photos and known poses the dense/clean stages gave Chamfer 1.7 mm in "
-    "some runs and 4.1 mm in a clean-clone CI run (issue 7); remove this mark to run it"
-)
 def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_reference(photos, tmp_path):
     out = tmp_path / "cola_rec"
     ref = assets.ROOT / "cola" / "meshes" / "cola_watertight.obj"
