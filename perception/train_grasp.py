@@ -96,10 +96,17 @@ def predict_maps(model, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, n
 
 def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
     """GR-ConvNet's accuracy: the top quality peak of each image against its rectangles (crop at the
-    grasps' centre, no augmentation); plus the latency of a forward pass."""
+    grasps' centre, no augmentation); plus the latency of a forward pass.
+
+    Also a stricter diagnostic, not in GR-ConvNet: the angle error to the ground-truth rectangle whose centre
+    is nearest the prediction (median, degrees) and the accuracy against that rectangle alone. Where an object
+    carries rectangles at many angles (our labels: every antipodal pair), "some rectangle" forgives a wrong
+    angle that the nearest one does not."""
+    from perception.grasp_metric import angle_difference
+
     model.eval()
     ds = GraspDataset(files, crop=crop, scale=scale, augment=False, cache=False, channels=channels)
-    hits, n, times = 0, 0, []
+    hits, n, times, nearest_err, nearest_hits = 0, 0, [], [], 0
     for i in range(len(ds)):
         x, _t, rects = ds[i]
         if not rects:
@@ -110,9 +117,16 @@ def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels:
         found = detect_grasps(q, ang, w, n=1)
         n += 1
         hits += bool(found) and correct(found[0][0], rects)
+        if found:
+            g = found[0][0]
+            near = min(rects, key=lambda r: (r.x - g.x) ** 2 + (r.y - g.y) ** 2)
+            nearest_err.append(float(np.degrees(angle_difference(g.angle, near.angle))))
+            nearest_hits += correct(g, [near])
     return {
         "accuracy": hits / n if n else 0.0,
         "images": n,
+        "nearest_rect_angle_error_deg": round(float(np.median(nearest_err)), 2) if nearest_err else None,
+        "nearest_rect_accuracy": nearest_hits / n if n else 0.0,
         "latency_ms": 1000 * float(np.median(times)) if times else None,
     }
 

@@ -160,7 +160,10 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     assert losses[-1] < losses[0] / 2
     model = load_weights(run / "last.safetensors")
     train_files = grasp_files(cfg)[0]
-    assert evaluate(model, train_files, 96, 0.5)["accuracy"] >= 2 / 3  # the training images are learnt
+    metrics = evaluate(model, train_files, 96, 0.5)
+    assert metrics["accuracy"] >= 2 / 3  # the training images are learnt
+    # right against the nearest rectangle implies right against some rectangle
+    assert 0 <= metrics["nearest_rect_accuracy"] <= metrics["accuracy"]
     assert (run / "curves.png").exists()
     with pytest.raises(Exception, match="another config"):
         train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3), run, progress=False)
