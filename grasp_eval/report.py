@@ -79,7 +79,7 @@ def run_benchmark(
 
 
 def _save_pictures(folder: Path, n: int, res) -> dict:
-    from scenegen.overlay import draw_rect
+    from graspkit.drawing import draw_rect
 
     names = {}
     cam = res.pictures["camera"].copy()

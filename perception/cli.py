@@ -48,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("eval-detector", help="COCO mAP (pycocotools) of SOLOv2 on a split")
     v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     v.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
-    v.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
+    v.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON (and a PNG beside it)")
     e = sub.add_parser("eval-grasp", help="grasp accuracy (IoU > 0.25, angle < 30 deg) on a split")
     e.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     e.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
@@ -143,7 +143,14 @@ def _eval_detector(args: argparse.Namespace) -> int:
     weights = args.weights or SHIPPED_DETECTOR
     if args.weights is None and not SHIPPED_DETECTOR.exists():
         raise UserError("no shipped detector weights in this version yet; pass --weights runs/NAME/best.safetensors")
-    metrics = {"weights": str(weights), "split": str(args.data), **evaluate_detector(load_detector(weights), args.data)}
+    picture = args.out.with_suffix(".png") if args.out else None
+    metrics = {
+        "weights": str(weights),
+        "split": str(args.data),
+        **evaluate_detector(load_detector(weights), args.data, picture=picture),
+    }
+    if picture is not None:
+        print(f"perception: detections on the first images drawn in {picture}", file=sys.stderr)
     return _report(metrics, args.out)
 
 

@@ -148,19 +148,27 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
     return out
 
 
-def evaluate_detector(model, split_dir: Path, limit: int | None = None, scale: float = 0.5) -> dict:
-    """pycocotools COCOeval (segm, bbox) on a split: mAP, mAP@0.5, mAP@0.75, per-class AP, latency."""
+def evaluate_detector(
+    model, split_dir: Path, limit: int | None = None, scale: float = 0.5, picture: Path | None = None
+) -> dict:
+    """pycocotools COCOeval (segm, bbox) on a split: mAP, mAP@0.5, mAP@0.75, per-class AP, latency.
+    ``picture``: a PNG of the detections on the first 6 images (half size, 3 x 2)."""
     from pycocotools import mask as mask_utils
 
     split = CocoSplit(split_dir)
     ids = split.ids[:limit] if limit else split.ids
-    results, times = [], []
+    results, times, shown = [], [], []
     for img_id in ids:
         info = split.coco.loadImgs(img_id)[0]
         rgb = cv2.cvtColor(cv2.imread(str(split.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
         t0 = time.perf_counter()
         dets = detect(model, rgb, scale)
         times.append(time.perf_counter() - t0)
+        if picture is not None and len(shown) < 6:
+            from perception.overlay import draw_detections
+
+            img = draw_detections(rgb, dets)
+            shown.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA))
         for label, score, box, m in dets:
             rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
             rle["counts"] = rle["counts"].decode("ascii")
@@ -174,6 +182,10 @@ def evaluate_detector(model, split_dir: Path, limit: int | None = None, scale: f
                     "bbox": [x0, y0, x1 - x0, y1 - y0],
                 }
             )
+    if shown:
+        from graspkit.drawing import tile
+
+        cv2.imwrite(str(picture), cv2.cvtColor(tile(shown, 3), cv2.COLOR_RGB2BGR))
     out = {"images": len(ids), "latency_ms": round(1000 * float(np.median(times)), 1) if times else None}
     return {**out, **coco_metrics(split.coco, ids, results)}
 

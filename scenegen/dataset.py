@@ -306,6 +306,8 @@ def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, 
     """``contact_sheet.png``: the overlays of the first scenes, half size, labelled."""
     import cv2
 
+    from graspkit.drawing import tile
+
     tiles = []
     for i in ids[: cols * rows]:
         img = cv2.imread(str(scene_dir(cfg, out, i) / "overlay.png"))
@@ -314,10 +316,7 @@ def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, 
         tiles.append(img)
     if not tiles:
         return
-    blank = np.zeros_like(tiles[0])
-    tiles += [blank] * (-len(tiles) % cols)
-    grid = np.concatenate([np.concatenate(tiles[r : r + cols], axis=1) for r in range(0, len(tiles), cols)], axis=0)
-    cv2.imwrite(str(out / "contact_sheet.png"), grid)
+    cv2.imwrite(str(out / "contact_sheet.png"), tile(tiles, cols))
 
 
 def _check_existing(cfg: DatasetConfig, out: Path) -> None:
