@@ -111,30 +111,35 @@ def test_targets_put_an_instance_on_its_centre_cells_of_its_level():
     assert (cate2 == -1).all()
 
 
-def test_loss_falls_on_one_image_and_inference_runs():
+def test_tiny_overfit_recovers_the_masks():
+    """One image with two coloured squares: the loss falls and inference finds both, with their classes."""
     torch.manual_seed(0)
-    cfg = SOLOv2Config(grids=(12, 10, 8, 6, 4))
-    model = SOLOv2(cfg)
-    x = torch.rand(1, 3, 128, 128)
+    model = SOLOv2(SOLOv2Config(grids=(12, 10, 8, 6, 4)))
+    x = torch.rand(1, 3, 128, 128, generator=torch.Generator().manual_seed(0)) * 0.2
     masks = torch.zeros(2, 128, 128, dtype=torch.bool)
     masks[0, 20:50, 20:50] = True
     masks[1, 70:110, 60:110] = True
+    x[0, 0][masks[0]] = 0.9
+    x[0, 2][masks[1]] = 0.9
     labels = torch.tensor([1, 4])
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     losses = []
-    for _ in range(15):
+    for _ in range(40):
         loss, _parts = solo_loss(model, model(x), [masks], [labels], (128, 128))
         opt.zero_grad()
         loss.backward()
         opt.step()
         losses.append(float(loss.detach()))
-    assert losses[-1] < 0.7 * losses[0]
+    assert losses[-1] < 0.05 * losses[0]
     model.eval()
     out = predict(model, x[0])
-    assert isinstance(out, list)
-    for inst in out:
-        assert inst.mask.shape == (128, 128)
-        assert 0 <= inst.label < 5
+    assert all(inst.mask.shape == (128, 128) for inst in out)
+    top = out[:2]
+    assert sorted(inst.label for inst in top) == [1, 4]
+    for inst in top:
+        m = masks[0] if inst.label == 1 else masks[1]
+        assert float((inst.mask & m).sum() / (inst.mask | m).sum()) > 0.7
+        assert inst.score > 0.5
 
 
 @pytest.fixture(scope="module")
