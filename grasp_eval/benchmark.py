@@ -75,7 +75,9 @@ def run_trial(
 
     t0 = time.perf_counter()
     seed = cfg.scene_seed(target, clutter, repeat)
-    scene = make_scene(SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=cfg.grasp_trials))
+    # Only the oracle reads the simulated grasp labels; the frames do not depend on them (same RGB and depth).
+    trials = cfg.grasp_trials if getattr(planner, "needs_labels", False) else 0
+    scene = make_scene(SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=trials))
     t_scene = time.perf_counter() - t0
     record = {
         "target": target,

@@ -45,6 +45,9 @@ class Plan:
 
 
 class Planner(Protocol):
+    """``name``; ``plan``. A planner that reads the scene's grasp labels sets ``needs_labels = True``: the
+    benchmark then runs scenegen's simulated label trials for its scenes (seconds a scene)."""
+
     name: str
 
     def plan(self, obs: Observation, target: str) -> Plan: ...
@@ -55,6 +58,7 @@ class OraclePlanner:
     instance when there are several), with its labelled depth."""
 
     name = "oracle"
+    needs_labels = True  # the scene's simulation-verified grasp labels
 
     def plan(self, obs: Observation, target: str) -> Plan:
         scene = obs.truth
