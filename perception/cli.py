@@ -31,6 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--depth", default="noisy", choices=("noisy", "perfect"), help="generated data: which depth")
     t.add_argument("--split-by", default="image", choices=("image", "object"), help="Cornell / Jacquard split")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     d = sub.add_parser("train-detector", help="train SOLOv2 (CBAM by default); rerun to resume")
     d.add_argument("--data", required=True, help="scenegen dataset folder (train/, val/)")
     d.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/solov2-improved")
@@ -81,6 +82,7 @@ def _train(args: argparse.Namespace) -> int:
         lr=args.lr,
         seed=args.seed,
         split_by=args.split_by,
+        threads=args.threads,
     )
     t0 = time.perf_counter()
     result = train_grasp(cfg, args.out)
