@@ -120,11 +120,13 @@ def reconstruct_asset(
     reference: Path | None = None,
     overwrite: bool = False,
     known_poses: Path | None = None,
+    cameras_out: Path | None = None,
 ) -> dict:
     """Run every stage; write the asset folder ``out`` (atomically). Returns the facts and timings.
 
     ``known_poses``: a ``cameras.json`` (as ``reconstruct capture`` writes: K and world_from_camera in
-    metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone."""
+    metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
+    ``cameras_out``: write the registered photos' world_from_camera (board frame, metres) there as JSON."""
     from assets.mjcf import AssetSpec, Material, write_asset
     from reconstruct.clean import clean_mesh
     from reconstruct.dense import fuse
@@ -157,6 +159,10 @@ def reconstruct_asset(
         poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
         times["board_s"] = time.perf_counter() - t
     registered = len(poses)
+    if cameras_out is not None:
+        from graspkit.provenance import write_json
+
+        write_json(Path(cameras_out), {n: np.round(p, 7).tolist() for n, p in sorted(poses.items())})
     # Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
     # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
     t = time.perf_counter()

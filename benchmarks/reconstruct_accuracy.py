@@ -1,0 +1,147 @@
+"""Issue 7's acceptance figures for `reconstruct run` on captures of the cola and handset references, as JSON,
+and a picture of each reconstruction beside its reference.
+
+    python benchmarks/reconstruct_accuracy.py [--objects cola,handset] [--width 640 --height 480]
+        [--views-per-ring 24] [--elevations 25,50] [--picture benchmarks/results/reconstruct.png]
+
+Per object: `reconstruct capture` of the asset's visual mesh (seed 2), then `reconstruct run` on the photos
+(SfM, board, dense, clean, CoACD) against the watertight reference: Chamfer (mm), F-score at 2 and 5 mm,
+volume error, watertightness, the whole run's wall time and each stage's; and the error of the metric scale
+(the similarity from the reconstructed camera centres to the true ones: its scale minus 1, and the RMS
+residual of the centres in mm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _picture(rows: list[tuple[str, object, object]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(4 * len(rows), 7))
+    for k, (name, ref, rec) in enumerate(rows):
+        for j, (mesh, title, colour) in enumerate(((ref, "reference", "0.7"), (rec, "reconstructed", "tab:red"))):
+            ax = fig.add_subplot(2, len(rows), 1 + k + j * len(rows), projection="3d")
+            v = mesh.vertices * 1000
+            ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=mesh.faces, color=colour, linewidth=0, shade=True)
+            lo, hi = ref.bounds * 1000
+            c, r = (lo + hi) / 2, (hi - lo).max() / 2 + 5
+            ax.set(xlim=(c[0] - r, c[0] + r), ylim=(c[1] - r, c[1] + r), zlim=(0, 2 * r), title=f"{name}: {title}")
+            ax.view_init(elev=25, azim=-60)
+            ax.set_box_aspect((1, 1, 1))
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    import numpy as np
+
+    import assets
+    from graspkit.errors import UserError
+    from graspkit.meshes import load_mesh
+    from reconstruct.capture import CaptureConfig, capture
+    from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
+    from reconstruct.sfm import umeyama
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--objects", default="cola,handset")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--views-per-ring", type=int, default=24)
+    ap.add_argument("--elevations", default="25,50")
+    ap.add_argument("--picture", type=Path, default=None)
+    args = ap.parse_args()
+    elevations = tuple(float(e) for e in args.elevations.split(","))
+    out: dict = {
+        "capture": {
+            "width": args.width,
+            "height": args.height,
+            "views_per_ring": args.views_per_ring,
+            "elevations_deg": elevations,
+            "seed": 2,
+        },
+        "objects": {},
+    }
+    pictures = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.objects.split(","):
+            meta = json.loads((assets.ROOT / name / "asset.json").read_text())
+            cap = capture(
+                CaptureConfig(
+                    width=args.width,
+                    height=args.height,
+                    elevations_deg=elevations,
+                    views_per_ring=args.views_per_ring,
+                    seed=2,
+                ),
+                assets.ROOT / name / "meshes" / f"{name}.obj",
+                Path(tmp) / name / "photos",
+            )
+            ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
+            t0 = time.perf_counter()
+            try:
+                facts = reconstruct_asset(
+                    ReconstructConfig(name=name, density=meta["density_kg_m3"]),
+                    cap,
+                    Path(tmp) / name / "asset",
+                    reference=ref,
+                    cameras_out=Path(tmp) / name / "cameras.json",
+                )
+            except UserError as e:
+                out["objects"][name] = {"error": str(e), "run_wall_s": round(time.perf_counter() - t0, 1)}
+                print(json.dumps({name: out["objects"][name]}), flush=True)
+                continue
+            wall = time.perf_counter() - t0
+            truth = {
+                v["image"].split("/")[-1]: np.array(v["world_from_camera"])
+                for v in json.loads((cap / "cameras.json").read_text())["views"]
+            }
+            rec = json.loads((Path(tmp) / name / "cameras.json").read_text())
+            names = sorted(set(rec) & set(truth))
+            src = np.array([np.array(rec[n])[:3, 3] for n in names])
+            dst = np.array([truth[n][:3, 3] for n in names])
+            sim = umeyama(src, dst)
+            residual = np.sqrt(np.mean(np.sum((sim.apply(src) - dst) ** 2, axis=1)))
+            q = facts["quality_vs_reference"]
+            out["objects"][name] = {
+                "chamfer_mm": q["chamfer_mm"],
+                "fscore_2mm": q["fscore_2mm"],
+                "fscore_5mm": q["fscore_5mm"],
+                "volume_error": q["volume_error"],
+                "watertight": q["watertight"],
+                "metric_scale_error": round(float(sim.scale) - 1.0, 5),
+                "camera_centre_rms_mm": round(1000 * float(residual), 2),
+                "registered": facts["reconstruction"]["registered"],
+                "photos": facts["reconstruction"]["photos"],
+                "run_wall_s": round(wall, 1),
+                "stage_s": facts["reconstruction"]["seconds"],
+            }
+            print(json.dumps({name: out["objects"][name]}), flush=True)
+            pictures.append((name, load_mesh(ref), load_mesh(Path(tmp) / name / "asset" / "meshes" / f"{name}.obj")))
+        if args.picture and pictures:
+            _picture(pictures, args.picture)
+    targets = {
+        "chamfer_mm": ("<=", 1.0),
+        "fscore_2mm": (">=", 0.95),
+        "volume_error": ("<=", 0.05),
+        "metric_scale_error": ("abs<=", 0.01),
+        "run_wall_s": ("<=", 300),
+    }
+    out["targets"] = {k: f"{op} {v}" for k, (op, v) in targets.items()}
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
