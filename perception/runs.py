@@ -51,3 +51,26 @@ def load_fp16(path: Path, key: str, what: str) -> tuple[dict, dict]:
         meta = f.metadata()
         state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
     return {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}, json.loads(meta[key])
+
+
+def plot_curves(path: Path, rows: list[dict], loss_label: str, metrics: dict[str, str]) -> None:
+    """``log.csv`` rows -> a PNG: the training loss by step (log scale) and the validation ``metrics``
+    (column -> label) by epoch. Rows leave the columns they do not fill empty."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    steps = [r for r in rows if r["loss"] != ""]
+    ax[0].plot([int(r["step"]) for r in steps], [float(r["loss"]) for r in steps])
+    ax[0].set(xlabel="step", ylabel=loss_label, yscale="log")
+    for key, label in metrics.items():
+        evals = [r for r in rows if r.get(key, "") != ""]
+        ax[1].plot([int(r["epoch"]) for r in evals], [float(r[key]) for r in evals], marker="o", label=label)
+    ax[1].set(xlabel="epoch", ylabel="validation", ylim=(0, 1))
+    if len(metrics) > 1:
+        ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

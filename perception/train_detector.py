@@ -24,7 +24,7 @@ import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
-from perception.runs import load_fp16, open_run, save_fp16
+from perception.runs import load_fp16, open_run, plot_curves, save_fp16
 from perception.solov2 import SOLOv2Config
 
 CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
@@ -327,6 +327,13 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
                         "segm_mAP50": last["segm_mAP50"],
                         "seconds": round(time.perf_counter() - t_start, 1),
                     }
+                )
+            with log.open() as f:
+                plot_curves(
+                    out / "curves.png",
+                    list(csv.DictReader(f)),
+                    "loss (Focal + 3 x Dice)",
+                    {"segm_mAP": "segm mAP", "segm_mAP50": "segm mAP@0.5"},
                 )
             if last["segm_mAP"] > best:
                 best = last["segm_mAP"]

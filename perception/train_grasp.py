@@ -25,7 +25,7 @@ from graspkit.errors import UserError
 from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
 from perception.grasp_metric import correct, detect_grasps, post_process
 from perception.grasp_net import GraspNetConfig
-from perception.runs import load_fp16, open_run, save_fp16
+from perception.runs import load_fp16, open_run, plot_curves, save_fp16
 
 
 @dataclass(frozen=True)
@@ -129,24 +129,6 @@ def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels:
         "nearest_rect_accuracy": nearest_hits / n if n else 0.0,
         "latency_ms": 1000 * float(np.median(times)) if times else None,
     }
-
-
-def _plot(out: Path, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
-    steps = [r for r in rows if r["loss"] != ""]
-    ax[0].plot([int(r["step"]) for r in steps], [float(r["loss"]) for r in steps])
-    ax[0].set(xlabel="step", ylabel="loss (smooth L1, sum of 4 maps)", yscale="log")
-    evals = [r for r in rows if r["val_accuracy"] != ""]
-    ax[1].plot([int(r["epoch"]) for r in evals], [float(r["val_accuracy"]) for r in evals], marker="o")
-    ax[1].set(xlabel="epoch", ylabel="validation accuracy", ylim=(0, 1))
-    fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=80)
-    plt.close(fig)
 
 
 def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
@@ -260,7 +242,12 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
             save_weights(model, out / "best.safetensors", cfg.net, {"epoch": epoch, "step": step, **last_eval})
         save(epoch, 0)
         with log.open() as f:
-            _plot(out, list(csv.DictReader(f)))
+            plot_curves(
+                out / "curves.png",
+                list(csv.DictReader(f)),
+                "loss (smooth L1, sum of 4 maps)",
+                {"val_accuracy": "validation accuracy"},
+            )
     return last_eval
 
 

@@ -190,6 +190,7 @@ def test_detector_training_resumes_and_weights_round_trip(tiny_dataset, tmp_path
     steps = [int(r["step"]) for r in csv.DictReader((run / "log.csv").open()) if r["loss"]]
     assert steps == [1, 2, 3, 4]  # resumed after step 1, not restarted
     assert "segm_mAP50" in metrics
+    assert (run / "curves.png").stat().st_size > 0
     model = load_detector(run / "last.safetensors")
     rgb = np.zeros((480, 640, 3), np.uint8)
     for label, score, box, mask in detect(model, rgb):
