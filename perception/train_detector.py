@@ -131,20 +131,16 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
         instances = predict(model, x.contiguous())
     out = []
     sh, sw = round(h * scale), round(w * scale)
+    fx, fy = w / sw, h / sh
     for inst in instances:
-        m = inst.mask[:sh, :sw].numpy().astype(np.uint8)
-        m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
-        ys, xs = np.nonzero(m)
-        if len(xs) == 0:
+        small = inst.mask[:sh, :sw].numpy()
+        cols, rows = np.flatnonzero(small.any(0)), np.flatnonzero(small.any(1))
+        if len(cols) == 0:
             continue
-        out.append(
-            (
-                CLASSES[inst.label],
-                inst.score,
-                (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
-                m,
-            )
-        )
+        # Box from the network-resolution mask (exclusive x1, y1), in full-resolution pixels.
+        box = (float(cols[0] * fx), float(rows[0] * fy), float((cols[-1] + 1) * fx), float((rows[-1] + 1) * fy))
+        m = cv2.resize(small.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+        out.append((CLASSES[inst.label], inst.score, box, m))
     return out
 
 
