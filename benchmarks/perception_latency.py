@@ -48,6 +48,20 @@ def main() -> None:
             t.append(time.perf_counter() - t0)
         return round(1000 * float(np.median(t)), 2)
 
+    def forward_ms(net, shape: tuple[int, ...], prefix: str = "") -> dict:
+        """Median ms of one forward pass of ``net`` on a random (1, C, H, W) input: fp32, and bf16 autocast
+        with channels_last."""
+        x = torch.rand(*shape)
+        h, w = shape[-2:]
+        res = {}
+        with torch.no_grad():
+            res[f"{prefix}{w}x{h}_fp32"] = timed(lambda: net(x))
+            net_cl, x_cl = net.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                res[f"{prefix}{w}x{h}_bf16_channels_last"] = timed(lambda: net_cl(x_cl))
+        net.to(memory_format=torch.contiguous_format)
+        return res
+
     out = {"threads": 2, "solov2_ms": {}, "grasp_net_ms": {}}
     from perception.solov2 import SOLOv2, SOLOv2Config, solo_loss
     from perception.train_detector import detect, load_detector
@@ -57,16 +71,7 @@ def main() -> None:
         name = "improved" if cbam else "original"
         res = {"parameters": sum(p.numel() for p in det.parameters())}
         for h, w in ((480, 640), (256, 320)):
-            x = torch.rand(1, 3, h, w)
-            with torch.no_grad():
-                res[f"net_{w}x{h}_fp32"] = timed(lambda: det(x))  # noqa: B023
-                det_cl, x_cl = (
-                    det.to(memory_format=torch.channels_last),
-                    x.contiguous(memory_format=torch.channels_last),
-                )
-                with torch.autocast("cpu", dtype=torch.bfloat16):
-                    res[f"net_{w}x{h}_bf16_channels_last"] = timed(lambda: det_cl(x_cl))  # noqa: B023
-                det = det.to(memory_format=torch.contiguous_format)
+            res.update(forward_ms(det, (1, 3, h, w), "net_"))
         # Training step: a batch of 4 at 320x256 with two instances per image.
         train = SOLOv2(SOLOv2Config(cbam=cbam)).train().to(memory_format=torch.channels_last)
         opt = torch.optim.SGD(train.parameters(), lr=0.01, momentum=0.9)
@@ -95,16 +100,7 @@ def main() -> None:
         name = "improved" if improved else "original"
         res = {"parameters": sum(p.numel() for p in net.parameters())}
         for h, w in ((224, 224), (240, 320)):
-            x = torch.randn(1, 4, h, w)
-            with torch.no_grad():
-                res[f"{w}x{h}_fp32"] = timed(lambda: net(x))  # noqa: B023
-                net_cl, x_cl = (
-                    net.to(memory_format=torch.channels_last),
-                    x.contiguous(memory_format=torch.channels_last),
-                )
-                with torch.autocast("cpu", dtype=torch.bfloat16):
-                    res[f"{w}x{h}_bf16_channels_last"] = timed(lambda: net_cl(x_cl))  # noqa: B023
-                net = net.to(memory_format=torch.contiguous_format)
+            res.update(forward_ms(net, (1, 4, h, w)))
         out["grasp_net_ms"][name] = res
     from grasp_eval.planners import ground_truth_detections
     from perception.train_grasp import load_weights
