@@ -161,6 +161,7 @@ class DgbcmPlanner:
         m = match(detections, grasps, target, self.rule)
         info = {
             "detections": [(d.label, round(d.score, 3)) for d in detections],
+            "detection_objects": detections,  # for the report's pictures; not written to results.jsonl
             "candidates": len(grasps),
             "detect_s": round(t1 - t0, 4),
             "grasp_net_s": round(t2 - t1, 4),

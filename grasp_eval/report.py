@@ -84,7 +84,11 @@ def _save_pictures(folder: Path, n: int, res) -> dict:
     names = {}
     cam = res.pictures["camera"].copy()
     plan = res.pictures["plan"]
-    if plan.rect is not None:
+    if "detection_objects" in plan.info:  # DG-BCM: what the detector found, and the chosen grasp
+        from perception.overlay import draw_detections
+
+        cam = draw_detections(cam, plan.info["detection_objects"], chosen=plan.rect)
+    elif plan.rect is not None:
         draw_rect(cam, plan.rect, thickness=2)
     for key, img in (("camera", cam), ("grasp", res.pictures.get("grasp")), ("lift", res.pictures.get("lift"))):
         if img is None:
