@@ -316,5 +316,6 @@ def predict(model: SOLOv2, image: torch.Tensor) -> list[Instance]:
     keep = scores >= cfg.update_threshold
     masks, probs, scores, labels = masks[keep], probs[keep], scores[keep], labels[keep]
     order = torch.argsort(scores, descending=True)[: cfg.max_detections]
-    probs = F.interpolate(probs[order][None], size=(h, w), mode="bilinear", align_corners=False)[0]
-    return [Instance(int(labels[o]), float(scores[o]), probs[k] > cfg.mask_threshold) for k, o in enumerate(order)]
+    masks = F.interpolate(probs[order][None], size=(h, w), mode="bilinear", align_corners=False)[0] > cfg.mask_threshold
+    labels, scores = labels[order].tolist(), scores[order].tolist()
+    return [Instance(label, score, mask) for label, score, mask in zip(labels, scores, masks, strict=True)]
