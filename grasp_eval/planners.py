@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -130,25 +129,23 @@ class DgbcmPlanner:
         detector_weights: str | None = None,
         min_score: float = 0.3,
     ):
-        from graspkit.errors import UserError
         from perception.cli import SHIPPED_DETECTOR, SHIPPED_GRASP
         from perception.dgbcm import DGBCM, solov2_detector
+        from perception.runs import weights_or_shipped
         from perception.train_grasp import load_weights
 
-        if grasp_weights is None and not SHIPPED_GRASP.exists():
-            raise UserError("no shipped grasp weights; pass --grasp-weights runs/NAME/best.safetensors")
+        grasp = weights_or_shipped(grasp_weights, SHIPPED_GRASP, "grasp", "--grasp-weights")
         self.rule, self.detector = rule, detector
         self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
         find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
         if detector == "solov2":
             from perception.train_detector import load_detector
 
-            if detector_weights is None and not SHIPPED_DETECTOR.exists():
-                raise UserError("no shipped detector weights; pass --detector-weights runs/NAME/best.safetensors")
-            find = solov2_detector(load_detector(Path(detector_weights or SHIPPED_DETECTOR)), min_score)
+            detector_file = weights_or_shipped(detector_weights, SHIPPED_DETECTOR, "detector", "--detector-weights")
+            find = solov2_detector(load_detector(detector_file), min_score)
         elif detector != "truth":
             raise ValueError(f"detector must be solov2 or truth, got {detector!r}")
-        self._dgbcm = DGBCM(find, load_weights(grasp_weights or SHIPPED_GRASP), rule=rule)
+        self._dgbcm = DGBCM(find, load_weights(grasp), rule=rule)
 
     def plan(self, obs: Observation, target: str) -> Plan:
         from perception.dgbcm import match

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from graspkit.cli import OneLineParser, run
-from graspkit.errors import UserError
+from perception.runs import weights_or_shipped
 
 WEIGHTS = Path(__file__).resolve().parent / "weights"
 SHIPPED_GRASP = WEIGHTS / "grasp_improved.safetensors"
@@ -95,9 +95,7 @@ def _eval(args: argparse.Namespace) -> int:
     from perception.grasp_data import generated_split
     from perception.train_grasp import evaluate, load_weights
 
-    weights = args.weights or SHIPPED_GRASP
-    if args.weights is None and not SHIPPED_GRASP.exists():
-        raise UserError("no shipped grasp weights in this version yet; pass --weights runs/NAME/best.safetensors")
+    weights = weights_or_shipped(args.weights, SHIPPED_GRASP, "grasp", "--weights")
     model = load_weights(weights)
     files = generated_split(args.data, args.depth)
     net = (
@@ -142,9 +140,7 @@ def _train_detector(args: argparse.Namespace) -> int:
 def _eval_detector(args: argparse.Namespace) -> int:
     from perception.train_detector import evaluate_detector, load_detector
 
-    weights = args.weights or SHIPPED_DETECTOR
-    if args.weights is None and not SHIPPED_DETECTOR.exists():
-        raise UserError("no shipped detector weights in this version yet; pass --weights runs/NAME/best.safetensors")
+    weights = weights_or_shipped(args.weights, SHIPPED_DETECTOR, "detector", "--weights")
     picture = args.out.with_suffix(".png") if args.out else None
     metrics = {
         "weights": str(weights),

@@ -1,7 +1,9 @@
-"""What both trainers share: a run folder bound to its config, and fp16 safetensors weights."""
+"""What both trainers share: a run folder bound to its config, its checkpoint and log, fp16 safetensors
+weights, the curves picture, and the choice between given and shipped weights."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 from pathlib import Path
@@ -74,3 +76,58 @@ def plot_curves(path: Path, rows: list[dict], loss_label: str, metrics: dict[str
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+class Checkpoint:
+    """``out/last.pt``: the model, the optimizer, the progress (epoch, batch within it, step, best validation
+    figure) and torch's RNG state, written atomically; ``load`` resumes from it when it exists."""
+
+    def __init__(self, out: Path, model, optimizer):
+        self.path, self.model, self.optimizer = Path(out) / "last.pt", model, optimizer
+
+    def load(self) -> tuple[int, int, int, float]:
+        """(epoch, batch, step, best): the saved progress, or (0, 0, 0, -1.0) for a fresh run."""
+        import torch
+
+        if not self.path.exists():
+            return 0, 0, 0, -1.0
+        state = torch.load(self.path, weights_only=False)
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if "torch_rng" in state:
+            torch.set_rng_state(state["torch_rng"])
+        return state["epoch"], state["batch"], state["step"], state["best"]
+
+    def save(self, epoch: int, batch: int, step: int, best: float) -> None:
+        import torch
+
+        state = {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "epoch": epoch,
+            "batch": batch,
+            "step": step,
+            "best": best,
+            "torch_rng": torch.get_rng_state(),
+        }
+        tmp = self.path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.path)
+
+
+def open_log(out: Path, fields: list[str]) -> Path:
+    """``out/log.csv`` with its header written if the file is new (a resumed run appends)."""
+    log = Path(out) / "log.csv"
+    if not log.exists():
+        with log.open("w", newline="") as f:
+            csv.DictWriter(f, fields).writeheader()
+    return log
+
+
+def weights_or_shipped(given, shipped: Path, what: str, flag: str) -> Path:
+    """``given`` weights, or the ``shipped`` file; a one-line error naming ``flag`` when neither exists."""
+    if given is not None:
+        return Path(given)
+    if not shipped.exists():
+        raise UserError(f"no shipped {what} weights; pass {flag} runs/NAME/best.safetensors")
+    return shipped

@@ -24,7 +24,7 @@ import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
-from perception.runs import load_fp16, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, load_fp16, open_log, open_run, plot_curves, save_fp16
 from perception.solov2 import SOLOv2Config
 
 CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
@@ -225,35 +225,12 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     torch.manual_seed(cfg.seed)
     model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
     opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    epoch, start_batch, step, best = 0, 0, 0, -1.0
-    ckpt = out / "last.pt"
-    if ckpt.exists():
-        state = torch.load(ckpt, weights_only=False)
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        epoch, start_batch, step, best = state["epoch"], state["batch"], state["step"], state["best"]
+    ckpt = Checkpoint(out, model, opt)
+    epoch, start_batch, step, best = ckpt.load()
     n_batches = len(train) // cfg.batch
     total = cfg.epochs * n_batches
-    log = out / "log.csv"
     fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
-    if not log.exists():
-        with log.open("w", newline="") as f:
-            csv.DictWriter(f, fields).writeheader()
-
-    def save(ep: int, batch: int) -> None:
-        tmp = ckpt.with_suffix(".tmp")
-        torch.save(
-            {
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "epoch": ep,
-                "batch": batch,
-                "step": step,
-                "best": best,
-            },
-            tmp,
-        )
-        tmp.replace(ckpt)
+    log = open_log(out, fields)
 
     t_start = time.perf_counter()
     last: dict = {}
@@ -300,9 +277,9 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
                         }
                     )
             if step % cfg.checkpoint_every == 0:
-                save(epoch, b + 1)
+                ckpt.save(epoch, b + 1, step, best)
             if max_steps is not None and step >= max_steps:
-                save(epoch, b + 1)
+                ckpt.save(epoch, b + 1, step, best)
                 return {"steps": step}
         start_batch = 0
         epoch += 1
@@ -338,5 +315,5 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
                     out / "best.safetensors",
                     {"epoch": epoch, "step": step, **{k: v for k, v in last.items() if not isinstance(v, dict)}},
                 )
-        save(epoch, 0)
+        ckpt.save(epoch, 0, step, best)
     return last

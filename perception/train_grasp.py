@@ -25,7 +25,7 @@ from graspkit.errors import UserError
 from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
 from perception.grasp_metric import correct, detect_grasps, post_process
 from perception.grasp_net import GraspNetConfig
-from perception.runs import load_fp16, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, load_fp16, open_log, open_run, plot_curves, save_fp16
 
 
 @dataclass(frozen=True)
@@ -147,35 +147,10 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     torch.manual_seed(cfg.seed)
     model = make_model(cfg.net).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    epoch, start_batch, step, best = 0, 0, 0, -1.0
-    ckpt = out / "last.pt"
-    if ckpt.exists():
-        state = torch.load(ckpt, weights_only=False)
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        epoch, start_batch, step, best = state["epoch"], state["batch"], state["step"], state["best"]
-        torch.set_rng_state(state["torch_rng"])
-    log = out / "log.csv"
+    ckpt = Checkpoint(out, model, opt)
+    epoch, start_batch, step, best = ckpt.load()
     fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
-    if not log.exists():
-        with log.open("w", newline="") as f:
-            csv.DictWriter(f, fields).writeheader()
-
-    def save(ep: int, batch: int) -> None:
-        tmp = ckpt.with_suffix(".tmp")
-        torch.save(
-            {
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "epoch": ep,
-                "batch": batch,
-                "step": step,
-                "best": best,
-                "torch_rng": torch.get_rng_state(),
-            },
-            tmp,
-        )
-        tmp.replace(ckpt)
+    log = open_log(out, fields)
 
     n_batches = len(ds) // cfg.batch
     last_eval: dict = {}
@@ -212,15 +187,15 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
                         }
                     )
             if step % cfg.checkpoint_every == 0:
-                save(epoch, b + 1)
+                ckpt.save(epoch, b + 1, step, best)
             if max_steps is not None and step >= max_steps:
-                save(epoch, b + 1)
+                ckpt.save(epoch, b + 1, step, best)
                 return {"steps": step}
         start_batch = 0
         epoch += 1
         save_weights(model, out / "last.safetensors", cfg.net, {"epoch": epoch, "step": step})
         if epoch % cfg.eval_every and epoch < cfg.epochs:
-            save(epoch, 0)
+            ckpt.save(epoch, 0, step, best)
             continue
         last_eval = evaluate(model, val_files[: cfg.val_images], cfg.crop, cfg.scale, cfg.bf16, channels)
         with log.open("a", newline="") as f:
@@ -240,7 +215,7 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
         if last_eval["accuracy"] > best:
             best = last_eval["accuracy"]
             save_weights(model, out / "best.safetensors", cfg.net, {"epoch": epoch, "step": step, **last_eval})
-        save(epoch, 0)
+        ckpt.save(epoch, 0, step, best)
         with log.open() as f:
             plot_curves(
                 out / "curves.png",
