@@ -115,13 +115,23 @@ class Checkpoint:
         tmp.replace(self.path)
 
 
-def open_log(out: Path, fields: list[str]) -> Path:
-    """``out/log.csv`` with its header written if the file is new (a resumed run appends)."""
-    log = Path(out) / "log.csv"
-    if not log.exists():
-        with log.open("w", newline="") as f:
-            csv.DictWriter(f, fields).writeheader()
-    return log
+class RunLog:
+    """``out/log.csv``: one row per logged step or evaluation; a row leaves the columns it does not fill
+    empty. The header is written when the file is new (a resumed run appends)."""
+
+    def __init__(self, out: Path, fields: list[str]):
+        self.path, self.fields = Path(out) / "log.csv", fields
+        if not self.path.exists():
+            with self.path.open("w", newline="") as f:
+                csv.DictWriter(f, fields).writeheader()
+
+    def append(self, row: dict) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, self.fields).writerow(row)
+
+    def rows(self) -> list[dict]:
+        with self.path.open() as f:
+            return list(csv.DictReader(f))
 
 
 def weights_or_shipped(given, shipped: Path, what: str, flag: str) -> Path:

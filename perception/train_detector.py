@@ -12,7 +12,6 @@ split at full resolution and reports the paper's Table 1 columns, per-class AP a
 from __future__ import annotations
 
 import contextlib
-import csv
 import io
 import math
 import time
@@ -24,7 +23,7 @@ import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
-from perception.runs import Checkpoint, load_fp16, open_log, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, RunLog, load_fp16, open_run, plot_curves, save_fp16
 from perception.solov2 import SOLOv2Config
 
 CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
@@ -84,13 +83,10 @@ class CocoSplit:
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
         masks = [cv2.resize(self.coco.annToMask(a), size, interpolation=cv2.INTER_NEAREST) for a in anns]
         keep = [i for i, m in enumerate(masks) if m.any()]
-        masks = np.stack([masks[i] for i in keep]).astype(bool) if keep else np.zeros((0, size[1], size[0]), bool)
+        rgb = _pad(rgb)
+        padded = np.stack([_pad(masks[i]) for i in keep]).astype(bool) if keep else np.zeros((0, *rgb.shape[:2]), bool)
         labels = np.array([self.label_of[anns[i]["category_id"]] for i in keep], np.int64)
-        return (
-            _pad(rgb),
-            np.stack([_pad(m) for m in masks]) if len(masks) else np.zeros((0, *_pad(rgb).shape[:2]), bool),
-            labels,
-        )
+        return rgb, padded, labels
 
 
 def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
@@ -125,12 +121,12 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
     from perception.solov2 import predict
 
     h, w = rgb.shape[:2]
-    small = _pad(cv2.resize(rgb, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA))
+    sh, sw = round(h * scale), round(w * scale)
+    small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
     x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         instances = predict(model, x.contiguous())
     out = []
-    sh, sw = round(h * scale), round(w * scale)
     fx, fy = w / sw, h / sh
     for inst in instances:
         small = inst.mask[:sh, :sw].numpy()
@@ -230,7 +226,7 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     n_batches = len(train) // cfg.batch
     total = cfg.epochs * n_batches
     fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
-    log = open_log(out, fields)
+    log = RunLog(out, fields)
 
     t_start = time.perf_counter()
     last: dict = {}
@@ -263,19 +259,16 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
             step += 1
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
             if step % cfg.log_every == 0:
-                with log.open("a", newline="") as f:
-                    csv.DictWriter(f, fields).writerow(
-                        {
-                            "epoch": epoch,
-                            "step": step,
-                            "lr": round(_lr(cfg, step, total), 6),
-                            "loss": round(float(loss.detach()), 5),
-                            **{k: round(v, 5) for k, v in parts.items()},
-                            "segm_mAP": "",
-                            "segm_mAP50": "",
-                            "seconds": round(time.perf_counter() - t_start, 1),
-                        }
-                    )
+                log.append(
+                    {
+                        "epoch": epoch,
+                        "step": step,
+                        "lr": round(_lr(cfg, step, total), 6),
+                        "loss": round(float(loss.detach()), 5),
+                        **{k: round(v, 5) for k, v in parts.items()},
+                        "seconds": round(time.perf_counter() - t_start, 1),
+                    }
+                )
             if step % cfg.checkpoint_every == 0:
                 ckpt.save(epoch, b + 1, step, best)
             if max_steps is not None and step >= max_steps:
@@ -287,27 +280,21 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
         if epoch % cfg.eval_every == 0 or epoch == cfg.epochs:
             model.eval()
             last = evaluate_detector(model, val_dir, cfg.val_images, cfg.scale)
-            with log.open("a", newline="") as f:
-                csv.DictWriter(f, fields).writerow(
-                    {
-                        "epoch": epoch,
-                        "step": step,
-                        "lr": "",
-                        "loss": "",
-                        "focal": "",
-                        "dice": "",
-                        "segm_mAP": last["segm_mAP"],
-                        "segm_mAP50": last["segm_mAP50"],
-                        "seconds": round(time.perf_counter() - t_start, 1),
-                    }
-                )
-            with log.open() as f:
-                plot_curves(
-                    out / "curves.png",
-                    list(csv.DictReader(f)),
-                    "loss (Focal + 3 x Dice)",
-                    {"segm_mAP": "segm mAP", "segm_mAP50": "segm mAP@0.5"},
-                )
+            log.append(
+                {
+                    "epoch": epoch,
+                    "step": step,
+                    "segm_mAP": last["segm_mAP"],
+                    "segm_mAP50": last["segm_mAP50"],
+                    "seconds": round(time.perf_counter() - t_start, 1),
+                }
+            )
+            plot_curves(
+                out / "curves.png",
+                log.rows(),
+                "loss (Focal + 3 x Dice)",
+                {"segm_mAP": "segm mAP", "segm_mAP50": "segm mAP@0.5"},
+            )
             if last["segm_mAP"] > best:
                 best = last["segm_mAP"]
                 save_detector(

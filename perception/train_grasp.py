@@ -14,7 +14,6 @@ an AVX-512-BF16 CPU), one seed for the weights, the order of the images and the 
 
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ from graspkit.errors import UserError
 from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
 from perception.grasp_metric import correct, detect_grasps, post_process
 from perception.grasp_net import GraspNetConfig
-from perception.runs import Checkpoint, load_fp16, open_log, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, RunLog, load_fp16, open_run, plot_curves, save_fp16
 
 
 @dataclass(frozen=True)
@@ -150,7 +149,7 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     ckpt = Checkpoint(out, model, opt)
     epoch, start_batch, step, best = ckpt.load()
     fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
-    log = open_log(out, fields)
+    log = RunLog(out, fields)
 
     n_batches = len(ds) // cfg.batch
     last_eval: dict = {}
@@ -175,17 +174,15 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
             step += 1
             bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
             if step % cfg.log_every == 0:
-                with log.open("a", newline="") as f:
-                    csv.DictWriter(f, fields).writerow(
-                        {
-                            "epoch": epoch,
-                            "step": step,
-                            "loss": round(float(loss.detach()), 6),
-                            **{k: round(v, 6) for k, v in parts.items()},
-                            "val_accuracy": "",
-                            "seconds": round(time.perf_counter() - t_start, 1),
-                        }
-                    )
+                log.append(
+                    {
+                        "epoch": epoch,
+                        "step": step,
+                        "loss": round(float(loss.detach()), 6),
+                        **{k: round(v, 6) for k, v in parts.items()},
+                        "seconds": round(time.perf_counter() - t_start, 1),
+                    }
+                )
             if step % cfg.checkpoint_every == 0:
                 ckpt.save(epoch, b + 1, step, best)
             if max_steps is not None and step >= max_steps:
@@ -198,31 +195,24 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
             ckpt.save(epoch, 0, step, best)
             continue
         last_eval = evaluate(model, val_files[: cfg.val_images], cfg.crop, cfg.scale, cfg.bf16, channels)
-        with log.open("a", newline="") as f:
-            csv.DictWriter(f, fields).writerow(
-                {
-                    "epoch": epoch,
-                    "step": step,
-                    "loss": "",
-                    "quality": "",
-                    "cos": "",
-                    "sin": "",
-                    "width": "",
-                    "val_accuracy": round(last_eval["accuracy"], 4),
-                    "seconds": round(time.perf_counter() - t_start, 1),
-                }
-            )
+        log.append(
+            {
+                "epoch": epoch,
+                "step": step,
+                "val_accuracy": round(last_eval["accuracy"], 4),
+                "seconds": round(time.perf_counter() - t_start, 1),
+            }
+        )
         if last_eval["accuracy"] > best:
             best = last_eval["accuracy"]
             save_weights(model, out / "best.safetensors", cfg.net, {"epoch": epoch, "step": step, **last_eval})
         ckpt.save(epoch, 0, step, best)
-        with log.open() as f:
-            plot_curves(
-                out / "curves.png",
-                list(csv.DictReader(f)),
-                "loss (smooth L1, sum of 4 maps)",
-                {"val_accuracy": "validation accuracy"},
-            )
+        plot_curves(
+            out / "curves.png",
+            log.rows(),
+            "loss (smooth L1, sum of 4 maps)",
+            {"val_accuracy": "validation accuracy"},
+        )
     return last_eval
 
 
