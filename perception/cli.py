@@ -28,6 +28,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument(
+        "--decay-epochs", type=int, default=0, help="cosine-decay the lr to 1%% over the last N epochs (0: constant)"
+    )
     t.add_argument("--depth", default="noisy", choices=("noisy", "perfect"), help="generated data: which depth")
     t.add_argument("--split-by", default="image", choices=("image", "object"), help="Cornell / Jacquard split")
     t.add_argument("--seed", type=int, default=0)
@@ -80,6 +83,7 @@ def _train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         batch=args.batch,
         lr=args.lr,
+        decay_epochs=args.decay_epochs,
         seed=args.seed,
         split_by=args.split_by,
         threads=args.threads,

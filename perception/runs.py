@@ -15,14 +15,15 @@ from graspkit.provenance import versions, write_json
 def open_run(out: Path, cfg) -> Path:
     """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
     is refused; only ``epochs`` (a finished run trains on when asked for more, a running one can be cut
-    short) and ``threads`` (how it runs, not what it learns) may differ."""
+    short), ``decay_epochs`` (so the schedule's tail can be set then) and ``threads`` (how it runs, not
+    what it learns) may differ. The config written is the latest."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
     cfg_file = out / "config.json"
     if cfg_file.exists():
         old = json.loads(cfg_file.read_text())["config"]
-        free = {"epochs": 0, "threads": 0}
+        free = {"epochs": 0, "threads": 0, "decay_epochs": 0}
         if {**old, **free} != {**resolved, **free}:
             raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
     write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})

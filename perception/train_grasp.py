@@ -8,12 +8,15 @@
     best.safetensors     the weights of the best validation accuracy so far (fp16), best.json beside it
     log.csv, curves.png  loss per logged step and validation accuracy per epoch
 
-Adam (lr 1e-3, as GR-ConvNet), batch 8, bf16 autocast and channels_last (both nearly halve a step on
+Adam (lr 1e-3, as GR-ConvNet), constant, or with ``decay_epochs`` > 0 a cosine over the last
+``decay_epochs`` epochs down to 1% of it (GR-ConvNet keeps it constant; its validation accuracy then swings
+from epoch to epoch, and the best-epoch pick with it); batch 8, bf16 autocast and channels_last (both nearly halve a step on
 an AVX-512-BF16 CPU), one seed for the weights, the order of the images and the augmentation.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +39,7 @@ class TrainGraspConfig:
     epochs: int = 30
     batch: int = 8
     lr: float = 1e-3
+    decay_epochs: int = 0  # the last ones, cosine to 1% of lr (0: constant, as GR-ConvNet)
     crop: int = 224
     scale: float = 0.5  # image scale the network works at (our 640x480 scenes -> 320x240)
     seed: int = 0
@@ -56,8 +60,19 @@ class TrainGraspConfig:
             raise UserError(f"--depth must be noisy or perfect, got {self.depth!r}")
         if self.epochs < 1 or self.batch < 1 or self.lr <= 0:
             raise UserError("--epochs and --batch must be >= 1 and --lr > 0")
+        if not 0 <= self.decay_epochs <= self.epochs:
+            raise UserError(f"--decay-epochs must be from 0 to --epochs ({self.epochs}), got {self.decay_epochs}")
         if self.crop % 4:
             raise UserError(f"--crop must be a multiple of 4, got {self.crop}")
+
+
+def learning_rate(cfg: TrainGraspConfig, epoch: float) -> float:
+    """The lr at (fractional) ``epoch``: constant, then a cosine to 1% over the last ``decay_epochs``."""
+    start = cfg.epochs - cfg.decay_epochs
+    if cfg.decay_epochs == 0 or epoch <= start:
+        return cfg.lr
+    t = min((epoch - start) / cfg.decay_epochs, 1.0)
+    return cfg.lr * (0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * t)))
 
 
 def grasp_files(cfg: TrainGraspConfig) -> tuple[list, list]:
@@ -162,6 +177,8 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
             range(start_batch, n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch"
         )
         for b in bar:
+            for g in opt.param_groups:
+                g["lr"] = learning_rate(cfg, epoch + b / n_batches)
             items = [ds[int(k)] for k in order[b * cfg.batch : (b + 1) * cfg.batch]]
             x = torch.from_numpy(np.stack([it[0] for it in items])).contiguous(memory_format=torch.channels_last)
             y = torch.from_numpy(np.stack([it[1] for it in items]))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 
 import cv2
@@ -167,6 +168,20 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     assert (run / "curves.png").exists()
     with pytest.raises(Exception, match="another config"):
         train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3), run, progress=False)
+
+
+def test_learning_rate_is_constant_then_decays_over_the_last_epochs():
+    from perception.train_grasp import learning_rate
+
+    const = TrainGraspConfig(data="d", epochs=10)
+    assert {learning_rate(const, e) for e in (0, 5.5, 10)} == {1e-3}
+    cfg = TrainGraspConfig(data="d", epochs=10, decay_epochs=4)
+    lrs = [learning_rate(cfg, e) for e in np.linspace(0, 10, 41)]
+    assert lrs[:25] == [1e-3] * 25  # epochs 0..6: constant
+    assert all(b < a for a, b in itertools.pairwise(lrs[24:]))  # then falling
+    assert lrs[-1] == pytest.approx(1e-5)
+    with pytest.raises(Exception, match="decay-epochs"):
+        TrainGraspConfig(data="d", epochs=10, decay_epochs=11)
 
 
 def test_fp16_weights_round_trip(tmp_path):
