@@ -50,6 +50,14 @@ def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     mesh = trimesh.Trimesh(np.asarray(poisson.vertices), np.asarray(poisson.triangles), process=True)
     mesh = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
     mesh = mesh.slice_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], cap=True)  # stand on the board, bottom closed
+    return finish(mesh, cfg)
+
+
+def finish(mesh, cfg: CleanConfig = CleanConfig()):
+    """Decimate to ``target_faces``, close small holes, orient the faces; refuse a mesh that is not watertight."""
+    import open3d as o3d
+    import trimesh
+
     if len(mesh.faces) > cfg.target_faces:
         o3m = o3d.geometry.TriangleMesh(
             o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)

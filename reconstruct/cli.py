@@ -37,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--board", type=Path, default=None, help="board description JSON (default PHOTOS/board.json)")
     r.add_argument("--density", type=float, default=1000.0, help="kg/m^3 of the solid (default 1000)")
     r.add_argument("--reference", type=Path, default=None, help="reference mesh: adds quality figures")
+    r.add_argument(
+        "--surface",
+        default="hull",
+        choices=("hull", "poisson"),
+        help="hull: silhouettes carved by the stereo free space (default); poisson: the stereo surface alone",
+    )
     r.add_argument("--overwrite", action="store_true", help="replace an existing asset folder")
     r.add_argument(
         "--poses",
@@ -69,7 +75,7 @@ def _main(args: argparse.Namespace) -> int:
         from graspkit.charuco import BoardConfig
         from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
-        cfg = ReconstructConfig(name=args.name, density=args.density)
+        cfg = ReconstructConfig(name=args.name, density=args.density, surface=args.surface)
         board = BoardConfig.load(args.board) if args.board else None
         facts = reconstruct_asset(cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses)
         print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")

@@ -117,6 +117,46 @@ def pair_depth(img_a, img_b, K, dist, pose_a, pose_b, cfg: DenseConfig):
     return depth, ca, P1[:3, :3], world_from_rect
 
 
+@dataclass(frozen=True)
+class StereoDepth:
+    """One pair's depth: (H, W) float32 metres (0 = none) in the rectified frame of view ``name``, with
+    that frame's intrinsics ``K`` (3, 3) and ``world_from_cam`` (4, 4)."""
+
+    name: str
+    depth: np.ndarray
+    colour: np.ndarray  # (H, W, 3) uint8 RGB, rectified like the depth
+    K: np.ndarray
+    world_from_cam: np.ndarray
+
+    def world_points(self) -> np.ndarray:
+        """(N, 3) world points of the pixels with a depth."""
+        v, u = np.nonzero(self.depth > 0)
+        z = self.depth[v, u]
+        pc = np.stack([(u - self.K[0, 2]) / self.K[0, 0] * z, (v - self.K[1, 2]) / self.K[1, 1] * z, z], axis=-1)
+        return pc @ self.world_from_cam[:3, :3].T + self.world_from_cam[:3, 3]
+
+
+def stereo_depths(
+    images: Path, K: np.ndarray, radial: float, poses: dict[str, np.ndarray], cfg: DenseConfig = DenseConfig()
+) -> list[StereoDepth]:
+    """SGBM depth of every usable neighbour pair (see :func:`pair_depth`), whole frame (not masked)."""
+    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
+    cache: dict[str, np.ndarray] = {}
+
+    def load(name):
+        if name not in cache:
+            cache[name] = cv2.cvtColor(cv2.imread(str(Path(images) / name)), cv2.COLOR_BGR2RGB)
+        return cache[name]
+
+    out = []
+    for a, b in _pairs(poses, cfg):
+        res = pair_depth(load(a), load(b), K, dist, poses[a], poses[b], cfg)
+        if res is not None:
+            depth, colour, Kr, world_from_rect = res
+            out.append(StereoDepth(a, depth, colour, Kr, world_from_rect))
+    return out
+
+
 def _mask_object(depth, K, world_from_cam, cfg: DenseConfig) -> np.ndarray:
     h, w = depth.shape
     xs, ys = np.meshgrid(np.arange(w), np.arange(h))
@@ -126,45 +166,31 @@ def _mask_object(depth, K, world_from_cam, cfg: DenseConfig) -> np.ndarray:
     return np.where(keep, depth, 0).astype(np.float32)
 
 
-def fuse(images: Path, K: np.ndarray, radial: float, poses: dict[str, np.ndarray], cfg: DenseConfig = DenseConfig()):
-    """TSDF-fused triangle mesh (trimesh.Trimesh, metres, world frame) of what stands on the board."""
+def fuse(stereo: list[StereoDepth], cfg: DenseConfig = DenseConfig()):
+    """TSDF-fused triangle mesh (trimesh.Trimesh, metres, world frame) of what stands on the board, from
+    :func:`stereo_depths`."""
     import open3d as o3d
     import trimesh
 
-    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
     volume = o3d.pipelines.integration.ScalableTSDFVolume(
         voxel_length=cfg.voxel, sdf_trunc=cfg.sdf_trunc, color_type=o3d.pipelines.integration.TSDFVolumeColorType.RGB8
     )
-    cache = {}
-
-    def load(name):
-        if name not in cache:
-            cache[name] = cv2.cvtColor(cv2.imread(str(Path(images) / name)), cv2.COLOR_BGR2RGB)
-        return cache[name]
-
-    used = 0
-    for a, b in _pairs(poses, cfg):
-        res = pair_depth(load(a), load(b), K, dist, poses[a], poses[b], cfg)
-        if res is None:
-            continue
-        depth, colour, Kr, world_from_rect = res
-        depth = _mask_object(depth, Kr, world_from_rect, cfg)
+    for s in stereo:
+        depth = _mask_object(s.depth, s.K, s.world_from_cam, cfg)
         h, w = depth.shape
-        intr = o3d.camera.PinholeCameraIntrinsic(w, h, Kr[0, 0], Kr[1, 1], Kr[0, 2], Kr[1, 2])
+        intr = o3d.camera.PinholeCameraIntrinsic(w, h, s.K[0, 0], s.K[1, 1], s.K[0, 2], s.K[1, 2])
         rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-            o3d.geometry.Image(np.ascontiguousarray(colour)),
+            o3d.geometry.Image(np.ascontiguousarray(s.colour)),
             o3d.geometry.Image(depth),
             depth_scale=1.0,
             depth_trunc=cfg.max_depth,
             convert_rgb_to_intensity=False,
         )
-        volume.integrate(rgbd, intr, np.linalg.inv(world_from_rect))
-        used += 1
+        volume.integrate(rgbd, intr, np.linalg.inv(s.world_from_cam))
     mesh = volume.extract_triangle_mesh()
-    out = trimesh.Trimesh(
+    return trimesh.Trimesh(
         np.asarray(mesh.vertices),
         np.asarray(mesh.triangles),
         vertex_colors=(np.asarray(mesh.vertex_colors) * 255).astype(np.uint8),
         process=True,
     )
-    return out, used

@@ -1,7 +1,9 @@
 """``reconstruct run``: photos of an object on a ChArUco board -> a MuJoCo asset, as one straight pipeline.
 
-check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the board -> dense surface
-(SGBM pairs fused in a TSDF) -> clean (Poisson, cut and capped on the board, decimated, watertight) ->
+check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the board -> dense stereo
+(SGBM pairs, fused in a TSDF) -> surface: by default the visual hull carved by the stereo free space
+(``reconstruct.hull``), or Poisson on the fused stereo alone (``surface="poisson"``); cut and capped on the
+board, decimated, watertight ->
 colour (the mean colour of the object as the photos see it) -> CoACD hulls, mass and inertia -> MJCF asset
 (``assets.mjcf.write_asset``: the same format as the procedural assets) with a provenance README and,
 given ``--reference``, the quality figures against it. Nothing is written unless every stage succeeds.
@@ -24,6 +26,7 @@ from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
+from reconstruct.hull import HullConfig
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -39,7 +42,11 @@ class ReconstructConfig:
     coacd_max_hulls: int = 16
     # Neighbour pairs 5-20 cm apart: on 48 views at 640x480 with SfM poses, 5-30 cm kept 13 pairs and the
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
-    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20)))
+    # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
+    # can on average, against 1.35 mm with 5 px blocks and 1.74 mm with 7 px.
+    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3))
+    surface: str = "hull"  # "hull" (silhouettes + stereo free space) or "poisson" (the stereo alone)
+    hull: HullConfig = field(default_factory=HullConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)
 
     def __post_init__(self) -> None:
@@ -47,6 +54,8 @@ class ReconstructConfig:
             raise UserError(f"--name must be letters, digits and underscores, got {self.name!r}")
         if not 100 <= self.density <= 20000:
             raise UserError(f"--density must be 100..20000 kg/m^3, got {self.density}")
+        if self.surface not in ("hull", "poisson"):
+            raise UserError(f"--surface must be hull or poisson, got {self.surface!r}")
 
 
 def photo_folder(photos: Path) -> Path:
@@ -128,8 +137,9 @@ def reconstruct_asset(
     metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
     ``cameras_out``: write the registered photos' world_from_camera (board frame, metres) there as JSON."""
     from assets.mjcf import AssetSpec, Material, write_asset
-    from reconstruct.clean import clean_mesh
-    from reconstruct.dense import fuse
+    from reconstruct.clean import clean_mesh, finish
+    from reconstruct.dense import fuse, stereo_depths
+    from reconstruct.hull import carve
     from reconstruct.sfm import align_to_board, run_sfm
 
     out = Path(out)
@@ -167,11 +177,20 @@ def reconstruct_asset(
     # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
     t = time.perf_counter()
     solid, failure = None, None
+    silhouettes = 0
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
-        fused, pairs = fuse(images, sfm.K, sfm.radial, poses, dense)
+        stereo = stereo_depths(images, sfm.K, sfm.radial, poses, dense)
+        fused, pairs = fuse(stereo, dense), len(stereo)
         try:
-            solid = clean_mesh(fused, cfg.clean)
+            if cfg.surface == "poisson":
+                solid = clean_mesh(fused, cfg.clean)
+            else:
+                if len(fused.faces) < cfg.clean.min_faces:
+                    raise UserError(f"stereo fused only {len(fused.faces)} faces: too little of the object was seen")
+                seen = max(fused.split(only_watertight=False), key=lambda m: len(m.faces))
+                hull, silhouettes = carve(images, sfm.K, sfm.radial, poses, stereo, seen.vertices, cfg.hull)
+                solid = finish(hull, cfg.clean)
             break
         except UserError as e:
             failure = e
@@ -199,9 +218,12 @@ def reconstruct_asset(
             "sfm_points": len(sfm.points),
             "reprojection_error_px": round(sfm.mean_reprojection_error, 4),
             "board_views": alignment.n_views,
+            "board_views_rejected": alignment.rejected,
             "board_centre_residual_mm": round(1000 * alignment.centre_residual_m, 3),
             "metric_scale": round(alignment.similarity.scale, 6),
             "stereo_pairs": pairs,
+            "surface": cfg.surface,
+            "silhouettes": silhouettes,
             "stereo_baseline_m": list(dense.baseline),
             "seconds": {k: round(v, 1) for k, v in times.items()},
             "colour_rgb": [round(c, 4) for c in colour],
@@ -214,11 +236,18 @@ def reconstruct_asset(
         f"pycolmap SfM on the CPU: {registered}/{len(names)} photos registered, {len(sfm.points)} points, "
         f"reprojection error {sfm.mean_reprojection_error:.2f} px.",
         f"Metric scale, up axis and ground plane from the board seen in {alignment.n_views} photos "
-        f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS).",
+        + (f"({alignment.rejected} more gave a board pose that disagreed, left out) " if alignment.rejected else "")
+        + f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS).",
         f"Dense: OpenCV StereoSGBM on {pairs} rectified neighbour pairs, fused in an Open3D TSDF "
         f"(voxel {cfg.dense.voxel * 1000:.1f} mm, baselines {dense.baseline[0] * 100:.0f}-{dense.baseline[1] * 100:.0f} cm).",
-        f"Clean: Poisson (depth {cfg.clean.poisson_depth}), cut and capped on the board plane, decimated to "
-        f"{len(solid.faces)} faces, watertight. Colour: the median colour of the photos (no texture atlas yet).",
+        (
+            f"Surface: the visual hull of {silhouettes} GrabCut silhouettes (seeded by the stereo surface and the "
+            f"board), carved by the stereo free space ({cfg.hull.voxel * 1000:.1f} mm voxels), marching cubes"
+            if cfg.surface == "hull"
+            else f"Surface: Poisson (depth {cfg.clean.poisson_depth}) on the fused stereo"
+        )
+        + f"; cut and capped on the board plane, decimated to {len(solid.faces)} faces, watertight. "
+        "Colour: the median colour of the photos (no texture atlas yet).",
         f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
     ]
     if reference is not None:

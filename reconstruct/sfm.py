@@ -124,11 +124,30 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> Similarity:
     return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
 
 
+def robust_similarity(src: np.ndarray, dst: np.ndarray, floor: float = 0.005, rounds: int = 10):
+    """:func:`umeyama` on the pairs that agree: refit without those whose residual exceeds
+    max(``floor``, 3 x the median residual) until none is dropped. Returns (similarity, inlier mask (N,)).
+
+    A board pose from PnP is now and then flipped (on the handset capture one of 48 was 659 mm off, which
+    alone moved the least-squares scale by 3.8%)."""
+    keep = np.ones(len(src), bool)
+    sim = umeyama(src, dst)
+    for _ in range(rounds):
+        r = np.linalg.norm(sim.apply(src) - dst, axis=1)
+        new = r <= max(floor, 3.0 * float(np.median(r[keep])))
+        if new.sum() < 3 or np.array_equal(new, keep):
+            break
+        keep = new
+        sim = umeyama(src[keep], dst[keep])
+    return sim, keep
+
+
 @dataclass(frozen=True)
 class BoardAlignment:
     similarity: Similarity  # SfM units -> metres, board world frame
-    n_views: int  # photos in which the board gave a pose
-    centre_residual_m: float  # RMS distance between the aligned SfM and the board camera centres
+    n_views: int  # photos whose board pose agrees with the others (used for the similarity)
+    centre_residual_m: float  # RMS distance between the aligned SfM and the board camera centres (those photos)
+    rejected: int = 0  # photos whose board pose disagreed (a flipped PnP solution)
 
 
 def align_to_board(sfm: SfmResult, images: Path, board: BoardConfig, min_views: int = 3) -> BoardAlignment:
@@ -147,6 +166,12 @@ def align_to_board(sfm: SfmResult, images: Path, board: BoardConfig, min_views: 
             f"the ChArUco board was found in only {len(src)} registered photos (need {min_views}); keep the whole "
             "board in view, lit and in focus, or pass the right --board description"
         )
-    sim = umeyama(np.array(src), np.array(dst))
-    residual = float(np.sqrt(np.mean(np.sum((sim.apply(np.array(src)) - np.array(dst)) ** 2, axis=1))))
-    return BoardAlignment(sim, len(src), residual)
+    src, dst = np.array(src), np.array(dst)
+    sim, keep = robust_similarity(src, dst)
+    if keep.sum() < min_views:
+        raise UserError(
+            f"the board poses of only {int(keep.sum())} photos agree with the camera motion (need {min_views}); "
+            "keep the whole board in view, lit and in focus"
+        )
+    residual = float(np.sqrt(np.mean(np.sum((sim.apply(src[keep]) - dst[keep]) ** 2, axis=1))))
+    return BoardAlignment(sim, int(keep.sum()), residual, int((~keep).sum()))

@@ -1,4 +1,5 @@
-"""Dense surface (SGBM pairs fused in a TSDF) and its cleaning into a watertight mesh, against the reference."""
+"""Dense surface (SGBM pairs fused in a TSDF), its cleaning into a watertight mesh, and the visual hull
+carved by the stereo free space, against the reference, on a capture with the true camera poses."""
 
 import json
 from pathlib import Path
@@ -13,22 +14,31 @@ from reconstruct.evaluate import EvalConfig, compare_meshes
 pytest.importorskip("open3d")
 
 
-def test_fused_surface_lies_on_the_reference(tmp_path):
-    from reconstruct.dense import DenseConfig, fuse
+@pytest.fixture(scope="module")
+def cola_stereo(tmp_path_factory):
+    """(photos folder, K, poses, stereo depths, fused surface) of a 48-view capture of the cola."""
+    from reconstruct.dense import DenseConfig, fuse, stereo_depths
 
     cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=24, seed=2)
-    photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")
+    photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path_factory.mktemp("cola") / "photos")
     views = json.loads((photos / "cameras.json").read_text())["views"]
     poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in views}
-    mesh, used = fuse(photos / "images", np.array(views[0]["K"]), 0.0, poses, DenseConfig(baseline=(0.05, 0.20)))
-    assert used >= 20
+    K = np.array(views[0]["K"])
+    dense = DenseConfig(baseline=(0.05, 0.20), block=3)
+    stereo = stereo_depths(photos / "images", K, 0.0, poses, dense)
+    return photos, K, poses, stereo, fuse(stereo, dense)
+
+
+def test_fused_surface_lies_on_the_reference(cola_stereo):
+    from reconstruct.clean import clean_mesh
+
+    _photos, _K, _poses, stereo, mesh = cola_stereo
+    assert len(stereo) >= 20
     big = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
     m = compare_meshes(big, assets.watertight_mesh("cola"), EvalConfig(samples=20_000))
     # What is fused lies on the can (precision); the hidden bottom keeps recall lower until cleaning closes it.
     assert m["precision_2mm"] > 0.8
     assert m["fscore_5mm"] > 0.7
-    from reconstruct.clean import clean_mesh
-
     solid = clean_mesh(mesh)
     assert solid.is_watertight
     assert solid.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)  # stands on the board plane
@@ -36,3 +46,37 @@ def test_fused_surface_lies_on_the_reference(tmp_path):
     assert c["recall_2mm"] > m["recall_2mm"]  # the closed bottom is found
     assert c["chamfer_mm"] < 2.5
     assert c["volume_error"] < 0.10
+
+
+def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola_stereo):
+    from reconstruct.hull import HullConfig, carve
+
+    photos, K, poses, stereo, mesh = cola_stereo
+    seen = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
+    ref = assets.watertight_mesh("cola")
+    stereo_only = compare_meshes(seen, ref, EvalConfig(samples=20_000))
+    hull, used = carve(photos / "images", K, 0.0, poses, stereo, seen.vertices, HullConfig())
+    assert used == len(poses)  # every photo gave a silhouette
+    assert hull.is_watertight
+    assert hull.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)
+    q = compare_meshes(hull, ref, EvalConfig(samples=20_000))
+    assert q["recall_2mm"] > stereo_only["recall_2mm"] + 0.2  # the plain red paint stereo missed is there
+    assert q["chamfer_mm"] < 1.0
+    assert q["volume_error"] < 0.05
+    # Without the stereo free space the hull keeps a roof over the recessed lid: taller and worse.
+    roof, _ = carve(photos / "images", K, 0.0, poses, [], seen.vertices, HullConfig())
+    r = compare_meshes(roof, ref, EvalConfig(samples=20_000))
+    # GrabCut draws from OpenCV's global RNG: a silhouette must not depend on what ran before it.
+    import cv2
+
+    from reconstruct.hull import silhouette
+
+    name = sorted(poses)[5]
+    image = cv2.imread(str(photos / "images" / name))
+    box = (seen.vertices.min(axis=0) - 0.01, seen.vertices.max(axis=0) + 0.01)
+    first = silhouette(image, K, np.zeros(5), poses[name], seen.vertices, None, box)
+    cv2.randu(np.zeros((100, 100)), 0, 1)
+    assert np.array_equal(first, silhouette(image, K, np.zeros(5), poses[name], seen.vertices, None, box))
+    top = [m.ray.intersects_location([[0, 0, 0.3]], [[0, 0, -1.0]])[0][:, 2].max() for m in (hull, roof)]
+    assert top[1] > top[0] + 0.002
+    assert r["chamfer_mm"] > q["chamfer_mm"]

@@ -33,9 +33,11 @@ def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_refe
     rec = facts["reconstruction"]
     assert rec["registered"] == rec["photos"] == 48
     q = facts["quality_vs_reference"]
+    assert rec["surface"] == "hull"
+    assert rec["silhouettes"] == 48
     assert q["watertight"]
-    assert q["chamfer_mm"] < 2.5
-    assert q["volume_error"] < 0.10
+    assert q["chamfer_mm"] < 1.0  # 0.64 mm here; 1.57 mm with the Poisson surface of the stereo alone
+    assert q["volume_error"] < 0.05
     assert "reconstructed from 48 photos" in (out / "README.md").read_text()
     # The asset tests of the foundation: compiles, rests upright on a plane, convex hulls.
     model = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))

@@ -26,6 +26,20 @@ def test_umeyama_recovers_a_similarity():
     np.testing.assert_allclose(sim.apply(src), dst, atol=1e-9)
 
 
+def test_robust_similarity_ignores_a_flipped_board_pose():
+    from reconstruct.sfm import robust_similarity
+
+    rng = np.random.default_rng(1)
+    src = rng.normal(size=(48, 3))
+    dst = 0.4 * src + [0.0, 0.0, 0.5] + rng.normal(scale=0.0005, size=(48, 3))  # 0.5 mm noise
+    dst[7] += [0.3, -0.5, 0.2]  # one PnP solution 60 cm off
+    assert abs(umeyama(src, dst).scale / 0.4 - 1) > 0.01  # least squares alone is off by more than 1%
+    sim, keep = robust_similarity(src, dst)
+    assert sim.scale == pytest.approx(0.4, rel=1e-3)
+    assert not keep[7]
+    assert keep.sum() >= 46
+
+
 def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
     cfg = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 50.0), views_per_ring=8, seed=1)
     photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")

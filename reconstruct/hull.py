@@ -1,0 +1,186 @@
+"""The object as a visual hull carved further by the stereo free space: a closed surface where stereo has holes.
+
+SGBM finds little on plain paint (the cola's red, the handset's dark plastic): on the 48-view test capture
+of the cola the fused stereo surface came within 2 mm of only half the can, and Poisson invented the rest.
+The silhouettes hold what stereo misses, and the stereo holds what silhouettes miss (concavities seen
+from above, such as the recessed lid of a can):
+
+1. **Silhouettes** (OpenCV GrabCut, one per photo) seeded by geometry, not by hand: definite object where
+   the fused stereo surface projects (eroded), definite background outside the projected box of the object
+   grown by ``margin``, and where stereo saw the board plane (within ``board_tol``); GrabCut's colour
+   models decide the rest.
+2. **Carving** on a voxel grid (``voxel``) over the object's box: a voxel stays when at most
+   ``max_misses`` of the photos that see it put it outside their silhouette (one bad silhouette then
+   does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
+   ``free_margin`` in front of their surface (free space).
+3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
+   cubes (scikit-image), closed on the board plane z = 0: watertight by construction.
+
+A visual hull cannot see a concavity that no photo looks into, nor what the board hides (a can's domed
+bottom): those come out filled. Frames: world = board frame, metres, z up; poses world_from_camera
+(4, 4), OpenCV camera frame; pixels (x, y).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.errors import UserError
+from reconstruct.dense import StereoDepth
+
+
+@dataclass(frozen=True)
+class HullConfig:
+    voxel: float = 0.001  # metres
+    margin: float = 0.01  # metres around the fused object's box (the grid, and GrabCut's unknown band)
+    max_misses: int = 1  # photos whose silhouette may leave out a voxel that is kept
+    free_margin: float = 0.002  # metres in front of a stereo surface that count as free space
+    free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
+    board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
+    grabcut_iterations: int = 5
+    smooth: float = 1.0  # Gaussian sigma of the occupancy, voxels
+    max_voxels: int = 20_000_000
+
+    def __post_init__(self) -> None:
+        if not 0.0002 <= self.voxel <= 0.01:
+            raise UserError(f"hull voxel must be 0.2-10 mm, got {self.voxel * 1000:.2f} mm")
+
+
+def _project(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) pixels (x, y) of the photo, lens distortion included; NaN behind it."""
+    cam_from_world = np.linalg.inv(world_from_cam)
+    rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
+    uv, _ = cv2.projectPoints(points.astype(np.float64), rvec, cam_from_world[:3, 3], K, dist)
+    uv = uv.reshape(-1, 2)
+    z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+    uv[z <= 0] = np.nan
+    return uv
+
+
+def _splat(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) uint8: 1 where a pixel holds one of the projected points."""
+    h, w = shape
+    ok = np.isfinite(uv).all(axis=1)
+    p = np.round(uv[ok]).astype(int)
+    p = p[(p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)]
+    out = np.zeros(shape, np.uint8)
+    out[p[:, 1], p[:, 0]] = 1
+    return out
+
+
+def silhouette(
+    image: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    world_from_cam: np.ndarray,
+    object_points: np.ndarray,
+    board_points: np.ndarray | None,
+    box: tuple[np.ndarray, np.ndarray],
+    cfg: HullConfig = HullConfig(),
+) -> np.ndarray:
+    """(H, W) bool object mask of one photo (H, W, 3 uint8) by GrabCut, seeded as the module says."""
+    h, w = image.shape[:2]
+    lo, hi = box
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    uv = _project(corners, K, dist, world_from_cam)
+    mask = np.full((h, w), cv2.GC_BGD, np.uint8)
+    if not np.isfinite(uv).all():
+        return np.zeros((h, w), bool)
+    cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), cv2.GC_PR_BGD)
+    if board_points is not None and len(board_points):
+        board = _splat(_project(board_points, K, dist, world_from_cam), (h, w))
+        board = cv2.morphologyEx(board, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        mask[board > 0] = cv2.GC_BGD
+    seen = _splat(_project(object_points, K, dist, world_from_cam), (h, w))
+    seen = cv2.morphologyEx(seen, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    if not seen.any():
+        return np.zeros((h, w), bool)
+    mask[seen > 0] = cv2.GC_PR_FGD
+    mask[cv2.erode(seen, np.ones((7, 7), np.uint8)) > 0] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: same photo, same silhouette
+    cv2.grabCut(np.ascontiguousarray(image), mask, None, bgd, fgd, cfg.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
+    return np.isin(mask, (cv2.GC_FGD, cv2.GC_PR_FGD))
+
+
+def carve(
+    images: Path,
+    K: np.ndarray,
+    radial: float,
+    poses: dict[str, np.ndarray],
+    stereo: list[StereoDepth],
+    object_points: np.ndarray,
+    cfg: HullConfig = HullConfig(),
+    progress: bool = False,
+):
+    """Watertight trimesh.Trimesh (world frame, metres, standing on z = 0) of the object, and the number of
+    silhouettes used. ``object_points`` (N, 3): the fused stereo surface of the object (seeds and box)."""
+    import trimesh
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+    from tqdm import tqdm
+
+    if len(object_points) < 100:
+        raise UserError("stereo found too little of the object to carve it; capture sharper or more textured photos")
+    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
+    lo = np.array([*(object_points[:, :2].min(axis=0) - cfg.margin), 0.0])
+    hi = object_points.max(axis=0) + cfg.margin
+    shape = np.ceil((hi - lo) / cfg.voxel).astype(int)
+    if np.prod(shape) > cfg.max_voxels:
+        raise UserError(
+            f"the object's box ({', '.join(f'{1000 * e:.0f}' for e in hi - lo)} mm) needs {np.prod(shape):,} voxels "
+            f"of {cfg.voxel * 1000:.1f} mm; raise the hull voxel or check that only the object stands on the board"
+        )
+    axes = [lo[i] + cfg.voxel * (np.arange(shape[i]) + 0.5) for i in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    board = {s.name: s.world_points() for s in stereo}
+    board = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board.items()}
+    misses = np.zeros(len(centres), np.int16)
+    used = 0
+    for name in tqdm(sorted(poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
+        image = cv2.imread(str(Path(images) / name))
+        sil = silhouette(image, K, dist, poses[name], object_points, board.get(name), (lo, hi), cfg)
+        if not sil.any():
+            continue
+        used += 1
+        h, w = sil.shape
+        uv = _project(centres, K, dist, poses[name])
+        inside_image = np.isfinite(uv).all(axis=1)
+        p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
+        inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+        on = np.zeros(len(centres), bool)
+        on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
+        misses += inside_image & ~on
+    if used < 3:
+        raise UserError(f"only {used} photos gave the object's silhouette; capture the object from all around")
+    occupied = misses <= cfg.max_misses
+    free = np.zeros(len(centres), np.int16)
+    for s in stereo:
+        cam = (centres - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+        h, w = s.depth.shape
+        z = cam[:, 2]
+        front = z > 1e-6
+        u = np.full(len(centres), -1)
+        v = np.full(len(centres), -1)
+        u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
+        v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
+        ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        d = np.zeros(len(centres), np.float32)
+        d[ok] = s.depth[v[ok], u[ok]]
+        free += (d > 0) & (z < d - cfg.free_margin)
+    occupied &= free < cfg.free_votes
+    if not occupied.any():
+        raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
+    field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")
+    # A zero layer below z = 0 closes the object on the board plane; zero borders close its other sides.
+    padded = np.pad(field_, 1)
+    verts, faces, _normals, _ = marching_cubes(padded, 0.5, spacing=(cfg.voxel,) * 3)
+    verts = verts + lo - cfg.voxel * 0.5  # padded index 0 is the voxel centre at lo - voxel / 2
+    mesh = trimesh.Trimesh(verts, faces[:, ::-1], process=True)
+    mesh = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
+    mesh = mesh.slice_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], cap=True)
+    return mesh, used
