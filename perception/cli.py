@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from graspkit.cli import OneLineParser, run
+from graspkit.errors import UserError
 from perception.runs import weights_or_shipped
 
 WEIGHTS = Path(__file__).resolve().parent / "weights"
@@ -48,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--epochs", type=int, default=24)
     d.add_argument("--batch", type=int, default=4)
     d.add_argument("--lr", type=float, default=0.01)
+    d.add_argument(
+        "--zoom", default="1,1", help="random zoom range LO,HI per image, e.g. 0.75,1.33 (default 1,1: none)"
+    )
     d.add_argument("--seed", type=int, default=0)
     v = sub.add_parser("eval-detector", help="COCO mAP (pycocotools) of SOLOv2 on a split")
     v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
@@ -112,6 +116,14 @@ def _eval(args: argparse.Namespace) -> int:
     return _report(metrics, args.out)
 
 
+def _pair(text: str, flag: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"{flag} must be two numbers LO,HI like 0.75,1.33, got {text!r}") from None
+    return lo, hi
+
+
 def _train_detector(args: argparse.Namespace) -> int:
     from perception.solov2 import SOLOv2Config
     from perception.train_detector import TrainDetectorConfig, train_detector
@@ -133,6 +145,7 @@ def _train_detector(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         batch=args.batch,
         lr=args.lr,
+        zoom=_pair(args.zoom, "--zoom"),
         seed=args.seed,
     )
     t0 = time.perf_counter()

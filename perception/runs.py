@@ -16,13 +16,21 @@ def open_run(out: Path, cfg) -> Path:
     """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
     is refused; only ``epochs`` (a finished run trains on when asked for more, a running one can be cut
     short), ``decay_epochs`` (so the schedule's tail can be set then) and ``threads`` (how it runs, not
-    what it learns) may differ. The config written is the latest."""
+    what it learns) may differ, and a field the folder's config lacks may be at its default. The config
+    written is the latest."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     resolved = json.loads(json.dumps(dataclasses.asdict(cfg)))
     cfg_file = out / "config.json"
     if cfg_file.exists():
         old = json.loads(cfg_file.read_text())["config"]
+        # A field added since the run began is taken at its default: the run trained with it.
+        for f in dataclasses.fields(cfg):
+            if f.name in old or (f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING):
+                continue
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            if getattr(cfg, f.name) == default:
+                old[f.name] = resolved[f.name]
         free = {"epochs": 0, "threads": 0, "decay_epochs": 0}
         if {**old, **free} != {**resolved, **free}:
             raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")

@@ -1,7 +1,9 @@
 """Train and evaluate SOLOv2 (improved or original) on a generated dataset, resumable, on the CPU.
 
 Data: a ``scenegen dataset`` split's ``coco.json`` (visible RLE masks), read with pycocotools; images at
-``scale`` (0.5: 640x480 -> 320x240, padded to multiples of 32), random horizontal flips when training.
+``scale`` (0.5: 640x480 -> 320x240, padded to multiples of 32), random horizontal flips when training and,
+with ``zoom`` (lo, hi), a random zoom of each image by a log-uniform factor, cropped or padded back to the
+frame size (scale jitter: objects at other sizes than the 480 training scenes show them at).
 Schedule (sec. 4.2.1): SGD, momentum 0.9, weight decay 1e-4, linear warm-up then cosine decay of the
 learning rate over the whole run; bf16 autocast. ``train_detector(cfg, out)`` writes ``config.json``,
 ``last.pt`` (resume: rerun the same command), ``last.safetensors`` / ``best.safetensors`` (fp16),
@@ -44,10 +46,15 @@ class TrainDetectorConfig:
     bf16: bool = True
     threads: int = 2
     flip: bool = True
+    zoom: tuple[float, float] = (1.0, 1.0)  # per-image zoom factor range (1, 1: none)
     val_images: int = 60
     eval_every: int = 2  # epochs
     log_every: int = 20
     checkpoint_every: int = 200
+
+    def __post_init__(self) -> None:
+        if not 0 < self.zoom[0] <= self.zoom[1] <= 4:
+            raise UserError(f"--zoom must be LO,HI with 0 < LO <= HI <= 4, like 0.75,1.33; got {self.zoom}")
 
 
 def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
@@ -87,6 +94,33 @@ class CocoSplit:
         padded = np.stack([_pad(masks[i]) for i in keep]).astype(bool) if keep else np.zeros((0, *rgb.shape[:2]), bool)
         labels = np.array([self.label_of[anns[i]["category_id"]] for i in keep], np.int64)
         return rgb, padded, labels
+
+
+def zoom(
+    rgb: np.ndarray, masks: np.ndarray, labels: np.ndarray, factor: float, rng: np.random.Generator, min_pixels: int = 8
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zoom (H, W, 3) ``rgb`` and its (K, H, W) ``masks`` by ``factor`` about a random point and crop or pad
+    (zeros) back to (H, W); instances left with fewer than ``min_pixels`` pixels are dropped."""
+    h, w = rgb.shape[:2]
+    zh, zw = max(1, round(h * factor)), max(1, round(w * factor))
+    big = cv2.resize(rgb, (zw, zh), interpolation=cv2.INTER_LINEAR)
+    if len(masks):
+        stack = np.ascontiguousarray(masks.transpose(1, 2, 0).astype(np.uint8))
+        stack = cv2.resize(stack, (zw, zh), interpolation=cv2.INTER_NEAREST).reshape(zh, zw, len(masks))
+    else:
+        stack = np.zeros((zh, zw, 0), np.uint8)
+    out_rgb = np.zeros_like(rgb)
+    out_masks = np.zeros((h, w, len(masks)), np.uint8)
+    # Offsets of the zoomed image in the frame: negative = cropped, positive = padded.
+    oy = int(rng.integers(min(0, h - zh), max(0, h - zh) + 1))
+    ox = int(rng.integers(min(0, w - zw), max(0, w - zw) + 1))
+    ys, xs = slice(max(0, oy), min(h, oy + zh)), slice(max(0, ox), min(w, ox + zw))
+    src_y, src_x = slice(ys.start - oy, ys.stop - oy), slice(xs.start - ox, xs.stop - ox)
+    out_rgb[ys, xs] = big[src_y, src_x]
+    out_masks[ys, xs] = stack[src_y, src_x]
+    out_masks = out_masks.transpose(2, 0, 1).astype(bool)
+    keep = out_masks.reshape(len(masks), -1).sum(axis=1) >= min_pixels
+    return out_rgb, out_masks[keep], labels[keep]
 
 
 def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
@@ -243,6 +277,9 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
                 rgb, m, lab = train.load(int(k), cfg.scale)
                 if cfg.flip and rng.uniform() < 0.5:
                     rgb, m = rgb[:, ::-1], m[:, :, ::-1]
+                if cfg.zoom != (1.0, 1.0):
+                    f = float(np.exp(rng.uniform(np.log(cfg.zoom[0]), np.log(cfg.zoom[1]))))
+                    rgb, m, lab = zoom(np.ascontiguousarray(rgb), np.ascontiguousarray(m), lab, f, rng)
                 imgs.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0)
                 masks.append(torch.from_numpy(np.ascontiguousarray(m)))
                 labels.append(torch.from_numpy(lab))

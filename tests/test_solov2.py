@@ -213,3 +213,33 @@ def test_model_sizes_and_the_papers_configuration():
         SOLOv2Config(head="huge")
     with pytest.raises(ValueError, match="multiple of 8"):
         SOLOv2(SOLOv2Config(width=30))
+
+
+def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
+    from perception.train_detector import TrainDetectorConfig, zoom
+
+    rgb = np.zeros((64, 96, 3), np.uint8)
+    masks = np.zeros((2, 64, 96), bool)
+    rgb[10:30, 20:40] = 255  # a white square and its mask
+    masks[0, 10:30, 20:40] = True
+    masks[1, 60:63, 90:93] = True  # a 9-pixel instance in the corner
+    labels = np.array([3, 1])
+    for factor in (0.6, 1.0, 1.7):
+        for seed in range(5):
+            out, m, lab = zoom(rgb, masks, labels, factor, np.random.default_rng(seed))
+            assert out.shape == rgb.shape
+            assert m.shape[1:] == masks.shape[1:]
+            assert len(m) == len(lab)
+            if len(m) and lab[0] == 3:
+                white = out[..., 0] > 127
+                # the mask still covers the square (up to the resampling at its edges)
+                assert (m[0] & white).sum() >= 0.8 * max(m[0].sum(), white.sum())
+                if factor <= 1:  # all of it stays in the frame
+                    assert m[0].sum() == pytest.approx(400 * factor**2, rel=0.25)
+                else:  # zoomed in, part of it may be cropped away
+                    assert m[0].sum() <= 1.1 * 400 * factor**2
+    # zoomed out, the small corner instance shrinks below 8 pixels and is dropped
+    _, m, lab = zoom(rgb, masks, labels, 0.6, np.random.default_rng(0))
+    assert list(lab) == [3]
+    with pytest.raises(Exception, match="--zoom"):
+        TrainDetectorConfig(data="d", zoom=(1.5, 1.2))
