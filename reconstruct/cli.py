@@ -43,6 +43,7 @@ def _parser() -> argparse.ArgumentParser:
         choices=("hull", "poisson"),
         help="hull: silhouettes carved by the stereo free space (default); poisson: the stereo surface alone",
     )
+    r.add_argument("--hull-voxel-mm", type=float, default=1.0, help="voxel of the hull grid, mm (default 1)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing asset folder")
     r.add_argument(
         "--poses",
@@ -73,9 +74,15 @@ def _main(args: argparse.Namespace) -> int:
         import json
 
         from graspkit.charuco import BoardConfig
+        from reconstruct.hull import HullConfig
         from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
-        cfg = ReconstructConfig(name=args.name, density=args.density, surface=args.surface)
+        cfg = ReconstructConfig(
+            name=args.name,
+            density=args.density,
+            surface=args.surface,
+            hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
+        )
         board = BoardConfig.load(args.board) if args.board else None
         facts = reconstruct_asset(cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses)
         print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")

@@ -47,7 +47,7 @@ class HullConfig:
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
-            raise UserError(f"hull voxel must be 0.2-10 mm, got {self.voxel * 1000:.2f} mm")
+            raise UserError(f"--hull-voxel-mm must be 0.2-10, got {self.voxel * 1000:.2f}")
 
 
 def _project(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:
@@ -133,7 +133,7 @@ def carve(
     if np.prod(shape) > cfg.max_voxels:
         raise UserError(
             f"the object's box ({', '.join(f'{1000 * e:.0f}' for e in hi - lo)} mm) needs {np.prod(shape):,} voxels "
-            f"of {cfg.voxel * 1000:.1f} mm; raise the hull voxel or check that only the object stands on the board"
+            f"of {cfg.voxel * 1000:.1f} mm; raise --hull-voxel-mm or check that only the object stands on the board"
         )
     axes = [lo[i] + cfg.voxel * (np.arange(shape[i]) + 0.5) for i in range(3)]
     centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
