@@ -8,7 +8,8 @@ Per object: `reconstruct capture` of the asset's visual mesh (seed 2), then `rec
 (SfM, board, dense, clean, CoACD) against the watertight reference: Chamfer (mm), F-score at 2 and 5 mm,
 volume error, watertightness, the whole run's wall time and each stage's; and the error of the metric scale
 (the similarity from the reconstructed camera centres to the true ones: its scale minus 1, and the RMS
-residual of the centres in mm).
+residual of the centres in mm). With ``--picture``, also ``<picture>_render.png``: MuJoCo renders of each
+procedural asset beside its reconstruction (textured from the photos).
 """
 
 from __future__ import annotations
@@ -43,6 +44,32 @@ def _picture(rows: list[tuple[str, object, object]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _renders(names: list[str], asset_dirs: list[Path], path: Path) -> None:
+    """MuJoCo renders (the assets' own scene.xml): each object's procedural asset beside its reconstruction."""
+    import cv2
+    import mujoco
+    import numpy as np
+
+    import assets
+
+    tiles = []
+    for name, rec in zip(names, asset_dirs, strict=True):
+        for scene, kind in ((assets.ROOT / name / "scene.xml", "reference"), (rec / "scene.xml", "reconstructed")):
+            model = mujoco.MjModel.from_xml_path(str(scene))
+            data = mujoco.MjData(model)
+            mujoco.mj_forward(model, data)
+            with mujoco.Renderer(model, 320, 320) as renderer:
+                cam = mujoco.MjvCamera()
+                lo, hi = model.stat.center - model.stat.extent / 2, model.stat.center + model.stat.extent / 2
+                cam.lookat[:] = (lo + hi) / 2
+                cam.distance, cam.elevation, cam.azimuth = 1.6 * model.stat.extent, -25.0, 120.0
+                renderer.update_scene(data, cam)
+                img = renderer.render().copy()
+            cv2.putText(img, f"{name}: {kind}", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+            tiles.append(img)
+    cv2.imwrite(str(path), cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR))
 
 
 def main() -> None:
@@ -132,6 +159,11 @@ def main() -> None:
             pictures.append((name, load_mesh(ref), load_mesh(Path(tmp) / name / "asset" / "meshes" / f"{name}.obj")))
         if args.picture and pictures:
             _picture(pictures, args.picture)
+            _renders(
+                [p[0] for p in pictures],
+                [Path(tmp) / p[0] / "asset" for p in pictures],
+                args.picture.with_name(args.picture.stem + "_render.png"),
+            )
     targets = {
         "chamfer_mm": ("<=", 1.0),
         "fscore_2mm": (">=", 0.95),

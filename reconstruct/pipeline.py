@@ -4,7 +4,7 @@ check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the bo
 (SGBM pairs, fused in a TSDF) -> surface: by default the visual hull carved by the stereo free space
 (``reconstruct.hull``), or Poisson on the fused stereo alone (``surface="poisson"``); cut and capped on the
 board, decimated, watertight ->
-colour (the mean colour of the object as the photos see it) -> CoACD hulls, mass and inertia -> MJCF asset
+texture (an atlas baked from the photos, ``reconstruct.texture``) -> CoACD hulls, mass and inertia -> MJCF asset
 (``assets.mjcf.write_asset``: the same format as the procedural assets) with a provenance README and,
 given ``--reference``, the quality figures against it. Nothing is written unless every stage succeeds.
 """
@@ -27,6 +27,7 @@ from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
 from reconstruct.hull import HullConfig
+from reconstruct.texture import TextureConfig
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -47,6 +48,7 @@ class ReconstructConfig:
     dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3))
     surface: str = "hull"  # "hull" (silhouettes + stereo free space) or "poisson" (the stereo alone)
     hull: HullConfig = field(default_factory=HullConfig)
+    texture: TextureConfig = field(default_factory=TextureConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)
 
     def __post_init__(self) -> None:
@@ -198,6 +200,11 @@ def reconstruct_asset(
         raise failure
     times["dense_and_clean_s"] = time.perf_counter() - t
     colour = _mean_colour(images, poses, sfm.K, solid)
+    t = time.perf_counter()
+    from reconstruct.texture import bake_texture
+
+    textured = bake_texture(solid, images, sfm.K, sfm.radial, poses, cfg.texture)
+    times["texture_s"] = time.perf_counter() - t
     category = CATEGORY_IDS.get(cfg.name, 0)
     spec = AssetSpec(
         name=cfg.name,
@@ -227,6 +234,8 @@ def reconstruct_asset(
             "stereo_baseline_m": list(dense.baseline),
             "seconds": {k: round(v, 1) for k, v in times.items()},
             "colour_rgb": [round(c, 4) for c in colour],
+            "texture_px": cfg.texture.size,
+            "texture_seen_fraction": round(textured.seen_fraction, 4),
         }
     }
     pose_note = f" (known camera poses from {Path(known_poses).name}, not SfM)" if known_poses else ""
@@ -247,7 +256,9 @@ def reconstruct_asset(
             else f"Surface: Poisson (depth {cfg.clean.poisson_depth}) on the fused stereo"
         )
         + f"; cut and capped on the board plane, decimated to {len(solid.faces)} faces, watertight. "
-        "Colour: the median colour of the photos (no texture atlas yet).",
+        f"Texture: a {cfg.texture.size}x{cfg.texture.size} xatlas atlas baked from the photos (each texel from the "
+        f"photos that see it, weighted by the squared cosine of the view; {100 * textured.seen_fraction:.0f}% of "
+        "the texels seen, the rest from the nearest seen texel).",
         f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
     ]
     if reference is not None:
@@ -261,13 +272,13 @@ def reconstruct_asset(
             f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "
             f"volume error {100 * metrics['volume_error']:.1f}%."
         )
-    material = Material(rgba=(*colour, 1.0), specular=0.3, shininess=0.3)
+    material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
     if out.exists():
         shutil.rmtree(out)
     write_asset(
         spec,
         solid,
-        [(cfg.name, solid.vertices, solid.faces, None, cfg.name)],
+        [(cfg.name, textured.vertices, textured.faces, textured.uv, cfg.name)],
         {cfg.name: material},
         out,
         steps,

@@ -80,3 +80,33 @@ def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola
     top = [m.ray.intersects_location([[0, 0, 0.3]], [[0, 0, -1.0]])[0][:, 2].max() for m in (hull, roof)]
     assert top[1] > top[0] + 0.002
     assert r["chamfer_mm"] > q["chamfer_mm"]
+
+
+def test_texture_baked_from_the_photos_renders_like_them(cola_stereo, tmp_path):
+    """Bake a texture onto the reference can from its photos, photograph the result the same way (same
+    poses, same light): it must look like the photos, far more than the can in one flat colour does."""
+    import cv2
+
+    from assets.mjcf import write_obj
+    from reconstruct.texture import bake_texture
+
+    photos, K, poses, _stereo, _mesh = cola_stereo
+    ref = assets.watertight_mesh("cola")
+    baked = bake_texture(ref, photos / "images", K, 0.0, poses)
+    assert baked.texture.shape == (1024, 1024, 3)
+    assert baked.seen_fraction > 0.7  # all but the bottom and the grazing texels
+    flat = np.full_like(baked.texture, np.median(baked.texture.reshape(-1, 3), axis=0).astype(np.uint8))
+    cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=24, seed=2)
+    errors = {}
+    for name, tex in (("baked", baked.texture), ("flat", flat)):
+        write_obj(tmp_path / f"{name}.obj", baked.vertices, baked.faces, baked.uv)
+        cv2.imwrite(str(tmp_path / f"{name}.png"), cv2.cvtColor(tex, cv2.COLOR_RGB2BGR))
+        again = capture(cfg, tmp_path / f"{name}.obj", tmp_path / f"photos_{name}", texture=tmp_path / f"{name}.png")
+        diffs = []
+        for view in sorted(poses)[::6]:
+            a = cv2.imread(str(photos / "images" / view)).astype(float)
+            b = cv2.imread(str(again / "images" / view)).astype(float)
+            changed = np.abs(a - b).max(axis=2) > 0  # the object (board and background render the same)
+            diffs.append(np.abs(a - b)[changed].mean())
+        errors[name] = float(np.mean(diffs))
+    assert errors["baked"] < 0.5 * errors["flat"], errors
