@@ -62,8 +62,7 @@ def _renders(names: list[str], asset_dirs: list[Path], path: Path) -> None:
             mujoco.mj_forward(model, data)
             with mujoco.Renderer(model, 320, 320) as renderer:
                 cam = mujoco.MjvCamera()
-                lo, hi = model.stat.center - model.stat.extent / 2, model.stat.center + model.stat.extent / 2
-                cam.lookat[:] = (lo + hi) / 2
+                cam.lookat[:] = model.stat.center
                 cam.distance, cam.elevation, cam.azimuth = 1.6 * model.stat.extent, -25.0, 120.0
                 renderer.update_scene(data, cam)
                 img = renderer.render().copy()

@@ -26,15 +26,19 @@ class CleanConfig:
     min_faces: int = 200
 
 
+def largest_part(fused, cfg: CleanConfig = CleanConfig()):
+    """The largest connected component of the fused surface; refuses one of fewer than ``min_faces`` faces."""
+    if len(fused.faces) < cfg.min_faces:
+        raise UserError(f"the fused surface has only {len(fused.faces)} faces: too little of the object was seen")
+    return max(fused.split(only_watertight=False), key=lambda m: len(m.faces))
+
+
 def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     """trimesh.Trimesh (fused, open) -> watertight trimesh.Trimesh standing on z = 0."""
     import open3d as o3d
     import trimesh
 
-    if len(fused.faces) < cfg.min_faces:
-        raise UserError(f"the fused surface has only {len(fused.faces)} faces: too little of the object was seen")
-    parts = fused.split(only_watertight=False)
-    big = max(parts, key=lambda m: len(m.faces))
+    big = largest_part(fused, cfg)
     o3m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(big.vertices), o3d.utility.Vector3iVector(big.faces))
     o3m.compute_vertex_normals()
     pcd = o3d.geometry.PointCloud(o3m.vertices)

@@ -136,6 +136,18 @@ class StereoDepth:
         return pc @ self.world_from_cam[:3, :3].T + self.world_from_cam[:3, 3]
 
 
+def project_points(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) pixels (x, y) of a photo, lens distortion ``dist`` (OpenCV's order)
+    included; NaN for points behind the camera."""
+    cam_from_world = np.linalg.inv(world_from_cam)
+    rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
+    uv, _ = cv2.projectPoints(np.asarray(points, np.float64), rvec, cam_from_world[:3, 3], K, dist)
+    uv = uv.reshape(-1, 2)
+    z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+    uv[z <= 0] = np.nan
+    return uv
+
+
 def stereo_depths(
     images: Path, K: np.ndarray, radial: float, poses: dict[str, np.ndarray], cfg: DenseConfig = DenseConfig()
 ) -> list[StereoDepth]:
@@ -157,13 +169,14 @@ def stereo_depths(
     return out
 
 
-def _mask_object(depth, K, world_from_cam, cfg: DenseConfig) -> np.ndarray:
-    h, w = depth.shape
-    xs, ys = np.meshgrid(np.arange(w), np.arange(h))
-    pc = np.stack([(xs - K[0, 2]) / K[0, 0] * depth, (ys - K[1, 2]) / K[1, 1] * depth, depth], axis=-1)
-    pw = pc @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
-    keep = (depth > 0) & (pw[..., 2] > cfg.min_height) & (np.hypot(pw[..., 0], pw[..., 1]) < cfg.radius)
-    return np.where(keep, depth, 0).astype(np.float32)
+def _mask_object(s: StereoDepth, cfg: DenseConfig) -> np.ndarray:
+    """``s.depth`` where its world point stands above the board (``min_height``) within ``radius``; else 0."""
+    v, u = np.nonzero(s.depth > 0)
+    pw = s.world_points()  # the same pixels, in the same order
+    keep = (pw[:, 2] > cfg.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < cfg.radius)
+    out = np.zeros_like(s.depth, dtype=np.float32)
+    out[v[keep], u[keep]] = s.depth[v[keep], u[keep]]
+    return out
 
 
 def fuse(stereo: list[StereoDepth], cfg: DenseConfig = DenseConfig()):
@@ -176,7 +189,7 @@ def fuse(stereo: list[StereoDepth], cfg: DenseConfig = DenseConfig()):
         voxel_length=cfg.voxel, sdf_trunc=cfg.sdf_trunc, color_type=o3d.pipelines.integration.TSDFVolumeColorType.RGB8
     )
     for s in stereo:
-        depth = _mask_object(s.depth, s.K, s.world_from_cam, cfg)
+        depth = _mask_object(s, cfg)
         h, w = depth.shape
         intr = o3d.camera.PinholeCameraIntrinsic(w, h, s.K[0, 0], s.K[1, 1], s.K[0, 2], s.K[1, 2])
         rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from graspkit.errors import UserError
-from reconstruct.dense import StereoDepth
+from reconstruct.dense import StereoDepth, project_points
 
 
 @dataclass(frozen=True)
@@ -48,17 +48,6 @@ class HullConfig:
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
             raise UserError(f"--hull-voxel-mm must be 0.2-10, got {self.voxel * 1000:.2f}")
-
-
-def _project(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:
-    """(N, 3) world points -> (N, 2) pixels (x, y) of the photo, lens distortion included; NaN behind it."""
-    cam_from_world = np.linalg.inv(world_from_cam)
-    rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
-    uv, _ = cv2.projectPoints(points.astype(np.float64), rvec, cam_from_world[:3, 3], K, dist)
-    uv = uv.reshape(-1, 2)
-    z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
-    uv[z <= 0] = np.nan
-    return uv
 
 
 def _splat(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -86,16 +75,16 @@ def silhouette(
     h, w = image.shape[:2]
     lo, hi = box
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    uv = _project(corners, K, dist, world_from_cam)
+    uv = project_points(corners, K, dist, world_from_cam)
     mask = np.full((h, w), cv2.GC_BGD, np.uint8)
     if not np.isfinite(uv).all():
         return np.zeros((h, w), bool)
     cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), cv2.GC_PR_BGD)
     if board_points is not None and len(board_points):
-        board = _splat(_project(board_points, K, dist, world_from_cam), (h, w))
+        board = _splat(project_points(board_points, K, dist, world_from_cam), (h, w))
         board = cv2.morphologyEx(board, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         mask[board > 0] = cv2.GC_BGD
-    seen = _splat(_project(object_points, K, dist, world_from_cam), (h, w))
+    seen = _splat(project_points(object_points, K, dist, world_from_cam), (h, w))
     seen = cv2.morphologyEx(seen, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
     if not seen.any():
         return np.zeros((h, w), bool)
@@ -148,7 +137,7 @@ def carve(
             continue
         used += 1
         h, w = sil.shape
-        uv = _project(centres, K, dist, poses[name])
+        uv = project_points(centres, K, dist, poses[name])
         inside_image = np.isfinite(uv).all(axis=1)
         p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
         inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)

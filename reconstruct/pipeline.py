@@ -139,7 +139,7 @@ def reconstruct_asset(
     metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
     ``cameras_out``: write the registered photos' world_from_camera (board frame, metres) there as JSON."""
     from assets.mjcf import AssetSpec, Material, write_asset
-    from reconstruct.clean import clean_mesh, finish
+    from reconstruct.clean import clean_mesh, finish, largest_part
     from reconstruct.dense import fuse, stereo_depths
     from reconstruct.hull import carve
     from reconstruct.sfm import align_to_board, run_sfm
@@ -188,9 +188,7 @@ def reconstruct_asset(
             if cfg.surface == "poisson":
                 solid = clean_mesh(fused, cfg.clean)
             else:
-                if len(fused.faces) < cfg.clean.min_faces:
-                    raise UserError(f"stereo fused only {len(fused.faces)} faces: too little of the object was seen")
-                seen = max(fused.split(only_watertight=False), key=lambda m: len(m.faces))
+                seen = largest_part(fused, cfg.clean)
                 hull, silhouettes = carve(images, sfm.K, sfm.radial, poses, stereo, seen.vertices, cfg.hull)
                 solid = finish(hull, cfg.clean)
             break

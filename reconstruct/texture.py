@@ -22,6 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from reconstruct.dense import project_points
+
 
 @dataclass(frozen=True)
 class TextureConfig:
@@ -90,14 +92,10 @@ def bake_texture(
         depth = np.linalg.norm(ray, axis=1)
         ray /= depth[:, None]
         cos = -(ray * normals).sum(axis=1)
-        cam_from_world = np.linalg.inv(world_from_cam)
-        z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
-        cand = np.flatnonzero((cos > cfg.min_cosine) & (z > 0))
+        cand = np.flatnonzero(cos > cfg.min_cosine)
         if len(cand) == 0:
             continue
-        rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
-        uvp, _ = cv2.projectPoints(points[cand], rvec, cam_from_world[:3, 3], K, dist)
-        uvp = uvp.reshape(-1, 2)
+        uvp = project_points(points[cand], K, dist, world_from_cam)  # NaN behind the camera: not inside
         inside = (uvp[:, 0] >= 0) & (uvp[:, 0] <= w - 1) & (uvp[:, 1] >= 0) & (uvp[:, 1] <= h - 1)
         cand, uvp = cand[inside], uvp[inside]
         # Visible when the first surface along the ray from the camera is the point itself.
