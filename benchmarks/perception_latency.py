@@ -76,10 +76,10 @@ def main() -> None:
         train = SOLOv2(SOLOv2Config(cbam=cbam)).train().to(memory_format=torch.channels_last)
         opt = torch.optim.SGD(train.parameters(), lr=0.01, momentum=0.9)
         xb = torch.rand(4, 3, 256, 320).contiguous(memory_format=torch.channels_last)
-        masks = [torch.zeros(2, 256, 320, dtype=torch.uint8) for _ in range(4)]
+        masks = [torch.zeros(2, 256, 320, dtype=torch.bool) for _ in range(4)]
         for m in masks:
-            m[0, 40:120, 50:110] = 1
-            m[1, 130:220, 180:300] = 1
+            m[0, 40:120, 50:110] = True
+            m[1, 130:220, 180:300] = True
         labels = [torch.tensor([0, 3]) for _ in range(4)]
 
         def step(train=train, opt=opt, xb=xb, masks=masks, labels=labels) -> None:

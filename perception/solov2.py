@@ -10,6 +10,13 @@ centre +- ``sigma`` times half its box, at most 3 x 3 cells) predict it:
 - mask-feature branch: P2..P5 (+ coordinates at P5) brought to 1/4 resolution and summed, E channels F;
 - mask of a cell = sigmoid(kernel * F) at 1/4 resolution.
 
+Mask targets (``soft_mask_targets``, the default): each instance's pixel coverage averaged over the 4 x 4
+input pixels of a mask cell, in [0, 1], so the network learns anti-aliased edges (the Dice loss of SOLO's
+form is smallest at prediction = target). With binary targets (SOLOv2's: the mask resized and thresholded)
+and the mask threshold after upsampling, even a perfect network caps COCO mask mAP near 0.82 on 640x480
+scenes at input scale 0.5; with coverage targets and the probabilities upsampled straight to the frame,
+near 0.98 (measured on ground-truth masks).
+
 Loss (eq. 2-3): Focal loss (alpha 0.25, gamma 2) on the categories, normalised by the positives, plus
 lambda (3) times the Dice loss of the positives' masks. Inference: cells above ``score_threshold``,
 their masks only (fast), mask score = category score x mean probability inside the mask, Matrix NMS
@@ -52,6 +59,7 @@ class SOLOv2Config:
     focal_alpha: float = 0.25
     focal_gamma: float = 2.0
     dice_weight: float = 3.0
+    soft_mask_targets: bool = True  # mask targets = pixel coverage of each mask cell (False: SOLOv2's binary)
     score_threshold: float = 0.1
     mask_threshold: float = 0.5
     nms_sigma: float = 2.0
@@ -158,6 +166,62 @@ class SOLOv2(nn.Module):
         return cates, kernels, self.mask_out(mf)
 
 
+def mask_targets(masks: torch.Tensor, feat_size: tuple[int, int], soft: bool) -> torch.Tensor:
+    """(K, H, W) bool or float coverage in [0, 1] -> (K, h, w) float mask targets at ``feat_size``: each
+    cell's mean coverage (``soft``), else SOLOv2's: the binary mask resized bilinearly and thresholded at 0.5."""
+    cover = masks.float()
+    if soft:
+        return F.interpolate(cover[:, None], size=feat_size, mode="area")[:, 0]
+    binary = (cover >= 0.5).float()[:, None]
+    return (F.interpolate(binary, size=feat_size, mode="bilinear", align_corners=False)[:, 0] > 0.5).float()
+
+
+def _bilinear_matrix(n_out: int, n_in: int) -> torch.Tensor:
+    """(n_out, n_in) weights of 1-D bilinear resampling as ``F.interpolate(..., align_corners=False)``."""
+    src = ((torch.arange(n_out, dtype=torch.float64) + 0.5) * (n_in / n_out) - 0.5).clamp(min=0)
+    lo = src.floor().long().clamp(max=n_in - 1)
+    hi = (lo + 1).clamp(max=n_in - 1)
+    frac = src - lo
+    m = torch.zeros(n_out, n_in, dtype=torch.float64)
+    m[torch.arange(n_out), lo] += 1 - frac
+    m[torch.arange(n_out), hi] += frac
+    return m.float()
+
+
+def upsample_masks(
+    probs: torch.Tensor,
+    input_size: tuple[int, int],
+    valid: tuple[int, int],
+    out_size: tuple[int, int],
+    threshold: float,
+) -> torch.Tensor:
+    """(N, h, w) mask probabilities over a padded (H, W) = ``input_size`` input -> (N, rows, cols) bool at
+    ``out_size``: the top-left ``valid`` (h', w') part of the input (the picture; the rest is padding) is
+    resampled bilinearly to ``out_size`` in one step (as ``F.interpolate``) and thresholded there.
+
+    Separable and per instance: only the output pixels whose source cells hold a probability above the
+    threshold are computed (a bilinear value is a convex mix of its four cells), which is ~10x cheaper than
+    resampling whole frames for a cluttered scene's 30-50 candidate masks."""
+    (h, w), (vh, vw), (oh, ow) = input_size, valid, out_size
+    n, fh, fw = probs.shape
+    full = (round(h * oh / vh), round(w * ow / vw))  # the padded input's size at the output's scale
+    rows, cols = _bilinear_matrix(full[0], fh)[:oh], _bilinear_matrix(full[1], fw)[:ow]
+    out = torch.zeros((n, oh, ow), dtype=torch.bool)
+    probs = probs.float()
+    for k in range(n):
+        above = probs[k] > threshold
+        rs, cs = torch.nonzero(above.any(1)).flatten(), torch.nonzero(above.any(0)).flatten()
+        if len(rs) == 0:
+            continue
+        ys = torch.nonzero((rows[:, rs[0] : rs[-1] + 1] > 0).any(1)).flatten()
+        xs = torch.nonzero((cols[:, cs[0] : cs[-1] + 1] > 0).any(1)).flatten()
+        if len(ys) == 0 or len(xs) == 0:
+            continue
+        y0, y1, x0, x1 = int(ys[0]), int(ys[-1]) + 1, int(xs[0]), int(xs[-1]) + 1
+        out[k, y0:y1, x0:x1] = (rows[y0:y1] @ probs[k] @ cols[x0:x1].T) > threshold
+    return out
+
+
 # --- targets and loss ---------------------------------------------------------------------------
 def targets_for_level(
     masks: torch.Tensor,
@@ -166,19 +230,25 @@ def targets_for_level(
     scale: tuple[float, float],
     sigma: float,
     feat_size: tuple[int, int],
+    soft: bool = False,
 ):
-    """One image, one level. ``masks`` (K, H, W) bool at input resolution, ``labels`` (K,) in 0..C-1.
+    """One image, one level. ``masks`` (K, H, W) at input resolution: bool, or float pixel coverage in
+    [0, 1] (an instance's pixels are those of coverage >= 0.5), ``labels`` (K,) in 0..C-1.
 
     Returns (cate (S, S) long with -1 = background, positive cell indices (P,), their masks (P, h, w)
-    float at ``feat_size``)."""
+    float at ``feat_size``: the coverage averaged over each cell with ``soft``, else the mask resized
+    bilinearly and thresholded at 0.5)."""
     cate = torch.full((s, s), -1, dtype=torch.long)
     cells, tmasks = [], []
     if len(masks) == 0:
         return cate, torch.zeros(0, dtype=torch.long), torch.zeros((0, *feat_size))
     h, w = masks.shape[-2:]
-    small = F.interpolate(masks[:, None].float(), size=feat_size, mode="bilinear", align_corners=False)[:, 0] > 0.5
+    if masks.dtype != torch.bool and not masks.is_floating_point():
+        raise TypeError(f"masks must be bool or float coverage in [0, 1], not {masks.dtype}")
+    binary = masks >= 0.5
+    small = mask_targets(masks, feat_size, soft)
     for k in range(len(masks)):
-        m = masks[k]
+        m = binary[k]
         ys, xs = torch.nonzero(m, as_tuple=True)
         if len(ys) == 0:
             continue
@@ -194,7 +264,7 @@ def targets_for_level(
             for j in range(left, right + 1):
                 cate[i, j] = int(labels[k])
                 cells.append(i * s + j)
-                tmasks.append(small[k].float())
+                tmasks.append(small[k])
     if not cells:
         return cate, torch.zeros(0, dtype=torch.long), torch.zeros((0, *feat_size))
     return cate, torch.tensor(cells, dtype=torch.long), torch.stack(tmasks)
@@ -213,7 +283,8 @@ def solo_loss(
     batch_labels: list[torch.Tensor],
     input_size: tuple[int, int],
 ):
-    """Focal + lambda * Dice over a batch. Returns (total, {"focal": ..., "dice": ...})."""
+    """Focal + lambda * Dice over a batch: ``batch_masks`` per image (K, H, W) at input resolution, bool or
+    float coverage in [0, 1] (see ``targets_for_level``). Returns (total, {"focal": ..., "dice": ...})."""
     cfg = model.cfg
     cates, kernels, mf = outputs
     feat_size = mf.shape[-2:]
@@ -221,7 +292,7 @@ def solo_loss(
     for b in range(mf.shape[0]):
         for lvl, s in enumerate(cfg.grids):
             cate, cells, tm = targets_for_level(
-                batch_masks[b], batch_labels[b], s, cfg.scale_ranges[lvl], cfg.sigma, feat_size
+                batch_masks[b], batch_labels[b], s, cfg.scale_ranges[lvl], cfg.sigma, feat_size, cfg.soft_mask_targets
             )
             cate_logits.append(cates[lvl][b].permute(1, 2, 0).reshape(-1, cfg.num_classes))
             cate_targets.append(cate.reshape(-1))
@@ -277,15 +348,27 @@ def matrix_nms(
 class Instance:
     label: int  # 0..C-1
     score: float
-    mask: torch.Tensor  # (H, W) bool at input resolution
+    mask: torch.Tensor  # (H, W) bool: at input resolution, or the output size ``predict`` was given
 
 
 @torch.no_grad()
-def predict(model: SOLOv2, image: torch.Tensor) -> list[Instance]:
+def predict(
+    model: SOLOv2,
+    image: torch.Tensor,
+    valid: tuple[int, int] | None = None,
+    out_size: tuple[int, int] | None = None,
+) -> list[Instance]:
     """One (3, H, W) image in [0, 1] -> instances, highest score first. Masks are computed only for
-    the grid cells above the score threshold."""
+    the grid cells above the score threshold.
+
+    The masks are the mask probabilities upsampled bilinearly (from 1/4 resolution) straight to the output
+    and thresholded there: (H, W) by default; with ``valid`` = (h, w), the top-left part of the image that
+    holds the picture (the rest is padding) and ``out_size`` = (rows, cols), that part at ``out_size``
+    (the original frame a resized image came from)."""
     cfg = model.cfg
     h, w = image.shape[-2:]
+    vh, vw = valid if valid is not None else (h, w)
+    oh, ow = out_size if out_size is not None else (vh, vw)
     cates, kernels, mf = model(image[None])
     mf = mf[0].float()
     scores_all, labels_all, kerns, strides = [], [], [], []
@@ -314,8 +397,10 @@ def predict(model: SOLOv2, image: torch.Tensor) -> list[Instance]:
     masks, probs, scores, labels = masks[order], probs[order], scores[order], labels[order]
     scores = matrix_nms(masks, labels, scores, cfg.nms_sigma)
     keep = scores >= cfg.update_threshold
+    if not keep.any():
+        return []
     masks, probs, scores, labels = masks[keep], probs[keep], scores[keep], labels[keep]
     order = torch.argsort(scores, descending=True)[: cfg.max_detections]
-    masks = F.interpolate(probs[order][None], size=(h, w), mode="bilinear", align_corners=False)[0] > cfg.mask_threshold
+    masks = upsample_masks(probs[order], (h, w), (vh, vw), (oh, ow), cfg.mask_threshold)
     labels, scores = labels[order].tolist(), scores[order].tolist()
     return [Instance(label, score, mask) for label, score, mask in zip(labels, scores, masks, strict=True)]

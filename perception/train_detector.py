@@ -82,16 +82,20 @@ class CocoSplit:
         return len(self.ids)
 
     def load(self, k: int, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rgb (H', W', 3) uint8, masks (K, H', W') bool, labels (K,)) at ``scale``, padded to /32."""
+        """(rgb (H', W', 3) uint8, masks (K, H', W') uint8, labels (K,)) at ``scale``, padded to /32.
+
+        A mask holds each pixel's coverage by its instance (0..255, area-averaged from the full-resolution
+        mask), so its edges stay sub-pixel; the instance's pixels are those of coverage >= 128, and an
+        instance with none of those is left out."""
         info = self.coco.loadImgs(self.ids[k])[0]
         rgb = cv2.cvtColor(cv2.imread(str(self.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
         anns = self.coco.loadAnns(self.coco.getAnnIds(imgIds=self.ids[k], iscrowd=False))
         size = (round(rgb.shape[1] * scale), round(rgb.shape[0] * scale))
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-        masks = [cv2.resize(self.coco.annToMask(a), size, interpolation=cv2.INTER_NEAREST) for a in anns]
-        keep = [i for i, m in enumerate(masks) if m.any()]
+        masks = [cv2.resize(self.coco.annToMask(a) * np.uint8(255), size, interpolation=cv2.INTER_AREA) for a in anns]
+        keep = [i for i, m in enumerate(masks) if (m >= 128).any()]
         rgb = _pad(rgb)
-        padded = np.stack([_pad(masks[i]) for i in keep]).astype(bool) if keep else np.zeros((0, *rgb.shape[:2]), bool)
+        padded = np.stack([_pad(masks[i]) for i in keep]) if keep else np.zeros((0, *rgb.shape[:2]), np.uint8)
         labels = np.array([self.label_of[anns[i]["category_id"]] for i in keep], np.int64)
         return rgb, padded, labels
 
@@ -100,13 +104,17 @@ def zoom(
     rgb: np.ndarray, masks: np.ndarray, labels: np.ndarray, factor: float, rng: np.random.Generator, min_pixels: int = 8
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Zoom (H, W, 3) ``rgb`` and its (K, H, W) ``masks`` by ``factor`` about a random point and crop or pad
-    (zeros) back to (H, W); instances left with fewer than ``min_pixels`` pixels are dropped."""
+    (zeros) back to (H, W); instances left with fewer than ``min_pixels`` pixels are dropped. ``masks``
+    bool (resampled nearest) or uint8 coverage (0..255, area-averaged when shrunk, linear when enlarged;
+    pixels: coverage >= 128), and returned in the same type."""
     h, w = rgb.shape[:2]
     zh, zw = max(1, round(h * factor)), max(1, round(w * factor))
     big = cv2.resize(rgb, (zw, zh), interpolation=cv2.INTER_LINEAR)
+    binary = masks.dtype == bool
     if len(masks):
         stack = np.ascontiguousarray(masks.transpose(1, 2, 0).astype(np.uint8))
-        stack = cv2.resize(stack, (zw, zh), interpolation=cv2.INTER_NEAREST).reshape(zh, zw, len(masks))
+        interp = cv2.INTER_NEAREST if binary else cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR
+        stack = cv2.resize(stack, (zw, zh), interpolation=interp).reshape(zh, zw, len(masks))
     else:
         stack = np.zeros((zh, zw, 0), np.uint8)
     out_rgb = np.zeros_like(rgb)
@@ -118,8 +126,9 @@ def zoom(
     src_y, src_x = slice(ys.start - oy, ys.stop - oy), slice(xs.start - ox, xs.stop - ox)
     out_rgb[ys, xs] = big[src_y, src_x]
     out_masks[ys, xs] = stack[src_y, src_x]
-    out_masks = out_masks.transpose(2, 0, 1).astype(bool)
-    keep = out_masks.reshape(len(masks), -1).sum(axis=1) >= min_pixels
+    out_masks = out_masks.transpose(2, 0, 1)
+    out_masks = out_masks.astype(bool) if binary else out_masks
+    keep = (out_masks >= (1 if binary else 128)).reshape(len(masks), -1).sum(axis=1) >= min_pixels
     return out_rgb, out_masks[keep], labels[keep]
 
 
@@ -159,17 +168,14 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
     small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
     x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        instances = predict(model, x.contiguous())
+        instances = predict(model, x.contiguous(), valid=(sh, sw), out_size=(h, w))
     out = []
-    fx, fy = w / sw, h / sh
     for inst in instances:
-        small = inst.mask[:sh, :sw].numpy()
-        cols, rows = np.flatnonzero(small.any(0)), np.flatnonzero(small.any(1))
+        m = inst.mask.numpy()
+        cols, rows = np.flatnonzero(m.any(0)), np.flatnonzero(m.any(1))
         if len(cols) == 0:
             continue
-        # Box from the network-resolution mask (exclusive x1, y1), in full-resolution pixels.
-        box = (float(cols[0] * fx), float(rows[0] * fy), float((cols[-1] + 1) * fx), float((rows[-1] + 1) * fy))
-        m = cv2.resize(small.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+        box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))  # exclusive x1, y1
         out.append((CLASSES[inst.label], inst.score, box, m))
     return out
 
@@ -281,7 +287,7 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
                     f = float(np.exp(rng.uniform(np.log(cfg.zoom[0]), np.log(cfg.zoom[1]))))
                     rgb, m, lab = zoom(np.ascontiguousarray(rgb), np.ascontiguousarray(m), lab, f, rng)
                 imgs.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0)
-                masks.append(torch.from_numpy(np.ascontiguousarray(m)))
+                masks.append(torch.from_numpy(np.ascontiguousarray(m)).float().div_(255.0))  # coverage in [0, 1]
                 labels.append(torch.from_numpy(lab))
             x = torch.stack(imgs).contiguous(memory_format=torch.channels_last)
             for g in opt.param_groups:

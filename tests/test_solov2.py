@@ -111,6 +111,62 @@ def test_targets_put_an_instance_on_its_centre_cells_of_its_level():
     assert (cate2 == -1).all()
 
 
+def test_soft_targets_are_the_coverage_of_each_mask_cell():
+    """A square whose edges fall inside mask cells: the soft target holds the covered fraction of each
+    cell (sum = area / 16), the binary target only 0 and 1; coverage given as uint8 (0..255) reads the same."""
+    masks = torch.zeros(1, 256, 256, dtype=torch.bool)
+    masks[0, 101:139, 62:99] = True  # 38 x 37 px, edges not on the 4-px cell grid
+    _, _, soft = targets_for_level(masks, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64), soft=True)
+    _, _, hard = targets_for_level(masks, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64))
+    assert float(soft[0].sum()) == pytest.approx(38 * 37 / 16, rel=1e-5)
+    edge = soft[0][(soft[0] > 0) & (soft[0] < 1)]
+    assert len(edge) > 0
+    assert torch.allclose(edge * 16, (edge * 16).round())
+    assert set(hard[0].unique().tolist()) == {0.0, 1.0}
+    cover = masks.to(torch.uint8) * 255
+    _, _, from_float = targets_for_level(cover.float() / 255, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64), soft=True)
+    torch.testing.assert_close(from_float, soft)
+    with pytest.raises(TypeError, match="bool or float coverage"):
+        targets_for_level(cover, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64))
+
+
+def test_predict_upsamples_the_masks_to_the_frame_it_is_given():
+    """``valid`` / ``out_size``: the padded top-left part is mapped to the frame size."""
+    torch.manual_seed(0)
+    cfg = SOLOv2Config(grids=(12, 10, 8, 6, 4), score_threshold=0.0, mask_threshold=0.0, update_threshold=0.0)
+    model = SOLOv2(cfg).eval()
+    x = torch.rand(3, 128, 160)
+    out = predict(model, x, valid=(120, 160), out_size=(240, 320))
+    assert len(out) == cfg.max_detections
+    assert all(inst.mask.shape == (240, 320) for inst in out)
+    assert all(inst.mask.shape == (128, 160) for inst in predict(model, x))
+    # nothing above the thresholds: no instances (not an error)
+    strict = SOLOv2(SOLOv2Config(grids=(12, 10, 8, 6, 4), update_threshold=2.0)).eval()
+    strict.load_state_dict(model.state_dict())
+    assert predict(strict, x) == []
+
+
+def test_upsample_masks_matches_bilinear_interpolation_of_the_whole_frame():
+    """The per-instance separable upsampling gives F.interpolate's masks (padding cropped, frame scale)."""
+    from torch.nn import functional as F  # noqa: N812
+
+    from perception.solov2 import upsample_masks
+
+    g = torch.Generator().manual_seed(0)
+    probs = torch.zeros(4, 64, 80)
+    probs[0] = torch.rand(64, 80, generator=g)  # noise everywhere
+    probs[1, 10:20, 30:45] = 0.9  # a box
+    probs[2, 60:64, 0:3] = 0.8  # in the padding's row band and at the border
+    out = upsample_masks(probs, (256, 320), (240, 320), (480, 640), 0.5)
+    ref = F.interpolate(probs[None], size=(512, 640), mode="bilinear", align_corners=False)[0, :, :480, :640] > 0.5
+    assert out.shape == (4, 480, 640)
+    assert (out != ref).float().mean() < 1e-4  # float rounding at the threshold only
+    assert out[1].any()
+    assert not out[3].any()
+    same = upsample_masks(probs, (64, 80), (64, 80), (64, 80), 0.5)
+    torch.testing.assert_close(same, probs > 0.5)
+
+
 def test_tiny_overfit_recovers_the_masks():
     """One image with two coloured squares: the loss falls and inference finds both, with their classes."""
     torch.manual_seed(0)
@@ -174,6 +230,15 @@ def test_coco_eval_of_the_ground_truth_is_one(tiny_dataset):
     m = coco_metrics(split.coco, split.ids, results)
     assert m["segm_mAP"] == pytest.approx(1.0)
     assert m["bbox_mAP50"] == pytest.approx(1.0)
+    # the training view of the same split: masks as coverage at half scale, summing to the masks' areas
+    rgb, masks, labels = split.load(0, 0.5)
+    assert masks.dtype == np.uint8
+    assert masks.shape[1:] == rgb.shape[:2]
+    assert len(masks) == len(labels)
+    areas = sorted(a["area"] for a in split.coco.loadAnns(split.coco.getAnnIds(imgIds=split.ids[0])))
+    covered = sorted(masks.reshape(len(masks), -1).sum(1) / 255 * 4)  # 4 full-resolution pixels a pixel
+    assert len(covered) <= len(areas)
+    assert covered[-1] == pytest.approx(areas[-1], rel=0.01)
 
 
 def test_detector_training_resumes_and_weights_round_trip(tiny_dataset, tmp_path):
@@ -241,5 +306,13 @@ def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
     # zoomed out, the small corner instance shrinks below 8 pixels and is dropped
     _, m, lab = zoom(rgb, masks, labels, 0.6, np.random.default_rng(0))
     assert list(lab) == [3]
+    # coverage masks (uint8) are resampled linearly and stay coverage: the zoomed square's total coverage
+    # is its area times the factor squared, with fractional values on its edges
+    cover = masks.astype(np.uint8) * 255
+    _, c, lab = zoom(rgb, cover, labels, 0.7, np.random.default_rng(1))
+    assert c.dtype == np.uint8
+    assert list(lab) == [3]
+    assert c[0].sum() / 255 == pytest.approx(400 * 0.7**2, rel=0.05)
+    assert ((c[0] > 0) & (c[0] < 255)).any()
     with pytest.raises(Exception, match="--zoom"):
         TrainDetectorConfig(data="d", zoom=(1.5, 1.2))
