@@ -52,6 +52,11 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--zoom", default="1,1", help="random zoom range LO,HI per image, e.g. 0.75,1.33 (default 1,1: none)"
     )
+    d.add_argument(
+        "--binary-mask-targets",
+        action="store_true",
+        help="SOLOv2's binary mask targets (default: each mask cell's pixel coverage, for sharper masks)",
+    )
     d.add_argument("--seed", type=int, default=0)
     v = sub.add_parser("eval-detector", help="COCO mAP (pycocotools) of SOLOv2 on a split")
     v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
@@ -131,7 +136,7 @@ def _train_detector(args: argparse.Namespace) -> int:
     cfg = TrainDetectorConfig(
         data=str(args.data),
         model=(
-            SOLOv2Config.paper(cbam=not args.original)
+            SOLOv2Config.paper(cbam=not args.original, soft_mask_targets=not args.binary_mask_targets)
             if args.paper
             else SOLOv2Config(
                 depth=args.depth,
@@ -139,6 +144,7 @@ def _train_detector(args: argparse.Namespace) -> int:
                 head=args.head,
                 width=args.width,
                 fpn_channels=args.fpn_channels,
+                soft_mask_targets=not args.binary_mask_targets,
             )
         ),
         threads=args.threads,
