@@ -207,18 +207,29 @@ def upsample_masks(
     full = (round(h * oh / vh), round(w * ow / vw))  # the padded input's size at the output's scale
     rows, cols = _bilinear_matrix(full[0], fh)[:oh], _bilinear_matrix(full[1], fw)[:ow]
     out = torch.zeros((n, oh, ow), dtype=torch.bool)
+    if n == 0:
+        return out
     probs = probs.float()
-    for k in range(n):
-        above = probs[k] > threshold
-        rs, cs = torch.nonzero(above.any(1)).flatten(), torch.nonzero(above.any(0)).flatten()
-        if len(rs) == 0:
-            continue
-        ys = torch.nonzero((rows[:, rs[0] : rs[-1] + 1] > 0).any(1)).flatten()
-        xs = torch.nonzero((cols[:, cs[0] : cs[-1] + 1] > 0).any(1)).flatten()
-        if len(ys) == 0 or len(xs) == 0:
-            continue
-        y0, y1, x0, x1 = int(ys[0]), int(ys[-1]) + 1, int(xs[0]), int(xs[-1]) + 1
-        out[k, y0:y1, x0:x1] = (rows[y0:y1] @ probs[k] @ cols[x0:x1].T) > threshold
+    above = probs > threshold
+    # Each instance's span of cells above the threshold (first and last row / column; none: first > last),
+    # then the output pixels that any of them reaches (monotone: the first row's first pixel to the last's last).
+    spans = []
+    for axis_any, size in ((above.any(2), fh), (above.any(1), fw)):
+        idx = torch.arange(size).expand_as(axis_any)
+        spans.append((torch.where(axis_any, idx, size).amin(1), torch.where(axis_any, idx, -1).amax(1)))
+    # Cells in the padding that no output pixel reaches: first = past the end, last = the last reached.
+    reach = []
+    for m in (rows, cols):
+        hit = m > 0  # (out, cells)
+        pix = torch.arange(len(m))[:, None].expand_as(hit)
+        last = torch.cummax(torch.where(hit, pix, -1).amax(0), 0).values
+        reach.append((torch.where(hit, pix, len(m)).amin(0), last))
+    (r0, r1), (c0, c1) = spans
+    for k in torch.nonzero(r0 <= r1).flatten().tolist():
+        y0, y1 = int(reach[0][0][r0[k]]), int(reach[0][1][r1[k]]) + 1
+        x0, x1 = int(reach[1][0][c0[k]]), int(reach[1][1][c1[k]]) + 1
+        if y0 < y1 and x0 < x1:
+            out[k, y0:y1, x0:x1] = (rows[y0:y1] @ probs[k] @ cols[x0:x1].T) > threshold
     return out
 
 

@@ -153,16 +153,19 @@ def test_upsample_masks_matches_bilinear_interpolation_of_the_whole_frame():
     from perception.solov2 import upsample_masks
 
     g = torch.Generator().manual_seed(0)
-    probs = torch.zeros(4, 64, 80)
+    probs = torch.zeros(5, 64, 80)
     probs[0] = torch.rand(64, 80, generator=g)  # noise everywhere
     probs[1, 10:20, 30:45] = 0.9  # a box
-    probs[2, 60:64, 0:3] = 0.8  # in the padding's row band and at the border
+    probs[2, 55:64, 0:3] = 0.9  # reaching into the padding (rows 60-63) at the left border
+    probs[4, 61:64, 10:20] = 0.9  # only in the padding
     out = upsample_masks(probs, (256, 320), (240, 320), (480, 640), 0.5)
     ref = F.interpolate(probs[None], size=(512, 640), mode="bilinear", align_corners=False)[0, :, :480, :640] > 0.5
-    assert out.shape == (4, 480, 640)
+    assert out.shape == (5, 480, 640)
     assert (out != ref).float().mean() < 1e-4  # float rounding at the threshold only
     assert out[1].any()
+    assert out[2].sum() == ref[2].sum() > 0
     assert not out[3].any()
+    assert not out[4].any()
     same = upsample_masks(probs, (64, 80), (64, 80), (64, 80), 0.5)
     torch.testing.assert_close(same, probs > 0.5)
 
