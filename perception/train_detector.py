@@ -112,9 +112,9 @@ def zoom(
     big = cv2.resize(rgb, (zw, zh), interpolation=cv2.INTER_LINEAR)
     binary = masks.dtype == bool
     if len(masks):
-        stack = np.ascontiguousarray(masks.transpose(1, 2, 0).astype(np.uint8))
         interp = cv2.INTER_NEAREST if binary else cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR
-        stack = cv2.resize(stack, (zw, zh), interpolation=interp).reshape(zh, zw, len(masks))
+        # one mask at a time: cv2's area resampling takes at most 4 channels
+        stack = np.stack([cv2.resize(m.astype(np.uint8), (zw, zh), interpolation=interp) for m in masks], axis=-1)
     else:
         stack = np.zeros((zh, zw, 0), np.uint8)
     out_rgb = np.zeros_like(rgb)

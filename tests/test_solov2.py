@@ -312,6 +312,11 @@ def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
     # coverage masks (uint8) are resampled linearly and stay coverage: the zoomed square's total coverage
     # is its area times the factor squared, with fractional values on its edges
     cover = masks.astype(np.uint8) * 255
+    for many in (np.repeat(cover, 6, axis=0), np.repeat(masks, 6, axis=0)):  # more masks than cv2 has channels
+        for factor in (0.7, 1.3):
+            out, m, lab = zoom(rgb, many, np.repeat(labels, 6), factor, np.random.default_rng(1))
+            assert m.dtype == many.dtype
+            assert m.shape[1:] == out.shape[:2]
     _, c, lab = zoom(rgb, cover, labels, 0.7, np.random.default_rng(1))
     assert c.dtype == np.uint8
     assert list(lab) == [3]
