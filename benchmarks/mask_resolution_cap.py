@@ -9,7 +9,7 @@ network can be taught), then back to the 640x480 frame and scored by pycocotools
 with score 1. Ways:
 
 - ``binary_then_nearest``: SOLOv2's binary targets; probabilities upsampled to the network input,
-  thresholded, then resized nearest to the frame (this project's targets and inference before 2026-12-15,
+  thresholded, then resized nearest to the frame (this project's targets and inference until the detectors shipped with data/v2,
   up to its targets then coming from nearest-resized masks);
 - ``binary_direct``: binary targets, probabilities upsampled straight to the frame (``upsample_masks``);
 - ``coverage_direct``: coverage targets (``soft_mask_targets``, the default now), upsampled straight.
