@@ -9,8 +9,8 @@ network can be taught), then back to the 640x480 frame and scored by pycocotools
 with score 1. Ways:
 
 - ``binary_then_nearest``: SOLOv2's binary targets; probabilities upsampled to the network input,
-  thresholded, then resized nearest to the frame (this project's targets and inference until the detectors shipped with data/v2,
-  up to its targets then coming from nearest-resized masks);
+  thresholded, then resized nearest to the frame (this project's targets and inference until the detectors
+  shipped with data/v2, except that its targets then came from nearest-resized masks);
 - ``binary_direct``: binary targets, probabilities upsampled straight to the frame (``upsample_masks``);
 - ``coverage_direct``: coverage targets (``soft_mask_targets``, the default now), upsampled straight.
 
@@ -28,9 +28,9 @@ def main() -> None:
     import cv2
     import numpy as np
     import torch
-    from pycocotools import mask as mask_utils
 
     from graspkit.formats.categories import CATEGORY_IDS
+    from graspkit.formats.coco import encode_mask, mask_bbox
     from perception.solov2 import mask_targets, upsample_masks
     from perception.train_detector import CLASSES, CocoSplit, coco_metrics
 
@@ -68,21 +68,14 @@ def main() -> None:
                 # the ground-truth instance this mask came from: the one it overlaps most
                 best = max(truth, key=lambda t, m=m: (t & m).sum())
                 ious[way].append(float((best & m).sum() / max((best | m).sum(), 1)))
-                rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
-                rle["counts"] = rle["counts"].decode("ascii")
-                ys, xs = np.nonzero(m)
-                box = (
-                    [float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1)]
-                    if len(xs)
-                    else [0, 0, 0, 0]
-                )
+                rle = encode_mask(m)
                 results[way].append(
                     {
                         "image_id": img_id,
                         "category_id": category[int(label)],
                         "segmentation": rle,
                         "score": 1.0,
-                        "bbox": box,
+                        "bbox": mask_bbox(rle),
                     }
                 )
     out = {"data": str(args.data), "images": len(ids), "scale": args.scale, "ways": {}}

@@ -12,10 +12,10 @@ centre +- ``sigma`` times half its box, at most 3 x 3 cells) predict it:
 
 Mask targets (``soft_mask_targets``, the default): each instance's pixel coverage averaged over the 4 x 4
 input pixels of a mask cell, in [0, 1], so the network learns anti-aliased edges (the Dice loss of SOLO's
-form is smallest at prediction = target). With binary targets (SOLOv2's: the mask resized and thresholded)
-and the mask threshold after upsampling, even a perfect network caps COCO mask mAP near 0.82 on 640x480
-scenes at input scale 0.5; with coverage targets and the probabilities upsampled straight to the frame,
-near 0.98 (measured on ground-truth masks).
+form is smallest at prediction = target). With binary targets (SOLOv2's: the mask resized and thresholded),
+even a perfect network caps COCO mask mAP at 0.83-0.84 on 640x480 scenes at input scale 0.5; with coverage
+targets and the probabilities upsampled straight to the frame, at 0.99 (ground-truth masks of data/v2/test
+through ``benchmarks/mask_resolution_cap.py``).
 
 Loss (eq. 2-3): Focal loss (alpha 0.25, gamma 2) on the categories, normalised by the positives, plus
 lambda (3) times the Dice loss of the positives' masks. Inference: cells above ``score_threshold``,
@@ -30,6 +30,7 @@ with ResNet-50), ``"light"`` (2 x 256, E = 128; as the SOLOv2 authors' own Light
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -176,8 +177,12 @@ def mask_targets(masks: torch.Tensor, feat_size: tuple[int, int], soft: bool) ->
     return (F.interpolate(binary, size=feat_size, mode="bilinear", align_corners=False)[:, 0] > 0.5).float()
 
 
-def _bilinear_matrix(n_out: int, n_in: int) -> torch.Tensor:
-    """(n_out, n_in) weights of 1-D bilinear resampling as ``F.interpolate(..., align_corners=False)``."""
+@functools.lru_cache(maxsize=16)
+def _bilinear_matrix(n_out: int, n_in: int, keep: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """1-D bilinear resampling as ``F.interpolate(..., align_corners=False)`` from n_in to n_out samples, of
+    which the first ``keep`` are wanted: (weights (keep, n_in), first (n_in,), last (n_in,)), with first / last
+    the first and last kept output sample each input sample reaches (none: first = keep, last = the last one
+    an earlier input sample reaches). Cached: one frame size gives the same matrices every frame."""
     src = ((torch.arange(n_out, dtype=torch.float64) + 0.5) * (n_in / n_out) - 0.5).clamp(min=0)
     lo = src.floor().long().clamp(max=n_in - 1)
     hi = (lo + 1).clamp(max=n_in - 1)
@@ -185,7 +190,11 @@ def _bilinear_matrix(n_out: int, n_in: int) -> torch.Tensor:
     m = torch.zeros(n_out, n_in, dtype=torch.float64)
     m[torch.arange(n_out), lo] += 1 - frac
     m[torch.arange(n_out), hi] += frac
-    return m.float()
+    m = m[:keep].float()
+    hit = m > 0  # (out, in)
+    pix = torch.arange(keep)[:, None].expand_as(hit)
+    last = torch.cummax(torch.where(hit, pix, -1).amax(0), 0).values
+    return m, torch.where(hit, pix, keep).amin(0), last
 
 
 def upsample_masks(
@@ -205,7 +214,7 @@ def upsample_masks(
     (h, w), (vh, vw), (oh, ow) = input_size, valid, out_size
     n, fh, fw = probs.shape
     full = (round(h * oh / vh), round(w * ow / vw))  # the padded input's size at the output's scale
-    rows, cols = _bilinear_matrix(full[0], fh)[:oh], _bilinear_matrix(full[1], fw)[:ow]
+    (rows, *row_reach), (cols, *col_reach) = _bilinear_matrix(full[0], fh, oh), _bilinear_matrix(full[1], fw, ow)
     out = torch.zeros((n, oh, ow), dtype=torch.bool)
     if n == 0:
         return out
@@ -217,17 +226,10 @@ def upsample_masks(
     for axis_any, size in ((above.any(2), fh), (above.any(1), fw)):
         idx = torch.arange(size).expand_as(axis_any)
         spans.append((torch.where(axis_any, idx, size).amin(1), torch.where(axis_any, idx, -1).amax(1)))
-    # Cells in the padding that no output pixel reaches: first = past the end, last = the last reached.
-    reach = []
-    for m in (rows, cols):
-        hit = m > 0  # (out, cells)
-        pix = torch.arange(len(m))[:, None].expand_as(hit)
-        last = torch.cummax(torch.where(hit, pix, -1).amax(0), 0).values
-        reach.append((torch.where(hit, pix, len(m)).amin(0), last))
     (r0, r1), (c0, c1) = spans
     for k in torch.nonzero(r0 <= r1).flatten().tolist():
-        y0, y1 = int(reach[0][0][r0[k]]), int(reach[0][1][r1[k]]) + 1
-        x0, x1 = int(reach[1][0][c0[k]]), int(reach[1][1][c1[k]]) + 1
+        y0, y1 = int(row_reach[0][r0[k]]), int(row_reach[1][r1[k]]) + 1
+        x0, x1 = int(col_reach[0][c0[k]]), int(col_reach[1][c1[k]]) + 1
         if y0 < y1 and x0 < x1:
             out[k, y0:y1, x0:x1] = (rows[y0:y1] @ probs[k] @ cols[x0:x1].T) > threshold
     return out

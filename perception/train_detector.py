@@ -185,7 +185,7 @@ def evaluate_detector(
 ) -> dict:
     """pycocotools COCOeval (segm, bbox) on a split: mAP, mAP@0.5, mAP@0.75, per-class AP, latency.
     ``picture``: a PNG of the detections on the first 6 images (half size, 3 x 2)."""
-    from pycocotools import mask as mask_utils
+    from graspkit.formats.coco import encode_mask
 
     split = CocoSplit(split_dir)
     ids = split.ids[:limit] if limit else split.ids
@@ -202,14 +202,12 @@ def evaluate_detector(
             img = draw_detections(rgb, dets)
             shown.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA))
         for label, score, box, m in dets:
-            rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
-            rle["counts"] = rle["counts"].decode("ascii")
             x0, y0, x1, y1 = box
             results.append(
                 {
                     "image_id": img_id,
                     "category_id": CATEGORY_IDS[label],
-                    "segmentation": rle,
+                    "segmentation": encode_mask(m),
                     "score": score,
                     "bbox": [x0, y0, x1 - x0, y1 - y0],
                 }

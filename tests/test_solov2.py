@@ -113,7 +113,8 @@ def test_targets_put_an_instance_on_its_centre_cells_of_its_level():
 
 def test_soft_targets_are_the_coverage_of_each_mask_cell():
     """A square whose edges fall inside mask cells: the soft target holds the covered fraction of each
-    cell (sum = area / 16), the binary target only 0 and 1; coverage given as uint8 (0..255) reads the same."""
+    cell (sum = area / 16), the binary target only 0 and 1; the same mask as float coverage reads the same,
+    and uint8 is refused (0/1 or 0/255 would be ambiguous)."""
     masks = torch.zeros(1, 256, 256, dtype=torch.bool)
     masks[0, 101:139, 62:99] = True  # 38 x 37 px, edges not on the 4-px cell grid
     _, _, soft = targets_for_level(masks, torch.tensor([3]), 16, (1, 48), 0.2, (64, 64), soft=True)
@@ -309,7 +310,7 @@ def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
     # zoomed out, the small corner instance shrinks below 8 pixels and is dropped
     _, m, lab = zoom(rgb, masks, labels, 0.6, np.random.default_rng(0))
     assert list(lab) == [3]
-    # coverage masks (uint8) are resampled linearly and stay coverage: the zoomed square's total coverage
+    # coverage masks (uint8) are resampled (area when shrunk) and stay coverage: the zoomed square's total coverage
     # is its area times the factor squared, with fractional values on its edges
     cover = masks.astype(np.uint8) * 255
     for many in (np.repeat(cover, 6, axis=0), np.repeat(masks, 6, axis=0)):  # more masks than cv2 has channels
