@@ -8,7 +8,11 @@ from above, such as the recessed lid of a can):
 1. **Silhouettes** (OpenCV GrabCut, one per photo) seeded by geometry, not by hand: definite object where
    the fused stereo surface projects (eroded), definite background outside the projected box of the object
    grown by ``margin``, and where stereo saw the board plane (within ``board_tol``); GrabCut's colour
-   models decide the rest.
+   models decide the rest. Where the photo shows the board's printed pattern at the very pixels where
+   the board plane would show it (:func:`board_print_mask`: the board's picture projected through the
+   camera, matched by local normalised cross-correlation), the pixel is background for certain and is
+   left out of the silhouette: this is how the board seen through a gap (under a handset's bar) leaves
+   the silhouette, where GrabCut would take dark squares beside a dark object for the object.
 2. **Carving** on a voxel grid (``voxel``) over the object's box: a voxel stays when at most
    ``max_misses`` of the photos that see it put it outside their silhouette (one bad silhouette then
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
@@ -24,11 +28,13 @@ bottom): those come out filled. Frames: world = board frame, metres, z up; poses
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
 from reconstruct.dense import StereoDepth, project_points
 
@@ -42,6 +48,14 @@ class HullConfig:
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
+    # The board's print (board_print_mask): a pixel shows it when, in a window of print_window px, the
+    # projected print has contrast (std > print_contrast, of the black-white range) and correlates with the
+    # photo (NCC > print_ncc), and the pixel's grey lies within print_tol (of the range) of the print's.
+    # Measured on the 48-view cola capture (true poses): no pixel of the can was taken for the board.
+    print_window: int = 9
+    print_contrast: float = 0.15
+    print_ncc: float = 0.8
+    print_tol: float = 0.1
     smooth: float = 1.0  # Gaussian sigma of the occupancy, voxels
     max_voxels: int = 20_000_000
 
@@ -61,6 +75,80 @@ def _splat(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
+PRINT_PX_PER_M = 2000  # resolution of the board picture that photos are compared with (0.5 mm texels)
+
+
+@lru_cache(maxsize=4)
+def _print_pyramid(board: BoardConfig) -> tuple[np.ndarray, ...]:
+    """The board's picture (albedo 0-1, ``PRINT_PX_PER_M``), blurred for texel footprints of 1, 2, 4, 8."""
+    w, h = board.size
+    img = cv2.resize(
+        board.image(), (round(w * PRINT_PX_PER_M), round(h * PRINT_PX_PER_M)), interpolation=cv2.INTER_AREA
+    ).astype(np.float32) / 255.0
+    return tuple(img if s == 1 else cv2.GaussianBlur(img, (0, 0), 0.5 * s) for s in (1, 2, 4, 8))
+
+
+def board_print_mask(
+    image: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    world_from_cam: np.ndarray,
+    board: BoardConfig,
+    cfg: HullConfig = HullConfig(),
+) -> np.ndarray:
+    """(H, W) bool: the pixels of a photo (H, W, 3 uint8 RGB) that show the board's print where the board
+    plane z = 0 would show it, so that nothing stands between the camera and the board there.
+
+    Each pixel's ray meets the board plane at a point of the print; the print, blurred by the pixel's
+    footprint, gives the expected albedo; the photo's black and white levels are the medians over the board.
+    A pixel shows the board when the expected pattern has contrast around it and correlates with the photo
+    there, and its grey is near the expected one: a plain object in front of a plain square is never
+    taken for the board, a gap through which the printed pattern shows always is."""
+    h, w = image.shape[:2]
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    rays = cv2.undistortPoints(np.stack([u, v], -1).reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+    rays = np.concatenate([rays, np.ones((len(rays), 1), np.float32)], axis=1) @ world_from_cam[:3, :3].T
+    c = world_from_cam[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -c[2] / rays[:, 2]
+    hit = c[:2] + t[:, None] * rays[:, :2]  # (N, 2) board-plane points (world x, y)
+    bw, bh = board.size
+    pyramid = _print_pyramid(board)
+    mx = ((hit[:, 0] + bw / 2) * PRINT_PX_PER_M - 0.5).reshape(h, w).astype(np.float32)
+    my = ((bh / 2 - hit[:, 1]) * PRINT_PX_PER_M - 0.5).reshape(h, w).astype(np.float32)
+    ok = (t.reshape(h, w) > 0) & (mx >= 1) & (mx < pyramid[0].shape[1] - 2) & (my >= 1) & (my < pyramid[0].shape[0] - 2)
+    if not ok.any():
+        return np.zeros((h, w), bool)
+    mx[~ok], my[~ok] = -10.0, -10.0
+    footprint = np.hypot(*np.gradient(mx)) + np.hypot(*np.gradient(my))  # texels a pixel spans (about)
+    level = np.clip(np.round(np.log2(np.maximum(footprint, 1.0))), 0, 3).astype(int)
+    expected = np.zeros((h, w), np.float32)
+    for k, blurred in enumerate(pyramid):
+        band = ok & (level == k)
+        if band.any():
+            expected[band] = cv2.remap(blurred, mx, my, cv2.INTER_LINEAR)[band]
+    inner = cv2.erode(ok.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    black, white = grey[inner & (expected < 0.1)], grey[inner & (expected > 0.9)]
+    if len(black) < 100 or len(white) < 100:
+        return np.zeros((h, w), bool)
+    b0, w0 = float(np.median(black)), float(np.median(white))
+    if w0 - b0 < 20:  # no contrast: not a photo of this board
+        return np.zeros((h, w), bool)
+    win = (cfg.print_window, cfg.print_window)
+    me, mg = cv2.boxFilter(expected, -1, win), cv2.boxFilter(grey, -1, win)
+    ve = cv2.boxFilter(expected * expected, -1, win) - me * me
+    vg = cv2.boxFilter(grey * grey, -1, win) - mg * mg
+    ncc = (cv2.boxFilter(expected * grey, -1, win) - me * mg) / np.sqrt(np.maximum(ve * vg, 1e-9))
+    shows = (
+        inner
+        & (np.sqrt(np.maximum(ve, 0.0)) > cfg.print_contrast)
+        & (ncc > cfg.print_ncc)
+        & (np.abs(grey - (b0 + (w0 - b0) * expected)) < cfg.print_tol * (w0 - b0))
+    )
+    return cv2.erode(shows.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+
+
 def silhouette(
     image: np.ndarray,
     K: np.ndarray,
@@ -70,8 +158,10 @@ def silhouette(
     board_points: np.ndarray | None,
     box: tuple[np.ndarray, np.ndarray],
     cfg: HullConfig = HullConfig(),
+    board_print: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(H, W) bool object mask of one photo (H, W, 3 uint8) by GrabCut, seeded as the module says."""
+    """(H, W) bool object mask of one photo (H, W, 3 uint8) by GrabCut, seeded as the module says;
+    ``board_print``: :func:`board_print_mask` of the photo (background, and never in the mask)."""
     h, w = image.shape[:2]
     lo, hi = box
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -89,11 +179,14 @@ def silhouette(
     if not seen.any():
         return np.zeros((h, w), bool)
     mask[seen > 0] = cv2.GC_PR_FGD
+    if board_print is not None:
+        mask[board_print] = cv2.GC_BGD
     mask[cv2.erode(seen, np.ones((7, 7), np.uint8)) > 0] = cv2.GC_FGD
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: same photo, same silhouette
     cv2.grabCut(np.ascontiguousarray(image), mask, None, bgd, fgd, cfg.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
-    return np.isin(mask, (cv2.GC_FGD, cv2.GC_PR_FGD))
+    sil = np.isin(mask, (cv2.GC_FGD, cv2.GC_PR_FGD))
+    return sil if board_print is None else sil & ~board_print
 
 
 def carve(
@@ -105,9 +198,11 @@ def carve(
     object_points: np.ndarray,
     cfg: HullConfig = HullConfig(),
     progress: bool = False,
+    board: BoardConfig | None = None,
 ):
     """Watertight trimesh.Trimesh (world frame, metres, standing on z = 0) of the object, and the number of
-    silhouettes used. ``object_points`` (N, 3): the fused stereo surface of the object (seeds and box)."""
+    silhouettes used. ``object_points`` (N, 3): the fused stereo surface of the object (seeds and box);
+    ``board``: the board the object stands on (its print is then matched, see :func:`board_print_mask`)."""
     import trimesh
     from scipy import ndimage
     from skimage.measure import marching_cubes
@@ -126,13 +221,15 @@ def carve(
         )
     axes = [lo[i] + cfg.voxel * (np.arange(shape[i]) + 0.5) for i in range(3)]
     centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    board = {s.name: s.world_points() for s in stereo}
-    board = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board.items()}
+    board_seen = {s.name: s.world_points() for s in stereo}
+    board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
     misses = np.zeros(len(centres), np.int16)
     used = 0
     for name in tqdm(sorted(poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
         image = cv2.imread(str(Path(images) / name))
-        sil = silhouette(image, K, dist, poses[name], object_points, board.get(name), (lo, hi), cfg)
+        rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        shows = None if board is None else board_print_mask(rgb, K, dist, poses[name], board, cfg)
+        sil = silhouette(image, K, dist, poses[name], object_points, board_seen.get(name), (lo, hi), cfg, shows)
         if not sil.any():
             continue
         used += 1

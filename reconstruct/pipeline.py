@@ -189,7 +189,9 @@ def reconstruct_asset(
                 solid = clean_mesh(fused, cfg.clean)
             else:
                 seen = largest_part(fused, cfg.clean)
-                hull, silhouettes = carve(images, sfm.K, sfm.radial, poses, stereo, seen.vertices, cfg.hull)
+                hull, silhouettes = carve(
+                    images, sfm.K, sfm.radial, poses, stereo, seen.vertices, cfg.hull, board=board
+                )
                 solid = finish(hull, cfg.clean)
             break
         except UserError as e:

@@ -110,3 +110,30 @@ def test_texture_baked_from_the_photos_renders_like_them(cola_stereo, tmp_path):
             diffs.append(np.abs(a - b)[changed].mean())
         errors[name] = float(np.mean(diffs))
     assert errors["baked"] < 0.5 * errors["flat"], errors
+
+
+def test_board_print_mask_marks_the_visible_board_and_never_the_can(cola_stereo):
+    import cv2
+
+    from graspkit.charuco import BoardConfig
+    from reconstruct.dense import project_points
+    from reconstruct.hull import board_print_mask
+
+    photos, K, poses, _stereo, _mesh = cola_stereo
+    board = BoardConfig.load(photos / "board.json")
+    can = assets.watertight_mesh("cola")
+    for name in sorted(poses)[::8]:
+        image = cv2.cvtColor(cv2.imread(str(photos / "images" / name)), cv2.COLOR_BGR2RGB)
+        shows = board_print_mask(image, K, np.zeros(5), poses[name], board)
+        # The can is convex: its image is the convex hull of its projected vertices (less its blurred rim).
+        uv = project_points(can.vertices, K, np.zeros(5), poses[name])
+        can_px = np.zeros(shows.shape, np.uint8)
+        cv2.fillConvexPoly(can_px, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+        can_px = cv2.erode(can_px, np.ones((3, 3), np.uint8)) > 0
+        assert (shows & can_px).sum() <= 0.0005 * can_px.sum()  # 0-2 of ~15,000 pixels here
+        # The board's edges and markers show (0.7-3.8% of a photo here; plain squares never do).
+        assert shows.mean() > 0.005
+        # Against a camera 1 cm off, the print no longer lines up.
+        moved = poses[name].copy()
+        moved[:3, 3] += [0.01, 0.0, 0.0]
+        assert board_print_mask(image, K, np.zeros(5), moved, board).mean() < 0.2 * shows.mean()
