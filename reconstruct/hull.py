@@ -82,9 +82,12 @@ PRINT_PX_PER_M = 2000  # resolution of the board picture that photos are compare
 def _print_pyramid(board: BoardConfig) -> tuple[np.ndarray, ...]:
     """The board's picture (albedo 0-1, ``PRINT_PX_PER_M``), blurred for texel footprints of 1, 2, 4, 8."""
     w, h = board.size
-    img = cv2.resize(
-        board.image(), (round(w * PRINT_PX_PER_M), round(h * PRINT_PX_PER_M)), interpolation=cv2.INTER_AREA
-    ).astype(np.float32) / 255.0
+    img = (
+        cv2.resize(
+            board.image(), (round(w * PRINT_PX_PER_M), round(h * PRINT_PX_PER_M)), interpolation=cv2.INTER_AREA
+        ).astype(np.float32)
+        / 255.0
+    )
     return tuple(img if s == 1 else cv2.GaussianBlur(img, (0, 0), 0.5 * s) for s in (1, 2, 4, 8))
 
 
