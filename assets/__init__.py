@@ -70,10 +70,15 @@ def load(name: str) -> mujoco.MjModel:
 
 
 def info(name: str) -> AssetInfo:
-    folder = ROOT / _check(name)
+    return read_info(ROOT / _check(name))
+
+
+def read_info(folder: Path) -> AssetInfo:
+    """The facts of any asset folder (``<folder>/asset.json``), e.g. a reconstructed one."""
+    folder = Path(folder)
     d = json.loads((folder / "asset.json").read_text())
     return AssetInfo(
-        name=name,
+        name=d["name"],
         category_id=d["category_id"],
         mass=d["mass_kg"],
         extents=tuple(d["extents_m"]),

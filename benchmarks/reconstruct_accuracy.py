@@ -2,9 +2,11 @@
 and a picture of each reconstruction beside its reference.
 
     python benchmarks/reconstruct_accuracy.py [--objects cola,handset] [--width 640 --height 480]
-        [--views-per-ring 24] [--elevations 25,50] [--picture benchmarks/results/reconstruct.png]
+        [--views-per-ring 24] [--elevations 25,50] [--turned-over handset] [--picture benchmarks/results/reconstruct.png]
 
-Per object: `reconstruct capture` of the asset's visual mesh (seed 2), then `reconstruct run` on the photos
+Per object: `reconstruct capture` of the asset's visual mesh (seed 2) and, for the objects named by
+``--turned-over``, a second capture of it upside down (seed 3, turned 35 deg, 15 mm / -10 mm off centre)
+passed as `reconstruct run --turned-over`; then `reconstruct run` on the photos
 (SfM, board, dense, clean, CoACD) against the watertight reference: Chamfer (mm), F-score at 2 and 5 mm,
 volume error, watertightness, the whole run's wall time and each stage's; and the error of the metric scale
 (the similarity from the reconstructed camera centres to the true ones: its scale minus 1, and the RMS
@@ -87,7 +89,9 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--views-per-ring", type=int, default=24)
     ap.add_argument("--elevations", default="25,50")
+    ap.add_argument("--turned-over", default="handset", help="objects also photographed upside down ('' for none)")
     ap.add_argument("--picture", type=Path, default=None)
+    ap.add_argument("--keep", type=Path, default=None, help="copy each reconstructed asset folder into KEEP/<name>")
     args = ap.parse_args()
     elevations = tuple(float(e) for e in args.elevations.split(","))
     out: dict = {
@@ -97,6 +101,7 @@ def main() -> None:
             "views_per_ring": args.views_per_ring,
             "elevations_deg": elevations,
             "seed": 2,
+            "turned_over": {"objects": args.turned_over, "seed": 3, "yaw_deg": 35.0, "offset_m": [0.015, -0.01]},
         },
         "objects": {},
     }
@@ -116,6 +121,22 @@ def main() -> None:
                 Path(tmp) / name / "photos",
             )
             ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
+            turned = None
+            if name in args.turned_over.split(","):
+                turned = capture(
+                    CaptureConfig(
+                        width=args.width,
+                        height=args.height,
+                        elevations_deg=elevations,
+                        views_per_ring=args.views_per_ring,
+                        seed=3,
+                        turned_over=True,
+                        yaw_deg=35.0,
+                        offset=(0.015, -0.01),
+                    ),
+                    assets.ROOT / name / "meshes" / f"{name}.obj",
+                    Path(tmp) / name / "photos_turned_over",
+                )
             t0 = time.perf_counter()
             try:
                 facts = reconstruct_asset(
@@ -124,6 +145,7 @@ def main() -> None:
                     Path(tmp) / name / "asset",
                     reference=ref,
                     cameras_out=Path(tmp) / name / "cameras.json",
+                    turned_over=turned,
                 )
             except UserError as e:
                 out["objects"][name] = {"error": str(e), "run_wall_s": round(time.perf_counter() - t0, 1)}
@@ -154,8 +176,44 @@ def main() -> None:
                 "run_wall_s": round(wall, 1),
                 "stage_s": facts["reconstruction"]["seconds"],
             }
+            if turned is not None:
+                side = facts["reconstruction"]["turned_over"]
+                W2 = np.array(json.loads((turned / "cameras.json").read_text())["world_from_object"])
+                truth = np.linalg.inv(W2)  # first board frame (the object frame) from the second
+                est = np.array(side["first_from_second"])
+                # Registration error: the reference's vertices placed by the estimate vs by the truth.
+                v = load_mesh(ref).vertices
+                v2 = v @ W2[:3, :3].T + W2[:3, 3]
+                err = np.linalg.norm((v2 @ est[:3, :3].T + est[:3, 3]) - (v2 @ truth[:3, :3].T + truth[:3, 3]), axis=1)
+                out["objects"][name]["turned_over"] = {
+                    "photos": side["photos"],
+                    "registered": side["registered"],
+                    "registration_fitness": side["registration_fitness"],
+                    "registration_error_mm": {
+                        "mean": round(1000 * float(err.mean()), 2),
+                        "max": round(1000 * float(err.max()), 2),
+                    },
+                }
             print(json.dumps({name: out["objects"][name]}), flush=True)
             pictures.append((name, load_mesh(ref), load_mesh(Path(tmp) / name / "asset" / "meshes" / f"{name}.obj")))
+            if args.keep is not None:
+                import shutil
+
+                kept = args.keep / name
+                if kept.exists():
+                    shutil.rmtree(kept)
+                shutil.copytree(Path(tmp) / name / "asset", kept)
+                with (kept / "README.md").open("a") as f:
+                    f.write(
+                        "\n## Provenance of the photos\n\n"
+                        f"Made by `python benchmarks/reconstruct_accuracy.py --keep {args.keep}`: the photos are "
+                        f"`reconstruct capture` renders of the procedural `{name}` asset (`python -m assets.build`), "
+                        f"{len(elevations)} rings of {args.views_per_ring} views at {', '.join(f'{e:g}' for e in elevations)} "
+                        f"degrees, {args.width}x{args.height}, seed 2"
+                        + (", and as many of it upside down (seed 3, turned 35 degrees)" if turned is not None else "")
+                        + "; the temporary folders named above are gone. The figures against the reference are "
+                        "against that procedural asset's watertight mesh.\n"
+                    )
         if args.picture and pictures:
             _picture(pictures, args.picture)
             _renders(

@@ -4,12 +4,16 @@
 
     images/view_NNN.png   RGB photos (rings of views around the object, lighting varied per view,
                           optional Gaussian blur and sensor noise)
-    cameras.json          K and world_from_camera (OpenCV frame) of every view: the ground truth
+    cameras.json          K and world_from_camera (OpenCV frame) of every view, and world_from_object
+                          (where the mesh stands): the ground truth
     board.json            the board (squares, sizes, dictionary) for `reconstruct run --board`
     capture.json          config, seed, mesh checksum, versions
 
 World frame: the board lies on z = 0 centred at the origin (see ``reconstruct.board``); the mesh's
-origin (its footprint centre) stands at the origin. Units: metres; pixels (x, y).
+origin (its footprint centre) stands at the origin, or, for the second photo set of an object (the
+side the board hid: ``turned_over``), the mesh stands upside down (turned 180 deg about the world x
+axis, then ``yaw_deg`` about the vertical), its lowest point on the board, at ``offset``.
+Units: metres; pixels (x, y).
 """
 
 from __future__ import annotations
@@ -47,6 +51,9 @@ class CaptureConfig:
     blur_sigma_px: tuple[float, float] = (0.0, 0.6)
     noise_sigma: float = 2.0  # sensor noise, 8-bit grey levels
     board: BoardConfig = field(default_factory=BoardConfig)
+    turned_over: bool = False  # the object stands upside down (the photos of its other side)
+    yaw_deg: float = 0.0  # the object's turn about the vertical
+    offset: tuple[float, float] = (0.0, 0.0)  # metres: where on the board the object stands
 
     def __post_init__(self) -> None:
         if self.views_per_ring < 1 or not self.elevations_deg:
@@ -55,6 +62,17 @@ class CaptureConfig:
             raise UserError("ring elevations must lie strictly between 0 and 90 degrees")
         if not 0.05 < self.distance[0] <= self.distance[1]:
             raise UserError("distance must be a range (low, high) of metres with 0.05 < low <= high")
+
+    def world_from_object(self, vertices: np.ndarray) -> np.ndarray:
+        """(4, 4) pose of the mesh (vertices (V, 3) in its own frame) on the board: turned over and about
+        the vertical as configured, lowest point on z = 0, origin above ``offset``."""
+        turn = np.diag([1.0, -1.0, -1.0]) if self.turned_over else np.eye(3)
+        c, s = np.cos(np.deg2rad(self.yaw_deg)), np.sin(np.deg2rad(self.yaw_deg))
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ turn
+        tf = np.eye(4)
+        tf[:3, :3] = rot
+        tf[:3, 3] = [self.offset[0], self.offset[1], -float((np.asarray(vertices) @ rot.T)[:, 2].min())]
+        return tf
 
     @property
     def n_views(self) -> int:
@@ -67,7 +85,19 @@ def _uv(path: Path) -> np.ndarray | None:
     return None if uv is None else np.asarray(uv)
 
 
-def _scene_xml(mesh: Path, texture: Path | None, board_obj: Path, board_png: Path, cfg: CaptureConfig) -> str:
+def _scene_xml(
+    mesh: Path,
+    texture: Path | None,
+    board_obj: Path,
+    board_png: Path,
+    cfg: CaptureConfig,
+    world_from_object: np.ndarray,
+) -> str:
+    import mujoco
+
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, world_from_object[:3, :3].ravel())
+    pose = f'pos="{" ".join(f"{x:.9g}" for x in world_from_object[:3, 3])}" quat="{" ".join(f"{q:.9g}" for q in quat)}"'
     obj_material = (
         f'<texture name="obj" type="2d" file="{texture}"/><material name="obj" texture="obj" specular="0.3"/>'
         if texture
@@ -92,7 +122,7 @@ def _scene_xml(mesh: Path, texture: Path | None, board_obj: Path, board_png: Pat
     <light name="fill" pos="-0.5 0.6 0.9" dir="0.5 -0.6 -0.9" diffuse="0.3 0.3 0.3" castshadow="false"/>
     <geom type="plane" size="2 2 0.1" pos="0 0 -0.002" rgba="0.45 0.42 0.38 1"/>
     <geom type="mesh" mesh="board" material="board" contype="0" conaffinity="0"/>
-    <geom type="mesh" mesh="obj" material="obj" contype="0" conaffinity="0"/>
+    <body name="obj" {pose}><geom type="mesh" mesh="obj" material="obj" contype="0" conaffinity="0"/></body>
     <camera name="cam" pos="0 0 1" fovy="{cfg.fovy_deg}"/>
   </worldbody>
 </mujoco>
@@ -140,7 +170,10 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         board_png = work / "board.png"
         cv2.imwrite(str(board_png), cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
         write_board_mesh(work / "board.obj", cfg.board)
-        model = mujoco.MjModel.from_xml_string(_scene_xml(mesh, texture, work / "board.obj", board_png, cfg))
+        world_from_object = cfg.world_from_object(load_mesh(mesh, process=False).vertices)
+        model = mujoco.MjModel.from_xml_string(
+            _scene_xml(mesh, texture, work / "board.obj", board_png, cfg, world_from_object)
+        )
         data = mujoco.MjData(model)
         cams = camera_poses(cfg, rng)
         images = tmp / "images"
@@ -165,7 +198,14 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
                 cv2.imwrite(str(images / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
                 records.append({"image": f"images/{name}", "K": cam.K, "world_from_camera": cam.world_from_camera})
         shutil.rmtree(work)
-        write_json(tmp / "cameras.json", {"frame": "OpenCV; world: board on z = 0, centred", "views": records})
+        write_json(
+            tmp / "cameras.json",
+            {
+                "frame": "OpenCV; world: board on z = 0, centred",
+                "world_from_object": world_from_object,
+                "views": records,
+            },
+        )
         cfg.board.save(tmp / "board.json")
         write_json(
             tmp / "capture.json",

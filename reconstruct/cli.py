@@ -1,9 +1,9 @@
 """``reconstruct``: thin command line over the reconstruction stages.
 
-    reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 12] [--seed 0]
-    reconstruct evaluate ASSET_DIR --reference REF.obj [--out FILE.json]
-
-(``reconstruct run`` is not built yet: issue 7.)
+reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 12] [--seed 0]
+    [--turned-over [--yaw DEG] [--offset X,Y]]
+reconstruct run PHOTOS_DIR --name cola --out assets/cola [--board charuco.json] [--turned-over PHOTOS_2]
+reconstruct evaluate ASSET_DIR --reference REF.obj [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -29,6 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--width", type=int, default=1024)
     c.add_argument("--height", type=int, default=768)
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--turned-over", action="store_true", help="the object upside down: the photos of its underside")
+    c.add_argument("--yaw", type=float, default=0.0, help="the object's turn about the vertical, degrees")
+    c.add_argument("--offset", default="0,0", help="X,Y metres: where on the board the object stands")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     r = sub.add_parser("run", help="photos of an object on a ChArUco board -> a MuJoCo asset folder")
     r.add_argument("photos", type=Path, help="folder of photos (or a capture folder holding images/)")
@@ -45,6 +48,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--hull-voxel-mm", type=float, default=1.0, help="voxel of the hull grid, mm (default 1)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing asset folder")
+    r.add_argument(
+        "--turned-over",
+        type=Path,
+        default=None,
+        help="folder of photos of the object upside down on the same board: they carve the underside",
+    )
     r.add_argument(
         "--poses",
         type=Path,
@@ -66,7 +75,23 @@ def _main(args: argparse.Namespace) -> int:
             import mujoco  # noqa: F401  (sets up OpenGL on import)
         except (ImportError, AttributeError, OSError) as exc:
             raise gl_error(exc) from None
-        cfg = CaptureConfig(seed=args.seed, width=args.width, height=args.height, views_per_ring=args.views_per_ring)
+        from graspkit.errors import UserError
+
+        try:
+            offset = tuple(float(v) for v in args.offset.split(","))
+        except ValueError:
+            offset = ()
+        if len(offset) != 2:
+            raise UserError(f"--offset must be X,Y in metres, e.g. 0.02,-0.01; got {args.offset!r}")
+        cfg = CaptureConfig(
+            seed=args.seed,
+            width=args.width,
+            height=args.height,
+            views_per_ring=args.views_per_ring,
+            turned_over=args.turned_over,
+            yaw_deg=args.yaw,
+            offset=offset,
+        )
         out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
         print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
         return 0
@@ -84,7 +109,9 @@ def _main(args: argparse.Namespace) -> int:
             hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
         )
         board = BoardConfig.load(args.board) if args.board else None
-        facts = reconstruct_asset(cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses)
+        facts = reconstruct_asset(
+            cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses, turned_over=args.turned_over
+        )
         print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
         print("  " + json.dumps(facts["reconstruction"]))
         if "quality_vs_reference" in facts:

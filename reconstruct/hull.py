@@ -21,13 +21,14 @@ from above, such as the recessed lid of a can):
    cubes (scikit-image), closed on the board plane z = 0: watertight by construction.
 
 A visual hull cannot see a concavity that no photo looks into, nor what the board hides (a can's domed
-bottom): those come out filled. Frames: world = board frame, metres, z up; poses world_from_camera
+bottom, the underside of a handset's bar): those come out filled, unless a second photo set of the object
+upside down (``carve_sets``, registered by ``reconstruct.sides``) carves them. Frames: world = board frame, metres, z up; poses world_from_camera
 (4, 4), OpenCV camera frame; pixels (x, y).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -42,9 +43,15 @@ from reconstruct.dense import StereoDepth, project_points
 @dataclass(frozen=True)
 class HullConfig:
     voxel: float = 0.001  # metres
-    margin: float = 0.01  # metres around the fused object's box (the grid, and GrabCut's unknown band)
+    # metres around the fused object's box: the voxel grid, and GrabCut's unknown band (beyond it is
+    # background). 20 mm, not 10: a photo set's own stereo may miss an end of the object (that of the
+    # upside-down handset's ear piece by ~20 mm), and its silhouettes then cut the end off.
+    margin: float = 0.02
     max_misses: int = 1  # photos whose silhouette may leave out a voxel that is kept
-    free_margin: float = 0.002  # metres in front of a stereo surface that count as free space
+    # metres in front of a stereo surface that count as free space. 1 mm, not 2: the upside-down handset's
+    # underside is carved by stereo alone and stopped this far short (SfM poses: F@2 0.907 -> 0.921);
+    # the cola alone 0.906 -> 0.909.
+    free_margin: float = 0.001
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
@@ -192,6 +199,29 @@ def silhouette(
     return sil if board_print is None else sil & ~board_print
 
 
+@dataclass(frozen=True)
+class PhotoSet:
+    """One set of photos of the object standing on the board, in that set's own board frame.
+
+    ``poses``: world_from_camera (4, 4) of each photo named in ``images``; ``stereo``: its SGBM depths;
+    ``object_points`` (N, 3): its fused stereo surface of the object; ``world_from_set`` (4, 4): that
+    board frame in the object frame of the first set (identity for the first; for the photos of the
+    object turned over, the registration of ``reconstruct.sides``)."""
+
+    images: Path
+    K: np.ndarray
+    radial: float
+    poses: dict[str, np.ndarray]
+    stereo: list[StereoDepth]
+    object_points: np.ndarray
+    board: BoardConfig | None = None
+    world_from_set: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+def _apply(tf: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ tf[:3, :3].T + tf[:3, 3]
+
+
 def carve(
     images: Path,
     K: np.ndarray,
@@ -206,16 +236,56 @@ def carve(
     """Watertight trimesh.Trimesh (world frame, metres, standing on z = 0) of the object, and the number of
     silhouettes used. ``object_points`` (N, 3): the fused stereo surface of the object (seeds and box);
     ``board``: the board the object stands on (its print is then matched, see :func:`board_print_mask`)."""
+    return carve_sets([PhotoSet(Path(images), K, radial, poses, stereo, object_points, board)], cfg, progress)
+
+
+def set_silhouettes(ps: PhotoSet, cfg: HullConfig = HullConfig(), progress: bool = False) -> dict[str, np.ndarray]:
+    """Silhouette (H, W) bool of each photo of a set that gave one (see :func:`silhouette`), seeded by the
+    set's own surface, board and stereo (its own frame: the masks do not depend on ``world_from_set``)."""
+    from tqdm import tqdm
+
+    dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+    own = ps.object_points
+    box = (np.array([*(own[:, :2].min(axis=0) - cfg.margin), 0.0]), own.max(axis=0) + cfg.margin)
+    board_seen = {s.name: s.world_points() for s in ps.stereo}
+    board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
+    out = {}
+    for name in tqdm(sorted(ps.poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
+        image = cv2.imread(str(Path(ps.images) / name))
+        pose = ps.poses[name]
+        shows = None
+        if ps.board is not None:
+            shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
+        sil = silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shows)
+        if sil.any():
+            out[name] = sil
+    return out
+
+
+def carve_sets(
+    sets: list[PhotoSet],
+    cfg: HullConfig = HullConfig(),
+    progress: bool = False,
+    silhouettes: list[dict[str, np.ndarray]] | None = None,
+):
+    """As :func:`carve`, from one or more photo sets (the object's upright photos first): every photo's
+    silhouette and every stereo depth votes on one voxel grid in the first set's frame, so the side the
+    board hid in one set is carved by the photos of another. ``silhouettes``: each set's
+    :func:`set_silhouettes`, if already made."""
     import trimesh
     from scipy import ndimage
     from skimage.measure import marching_cubes
-    from tqdm import tqdm
 
-    if len(object_points) < 100:
-        raise UserError("stereo found too little of the object to carve it; capture sharper or more textured photos")
-    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
-    lo = np.array([*(object_points[:, :2].min(axis=0) - cfg.margin), 0.0])
-    hi = object_points.max(axis=0) + cfg.margin
+    for k, ps in enumerate(sets):
+        if len(ps.object_points) < 100:
+            raise UserError(
+                f"stereo found too little of the object{f' in photo set {k + 1}' if k else ''} to carve it; "
+                "capture sharper or more textured photos"
+            )
+    points = np.concatenate([_apply(ps.world_from_set, ps.object_points) for ps in sets])
+    points = points[points[:, 2] > 0]
+    lo = np.array([*(points[:, :2].min(axis=0) - cfg.margin), 0.0])
+    hi = points.max(axis=0) + cfg.margin
     shape = np.ceil((hi - lo) / cfg.voxel).astype(int)
     if np.prod(shape) > cfg.max_voxels:
         raise UserError(
@@ -223,45 +293,44 @@ def carve(
             f"of {cfg.voxel * 1000:.1f} mm; raise --hull-voxel-mm or check that only the object stands on the board"
         )
     axes = [lo[i] + cfg.voxel * (np.arange(shape[i]) + 0.5) for i in range(3)]
-    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    board_seen = {s.name: s.world_points() for s in stereo}
-    board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
-    misses = np.zeros(len(centres), np.int16)
+    world_centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    misses = np.zeros(len(world_centres), np.int16)
+    free = np.zeros(len(world_centres), np.int16)
+    alive = np.arange(len(world_centres))  # voxels not carved yet: only these are projected
     used = 0
-    for name in tqdm(sorted(poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
-        image = cv2.imread(str(Path(images) / name))
-        rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-        shows = None if board is None else board_print_mask(rgb, K, dist, poses[name], board, cfg)
-        sil = silhouette(image, K, dist, poses[name], object_points, board_seen.get(name), (lo, hi), cfg, shows)
-        if not sil.any():
-            continue
-        used += 1
-        h, w = sil.shape
-        uv = project_points(centres, K, dist, poses[name])
-        inside_image = np.isfinite(uv).all(axis=1)
-        p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
-        inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
-        on = np.zeros(len(centres), bool)
-        on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
-        misses += inside_image & ~on
+    for ps, sils in zip(sets, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True):
+        to_set = np.linalg.inv(ps.world_from_set)  # voxel centres into this set's board frame
+        dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+        for name, sil in sils.items():
+            used += 1
+            h, w = sil.shape
+            uv = project_points(_apply(to_set, world_centres[alive]), ps.K, dist, ps.poses[name])
+            inside_image = np.isfinite(uv).all(axis=1)
+            p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
+            inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+            on = np.zeros(len(alive), bool)
+            on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
+            misses[alive] += inside_image & ~on
+            alive = alive[misses[alive] <= cfg.max_misses]
+    for ps in sets:
+        to_set = np.linalg.inv(ps.world_from_set)
+        for s in ps.stereo:
+            cam = (_apply(to_set, world_centres[alive]) - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+            h, w = s.depth.shape
+            z = cam[:, 2]
+            front = z > 1e-6
+            u = np.full(len(alive), -1)
+            v = np.full(len(alive), -1)
+            u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
+            v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
+            ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            d = np.zeros(len(alive), np.float32)
+            d[ok] = s.depth[v[ok], u[ok]]
+            free[alive] += (d > 0) & (z < d - cfg.free_margin)
+            alive = alive[free[alive] < cfg.free_votes]
     if used < 3:
         raise UserError(f"only {used} photos gave the object's silhouette; capture the object from all around")
-    occupied = misses <= cfg.max_misses
-    free = np.zeros(len(centres), np.int16)
-    for s in stereo:
-        cam = (centres - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
-        h, w = s.depth.shape
-        z = cam[:, 2]
-        front = z > 1e-6
-        u = np.full(len(centres), -1)
-        v = np.full(len(centres), -1)
-        u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
-        v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
-        ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        d = np.zeros(len(centres), np.float32)
-        d[ok] = s.depth[v[ok], u[ok]]
-        free += (d > 0) & (z < d - cfg.free_margin)
-    occupied &= free < cfg.free_votes
+    occupied = (misses <= cfg.max_misses) & (free < cfg.free_votes)
     if not occupied.any():
         raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
     field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")

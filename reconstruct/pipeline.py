@@ -7,6 +7,8 @@ board, decimated, watertight ->
 texture (an atlas baked from the photos, ``reconstruct.texture``) -> CoACD hulls, mass and inertia -> MJCF asset
 (``assets.mjcf.write_asset``: the same format as the procedural assets) with a provenance README and,
 given ``--reference``, the quality figures against it. Nothing is written unless every stage succeeds.
+With ``--turned-over`` a second photo set, of the object upside down, goes through SfM, board, stereo and its
+own visual hull, is registered to the first (``reconstruct.sides``) and carves the same grid.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
 from reconstruct.hull import HullConfig
+from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -50,6 +53,7 @@ class ReconstructConfig:
     hull: HullConfig = field(default_factory=HullConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)
+    register: RegisterConfig = field(default_factory=RegisterConfig)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
@@ -123,6 +127,59 @@ def _known(cameras: Path, names: list[str]):
     return sfm, BoardAlignment(Similarity(1.0, np.eye(3), np.zeros(3)), len(poses), 0.0), poses
 
 
+@dataclass
+class _Photos:
+    """One photo set after SfM and the board: its photos, the model and the registered poses (board frame)."""
+
+    folder: Path
+    images: Path
+    names: list[str]
+    sfm: object  # reconstruct.sfm.SfmResult
+    alignment: object  # reconstruct.sfm.BoardAlignment
+    poses: dict[str, np.ndarray]
+    board: BoardConfig
+
+
+def _register_photos(
+    photos: Path, board: BoardConfig | None, cfg: ReconstructConfig, known_poses: Path | None, times: dict, label: str
+) -> _Photos:
+    """Check the photos, then SfM and the board (or the known poses); ``times`` gets ``<label>sfm_s`` and
+    ``<label>board_s``."""
+    from reconstruct.sfm import align_to_board, run_sfm
+
+    images = photo_folder(photos)
+    if board is None:
+        board_file = Path(photos) / "board.json"
+        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
+    names = check_photos(images, cfg.min_views)
+    t = time.perf_counter()
+    if known_poses is not None:
+        sfm, alignment, poses = _known(Path(known_poses), names)
+        return _Photos(Path(photos), images, names, sfm, alignment, poses, board)
+    with tempfile.TemporaryDirectory(prefix="reconstruct-") as work:
+        sfm = run_sfm(images, Path(work) / "sfm")
+    times[f"{label}sfm_s"] = time.perf_counter() - t
+    registered = len(sfm.world_from_camera)
+    if registered < cfg.min_registered_fraction * len(names):
+        raise UserError(
+            f"structure from motion registered only {registered} of {len(names)} photos in {images}: the object or "
+            "the background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
+        )
+    t = time.perf_counter()
+    alignment = align_to_board(sfm, images, board)
+    poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
+    times[f"{label}board_s"] = time.perf_counter() - t
+    return _Photos(Path(photos), images, names, sfm, alignment, poses, board)
+
+
+def _hull_points(mesh, n: int = 20_000) -> np.ndarray:
+    """Points on a hull's surface, less its flat cap on the board (z < 2 mm): what registration matches."""
+    import trimesh
+
+    points, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+    return points[points[:, 2] > 0.002]
+
+
 def reconstruct_asset(
     cfg: ReconstructConfig,
     photos: Path,
@@ -132,44 +189,39 @@ def reconstruct_asset(
     overwrite: bool = False,
     known_poses: Path | None = None,
     cameras_out: Path | None = None,
+    turned_over: Path | None = None,
+    turned_over_poses: Path | None = None,
 ) -> dict:
     """Run every stage; write the asset folder ``out`` (atomically). Returns the facts and timings.
 
     ``known_poses``: a ``cameras.json`` (as ``reconstruct capture`` writes: K and world_from_camera in
     metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
-    ``cameras_out``: write the registered photos' world_from_camera (board frame, metres) there as JSON."""
+    ``cameras_out``: write the registered photos' world_from_camera (board frame, metres) there as JSON.
+    ``turned_over``: a second photo folder, of the object upside down on the same board (anywhere, turned
+    any way about the vertical): it is registered to the first (``reconstruct.sides``) and carves the
+    underside that the board hid; ``turned_over_poses``: its known poses, as ``known_poses``."""
+    import dataclasses as dc
+
     from assets.mjcf import AssetSpec, Material, write_asset
     from reconstruct.clean import clean_mesh, finish, largest_part
     from reconstruct.dense import fuse, stereo_depths
-    from reconstruct.hull import carve
-    from reconstruct.sfm import align_to_board, run_sfm
+    from reconstruct.hull import PhotoSet, carve_sets, set_silhouettes
+    from reconstruct.sides import register_second_set
 
     out = Path(out)
     if out.exists() and not overwrite:
         raise UserError(f"{out} already exists; pass --overwrite or choose another --out")
-    images = photo_folder(photos)
-    if board is None:
-        board_file = Path(photos) / "board.json"
-        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
-    names = check_photos(images, cfg.min_views)
+    if turned_over is not None and cfg.surface != "hull":
+        raise UserError("--turned-over needs --surface hull (the photo sets are merged by carving)")
+    if turned_over is not None:
+        check_photos(photo_folder(turned_over), cfg.min_views)  # before the first set's SfM: fail fast
     times: dict[str, float] = {}
-    t = time.perf_counter()
-    if known_poses is not None:
-        sfm, alignment, poses = _known(Path(known_poses), names)
-    else:
-        with tempfile.TemporaryDirectory(prefix="reconstruct-") as work:
-            sfm = run_sfm(images, Path(work) / "sfm")
-        times["sfm_s"] = time.perf_counter() - t
-        registered = len(sfm.world_from_camera)
-        if registered < cfg.min_registered_fraction * len(names):
-            raise UserError(
-                f"structure from motion registered only {registered} of {len(names)} photos: the object or the "
-                "background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
-            )
-        t = time.perf_counter()
-        alignment = align_to_board(sfm, images, board)
-        poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
-        times["board_s"] = time.perf_counter() - t
+    first = _register_photos(photos, board, cfg, known_poses, times, "")
+    board = first.board
+    sets = [first]
+    if turned_over is not None:
+        sets.append(_register_photos(turned_over, board, cfg, turned_over_poses, times, "turned_over_"))
+    sfm, alignment, poses, images, names = first.sfm, first.alignment, first.poses, first.images, first.names
     registered = len(poses)
     if cameras_out is not None:
         from graspkit.provenance import write_json
@@ -178,21 +230,36 @@ def reconstruct_asset(
     # Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
     # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
     t = time.perf_counter()
-    solid, failure = None, None
+    solid, failure, registration = None, None, None
     silhouettes = 0
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
-        stereo = stereo_depths(images, sfm.K, sfm.radial, poses, dense)
-        fused, pairs = fuse(stereo, dense), len(stereo)
         try:
-            if cfg.surface == "poisson":
-                solid = clean_mesh(fused, cfg.clean)
-            else:
+            photo_sets = []
+            for ph in sets:
+                stereo = stereo_depths(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, dense)
+                fused = fuse(stereo, dense)
+                if cfg.surface == "poisson":
+                    break
                 seen = largest_part(fused, cfg.clean)
-                hull, silhouettes = carve(
-                    images, sfm.K, sfm.radial, poses, stereo, seen.vertices, cfg.hull, board=board
+                photo_sets.append(
+                    PhotoSet(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, stereo, np.asarray(seen.vertices), ph.board)
                 )
-                solid = finish(hull, cfg.clean)
+                if ph is first:
+                    pairs = len(stereo)
+            if cfg.surface == "poisson":
+                pairs = len(stereo)
+                solid = clean_mesh(fused, cfg.clean)
+                break
+            masks = [set_silhouettes(ps, cfg.hull) for ps in photo_sets]
+            if len(photo_sets) > 1:
+                single = [
+                    carve_sets([ps], cfg.hull, silhouettes=[m])[0] for ps, m in zip(photo_sets, masks, strict=True)
+                ]
+                registration = register_second_set(_hull_points(single[0]), _hull_points(single[1]), cfg.register)
+                photo_sets[1] = dc.replace(photo_sets[1], world_from_set=registration.first_from_second)
+            hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
+            solid = finish(hull, cfg.clean)
             break
         except UserError as e:
             failure = e
@@ -203,7 +270,12 @@ def reconstruct_asset(
     t = time.perf_counter()
     from reconstruct.texture import bake_texture
 
-    textured = bake_texture(solid, images, sfm.K, sfm.radial, poses, cfg.texture)
+    more = []
+    if registration is not None:
+        tf = registration.first_from_second
+        second = sets[1]
+        more = [(second.images, second.sfm.K, second.sfm.radial, {n: tf @ p for n, p in second.poses.items()})]
+    textured = bake_texture(solid, images, sfm.K, sfm.radial, poses, cfg.texture, more=more)
     times["texture_s"] = time.perf_counter() - t
     category = CATEGORY_IDS.get(cfg.name, 0)
     spec = AssetSpec(
@@ -211,7 +283,8 @@ def reconstruct_asset(
         category_id=category,
         density=cfg.density,
         friction=cfg.friction,
-        description=f"{cfg.name}, reconstructed from {len(names)} photos on a ChArUco board",
+        description=f"{cfg.name}, reconstructed from {len(names)} photos on a ChArUco board"
+        + (f" and {len(sets[1].names)} of it upside down" if len(sets) > 1 else ""),
         coacd_threshold=cfg.coacd_threshold,
         coacd_max_hulls=cfg.coacd_max_hulls,
         # A reconstructed surface is bumpier than a procedural one, and its hulls cover a little more
@@ -238,6 +311,18 @@ def reconstruct_asset(
             "texture_seen_fraction": round(textured.seen_fraction, 4),
         }
     }
+    if registration is not None:
+        second = sets[1]
+        facts["reconstruction"]["turned_over"] = {
+            "photos": len(second.names),
+            "registered": len(second.poses),
+            "sfm_points": len(second.sfm.points),
+            "board_views": second.alignment.n_views,
+            "metric_scale": round(second.alignment.similarity.scale, 6),
+            "registration_fitness": round(registration.fitness, 4),
+            "registration_rms_mm": round(1000 * registration.rms_m, 3),
+            "first_from_second": np.round(registration.first_from_second, 7).tolist(),
+        }
     pose_note = f" (known camera poses from {Path(known_poses).name}, not SfM)" if known_poses else ""
     steps = [
         f"`reconstruct run {photos} --name {cfg.name} --out {out}`{pose_note}: {len(names)} photos of the object standing on a "
@@ -261,6 +346,15 @@ def reconstruct_asset(
         "the texels seen, the rest from the nearest seen texel).",
         f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
     ]
+    if registration is not None:
+        second = sets[1]
+        steps.insert(
+            4,
+            f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
+            f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
+            f"set's (Open3D ICP over 24 turns: {100 * registration.fitness:.0f}% of its surface within "
+            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS), then both sets carve one grid.",
+        )
     if reference is not None:
         from graspkit.meshes import load_mesh
         from reconstruct.evaluate import EvalConfig, compare_meshes

@@ -43,9 +43,16 @@ class TexturedMesh:
 
 
 def bake_texture(
-    mesh, images: Path, K: np.ndarray, radial: float, poses: dict[str, np.ndarray], cfg: TextureConfig = TextureConfig()
+    mesh,
+    images: Path,
+    K: np.ndarray,
+    radial: float,
+    poses: dict[str, np.ndarray],
+    cfg: TextureConfig = TextureConfig(),
+    more: list[tuple[Path, np.ndarray, float, dict[str, np.ndarray]]] = (),
 ) -> TexturedMesh:
-    """Atlas and texture of the trimesh ``mesh`` from the photos in ``images`` (names as in ``poses``)."""
+    """Atlas and texture of the trimesh ``mesh`` from the photos in ``images`` (names as in ``poses``);
+    ``more``: further photo sets as (images, K, radial, poses), poses in the mesh's frame."""
     import open3d as o3d
     import xatlas
 
@@ -79,11 +86,15 @@ def bake_texture(
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(_legacy(mesh)))
-    dist = np.array([radial, 0.0, 0.0, 0.0, 0.0])
     acc = np.zeros((len(points), 3))
     weight = np.zeros(len(points))
-    for name, world_from_cam in sorted(poses.items()):
-        img = cv2.imread(str(Path(images) / name))
+    views = [
+        (Path(folder), intrinsics, np.array([k, 0.0, 0.0, 0.0, 0.0]), name, pose)
+        for folder, intrinsics, k, set_poses in [(images, K, radial, poses), *more]
+        for name, pose in sorted(set_poses.items())
+    ]
+    for folder, cam_K, dist, name, world_from_cam in views:
+        img = cv2.imread(str(folder / name))
         if img is None:
             continue
         h, w = img.shape[:2]
@@ -95,7 +106,7 @@ def bake_texture(
         cand = np.flatnonzero(cos > cfg.min_cosine)
         if len(cand) == 0:
             continue
-        uvp = project_points(points[cand], K, dist, world_from_cam)  # NaN behind the camera: not inside
+        uvp = project_points(points[cand], cam_K, dist, world_from_cam)  # NaN behind the camera: not inside
         inside = (uvp[:, 0] >= 0) & (uvp[:, 0] <= w - 1) & (uvp[:, 1] >= 0) & (uvp[:, 1] <= h - 1)
         cand, uvp = cand[inside], uvp[inside]
         # Visible when the first surface along the ray from the camera is the point itself.

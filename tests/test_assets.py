@@ -12,16 +12,26 @@ from assets.build import build_asset
 from graspkit.errors import UserError
 
 ASSET_DIRS = sorted(p for p in assets.ROOT.iterdir() if (p / f"{p.name}.xml").is_file())
+# Assets made by `reconstruct run` from photos (benchmarks/reconstruct_accuracy.py --keep): the same tests.
+RECONSTRUCTED = sorted(p for p in (assets.ROOT / "reconstructed").glob("*") if (p / f"{p.name}.xml").is_file())
+ALL_DIRS = ASSET_DIRS + RECONSTRUCTED
+
+
+def _id(folder: Path) -> str:
+    return f"{folder.parent.name}/{folder.name}" if folder.parent.name == "reconstructed" else folder.name
 
 
 def test_registry_lists_every_folder():
     assert [p.name for p in ASSET_DIRS] == sorted(assets.names())
+    assert [p.name for p in RECONSTRUCTED] == ["cola", "handset"]
+    for folder in RECONSTRUCTED:
+        assert "reconstructed from" in (folder / "README.md").read_text()
     assert assets.path("cola") == assets.ROOT / "cola" / "cola.xml"
     with pytest.raises(UserError, match="unknown object 'colaa'"):
         assets.path("colaa")
 
 
-@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+@pytest.mark.parametrize("folder", ALL_DIRS, ids=_id)
 def test_layout(folder: Path):
     name = folder.name
     for rel in (f"{name}.xml", "scene.xml", "README.md", "LICENSE", "asset.json", "meshes"):
@@ -30,21 +40,21 @@ def test_layout(folder: Path):
     assert '<include file="' + name + '.xml"/>' in (folder / "scene.xml").read_text()
 
 
-@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+@pytest.mark.parametrize("folder", ALL_DIRS, ids=_id)
 def test_default_classes(folder: Path):
-    model = assets.load(folder.name)
+    model = mujoco.MjModel.from_xml_path(str(folder / f"{folder.name}.xml"))
     visual = [g for g in range(model.ngeom) if model.geom_group[g] == 2]
     collision = [g for g in range(model.ngeom) if model.geom_group[g] == 3]
     assert visual
     assert collision
     assert all(model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0 for g in visual)
     assert all(model.geom_contype[g] == 1 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in collision)
-    info = assets.info(folder.name)
+    info = assets.read_info(folder)
     assert len(collision) == info.hull_count
     assert model.body_mass[1] == pytest.approx(info.mass, rel=1e-5)
 
 
-@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+@pytest.mark.parametrize("folder", ALL_DIRS, ids=_id)
 def test_rests_upright_without_warnings(folder: Path):
     model = mujoco.MjModel.from_xml_path(str(folder / "scene.xml"))
     data = mujoco.MjData(model)
@@ -72,11 +82,11 @@ def test_rests_upright_without_warnings(folder: Path):
     assert abs(data.xpos[body, 2]) < 2e-3, "not resting on the floor"
 
 
-@pytest.mark.parametrize("folder", ASSET_DIRS, ids=lambda p: p.name)
+@pytest.mark.parametrize("folder", ALL_DIRS, ids=_id)
 def test_hulls_and_mesh(folder: Path):
     name = folder.name
-    info = assets.info(name)
-    mesh = assets.watertight_mesh(name)
+    info = assets.read_info(folder)
+    mesh = trimesh.load_mesh(folder / "meshes" / f"{name}_watertight.obj", process=False)
     assert mesh.is_watertight
     assert mesh.is_winding_consistent
     assert mesh.volume == pytest.approx(info.volume, rel=1e-4)

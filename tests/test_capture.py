@@ -78,3 +78,44 @@ def test_cli_errors_are_one_line(tmp_path):
     assert no_uv.returncode == 2
     assert "no texture coordinates" in no_uv.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_turned_over_capture_stands_the_object_upside_down_where_asked(tmp_path):
+    cfg = CaptureConfig(
+        width=320,
+        height=240,
+        elevations_deg=(40.0,),
+        views_per_ring=2,
+        turned_over=True,
+        yaw_deg=35.0,
+        offset=(0.02, -0.01),
+    )
+    handset = assets.watertight_mesh("handset")
+    tf = cfg.world_from_object(handset.vertices)
+    assert np.allclose(tf[:3, :3] @ tf[:3, :3].T, np.eye(3))
+    assert np.linalg.det(tf[:3, :3]) == pytest.approx(1.0)
+    assert tf[:3, :3][2, 2] == pytest.approx(-1.0)  # upside down
+    placed = handset.vertices @ tf[:3, :3].T + tf[:3, 3]
+    assert placed[:, 2].min() == pytest.approx(0.0, abs=1e-9)  # its top now lies on the board
+    assert placed[:, 2].max() == pytest.approx(np.ptp(handset.vertices[:, 2]), abs=1e-9)
+    assert np.allclose(tf[:2, 3], [0.02, -0.01])
+    photos = capture(cfg, assets.ROOT / "handset" / "meshes" / "handset.obj", tmp_path / "photos")
+    meta = json.loads((photos / "cameras.json").read_text())
+    assert np.allclose(meta["world_from_object"], tf)
+    # The rendered object lies where the placed mesh projects (its pixels differ from an empty board's).
+    view = meta["views"][0]
+    empty = capture(
+        CaptureConfig(width=320, height=240, elevations_deg=(40.0,), views_per_ring=2, offset=(1.0, 1.0)),
+        assets.ROOT / "handset" / "meshes" / "handset.obj",
+        tmp_path / "empty",
+    )
+    a = cv2.imread(str(photos / view["image"])).astype(int)
+    b = cv2.imread(str(empty / view["image"])).astype(int)
+    changed = np.abs(a - b).max(axis=2) > 40
+    K, pose = np.array(view["K"]), np.array(view["world_from_camera"])
+    cam = (placed - pose[:3, 3]) @ pose[:3, :3]
+    uv = cam[:, :2] / cam[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    mask = np.zeros(changed.shape, np.uint8)
+    cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+    assert changed.sum() > 200
+    assert (changed & (mask > 0)).sum() > 0.95 * changed.sum()

@@ -75,6 +75,8 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     shutil.copytree(photos / "images", corrupt)
     (corrupt / sorted(p.name for p in corrupt.iterdir())[3]).write_bytes(b"not a png")
     assert "cannot read the photo" in _run_error(["run", str(corrupt), "--name", "x", "--out", str(out)], capsys)
+    err = _run_error(["run", str(photos), "--turned-over", str(empty), "--name", "x", "--out", str(out)], capsys)
+    assert "no JPEG or PNG photos" in err
     noise = tmp_path / "noise"
     noise.mkdir()
     import cv2
@@ -85,3 +87,45 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     err = _run_error(["run", str(noise), "--name", "x", "--out", str(out)], capsys)
     assert "structure from motion registered" in err or "board was found" in err
     assert not out.exists()
+
+
+def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_path):
+    """Two photo sets (known poses, so no SfM here): the upright one alone cannot see under the bar;
+    registered to it, the upside-down one carves it."""
+    from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
+
+    mesh = assets.ROOT / "handset" / "meshes" / "handset.obj"
+    ref = assets.ROOT / "handset" / "meshes" / "handset_watertight.obj"
+    base = {"width": 640, "height": 480, "elevations_deg": (25.0, 50.0), "views_per_ring": 16}
+    up = capture(CaptureConfig(**base, seed=2), mesh, tmp_path / "up")
+    down = capture(
+        CaptureConfig(**base, seed=3, turned_over=True, yaw_deg=35.0, offset=(0.015, -0.01)), mesh, tmp_path / "down"
+    )
+    cfg = ReconstructConfig(name="handset", density=600.0)
+    one = reconstruct_asset(cfg, up, tmp_path / "one", reference=ref, known_poses=up / "cameras.json")
+    two = reconstruct_asset(
+        cfg,
+        up,
+        tmp_path / "two",
+        reference=ref,
+        known_poses=up / "cameras.json",
+        turned_over=down,
+        turned_over_poses=down / "cameras.json",
+    )
+    side = two["reconstruction"]["turned_over"]
+    assert side["registered"] == 32
+    assert side["registration_fitness"] > 0.5
+    # The registration against the truth: the reference placed by both transforms.
+    truth = np.linalg.inv(np.array(json.loads((down / "cameras.json").read_text())["world_from_object"]))
+    est = np.array(side["first_from_second"])
+    v = assets.watertight_mesh("handset").vertices
+    assert np.abs((v @ est[:3, :3].T + est[:3, 3]) - (v @ truth[:3, :3].T + truth[:3, 3])).max() < 0.002
+    q1, q2 = one["quality_vs_reference"], two["quality_vs_reference"]
+    assert q1["volume_error"] > 0.05  # the keel left under the bar
+    assert q2["volume_error"] < 0.04
+    assert q2["fscore_2mm"] > q1["fscore_2mm"] + 0.02
+    assert two["reconstruction"]["silhouettes"] == 64
+    readme = (tmp_path / "two" / "README.md").read_text()
+    assert "upside down" in readme
+    facts = json.loads((tmp_path / "two" / "asset.json").read_text())
+    assert facts["hull_volume_ratio"] <= facts["hull_volume_ratio_max"]

@@ -1,0 +1,114 @@
+"""The object's other side: register a second photo set, of the object turned over, to the first.
+
+Standing on the board hides an object's underside (a can's domed bottom, the space under a handset's
+bar), and no photo of the first set can see it. Photographed again upside down (anywhere on the board,
+turned any way about the vertical), the underside faces the cameras. Each set is reconstructed in its
+own board frame; this module finds the rigid transform from the second set's board frame to the
+first's (``world_from_set``), after which both sets carve one voxel grid (``hull.carve_sets``).
+
+Registration (Open3D) of the two sets' visual hulls (each carved from its own photos alone; their
+surfaces less the flat caps on the board): for 24 turns about the vertical (15 deg apart) of the second
+hull upside down, its box centre is put on the first's and point-to-plane ICP refines the pose on
+surfaces downsampled to 2 ``voxel``; the ``refine`` best are refined again at ``voxel``, and the pose
+that brings most of the second surface within ``fine`` of the first wins (ties: the smaller RMS). The
+hulls differ where each set could not see (the underside), so the fitness of a correct pose is under 1.
+(The fused stereo surfaces alone overlap too little: on the handset the right pose brought 20% of one
+within 2 mm of the other, a wrong one 55%.)
+
+Frames: both board frames, metres, z up. A rotationally symmetric object (a can) registers up to its
+turn about its axis, which changes nothing of its shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspkit.errors import UserError
+
+
+@dataclass(frozen=True)
+class RegisterConfig:
+    voxel: float = 0.002  # metres: downsampling of both surfaces
+    coarse: float = 0.008  # metres: ICP correspondence distance, first pass
+    fine: float = 0.002  # metres: second pass, and what counts as overlap
+    turns: int = 24  # starting turns about the vertical per "up" direction
+    refine: int = 8  # best coarse poses refined at full resolution
+    min_fitness: float = 0.3  # of the second surface within ``fine`` of the first
+    # Search all six "which way up" hypotheses, not only upside down. Off: a can's two ends (a recessed
+    # lid, a domed bottom) look alike to ICP, and on the test capture the search put the can back upright.
+    any_way_up: bool = False
+
+
+@dataclass(frozen=True)
+class Registration:
+    first_from_second: np.ndarray  # (4, 4)
+    fitness: float  # fraction of the second set's surface within ``fine`` of the first's
+    rms_m: float  # RMS distance of those points
+
+
+def _ups(any_way_up: bool) -> list[np.ndarray]:
+    """Rotations taking the second set's down (-z: the object upside down) or, with ``any_way_up``, each of
+    its six axis directions to +z."""
+    out = []
+    for axis in np.eye(3).tolist() + (-np.eye(3)).tolist() if any_way_up else [[0.0, 0.0, -1.0]]:
+        a = np.array(axis)
+        # Rotation with third row = a (a goes to +z), first rows completing a right-handed frame.
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(helper, a)
+        x /= np.linalg.norm(x)
+        out.append(np.stack([x, np.cross(a, x), a]))
+    return out
+
+
+def register_second_set(first: np.ndarray, second: np.ndarray, cfg: RegisterConfig = RegisterConfig()) -> Registration:
+    """Rigid transform mapping the second set's surface points (N2, 3) onto the first's (N1, 3)."""
+    import open3d as o3d
+
+    def cloud(points: np.ndarray, voxel: float):
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+        pcd = pcd.voxel_down_sample(voxel)
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * voxel, max_nn=30))
+        return pcd
+
+    a, b = cloud(first, cfg.voxel), cloud(second, cfg.voxel)
+    a2, b2 = cloud(first, 2 * cfg.voxel), cloud(second, 2 * cfg.voxel)
+    if len(a.points) < 50 or len(b.points) < 50:
+        raise UserError("too little of the object was seen in one of the photo sets to match them; capture both fully")
+    pa, pb = np.asarray(a.points), np.asarray(b.points)
+    centre_a = (pa.min(axis=0) + pa.max(axis=0)) / 2
+    reg = o3d.pipelines.registration
+    point_to_plane = reg.TransformationEstimationPointToPlane()
+    criteria = reg.ICPConvergenceCriteria(max_iteration=30)
+    coarse = []
+    for up in _ups(cfg.any_way_up):
+        for k in range(cfg.turns):
+            t = 2 * np.pi * k / cfg.turns
+            rz = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+            rot = rz @ up
+            moved = pb @ rot.T
+            init = np.eye(4)
+            init[:3, :3] = rot
+            init[:3, 3] = centre_a - (moved.min(axis=0) + moved.max(axis=0)) / 2
+            res = reg.registration_icp(b2, a2, cfg.coarse, init, point_to_plane, criteria)
+            fit = reg.evaluate_registration(b2, a2, 2 * cfg.fine, res.transformation).fitness
+            coarse.append((fit, np.asarray(res.transformation).copy()))
+    coarse.sort(key=lambda c: -c[0])
+    best: Registration | None = None
+    for _fit, tf in coarse[: cfg.refine]:
+        fine = reg.registration_icp(b, a, cfg.fine, tf, point_to_plane, criteria)
+        cand = Registration(np.asarray(fine.transformation).copy(), float(fine.fitness), float(fine.inlier_rmse))
+        if (
+            best is None
+            or cand.fitness > best.fitness + 1e-3
+            or (abs(cand.fitness - best.fitness) <= 1e-3 and cand.rms_m < best.rms_m)
+        ):
+            best = cand
+    assert best is not None
+    if best.fitness < cfg.min_fitness:
+        raise UserError(
+            f"the second photo set matches the first on only {100 * best.fitness:.0f}% of its surface (need "
+            f"{100 * cfg.min_fitness:.0f}%): photograph the same object, turned over, on the same board"
+        )
+    return best
