@@ -334,6 +334,8 @@ def carve_sets(
     if not occupied.any():
         raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
     field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")
+    if field_.max() < 0.5:  # a few stray voxels, smoothed away: marching cubes would find no surface
+        raise UserError("the silhouettes and the stereo depth left almost nothing of the object; take more photos")
     # A zero layer below z = 0 closes the object on the board plane; zero borders close its other sides.
     padded = np.pad(field_, 1)
     verts, faces, _normals, _ = marching_cubes(padded, 0.5, spacing=(cfg.voxel,) * 3)

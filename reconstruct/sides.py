@@ -10,7 +10,8 @@ Registration (Open3D) of the two sets' visual hulls (each carved from its own ph
 surfaces less the flat caps on the board): for 24 turns about the vertical (15 deg apart) of the second
 hull upside down, its box centre is put on the first's and point-to-plane ICP refines the pose on
 surfaces downsampled to 2 ``voxel``; the ``refine`` best are refined again at ``voxel``, and the pose
-that brings most of the second surface within ``fine`` of the first wins (ties: the smaller RMS). The
+that brings most of the second surface within ``fine`` of the first wins (ties: the smaller RMS), and a
+last ICP with a robust (Tukey) loss refines it. The
 hulls differ where each set could not see (the underside), so the fitness of a correct pose is under 1.
 (The fused stereo surfaces alone overlap too little: on the handset the right pose brought 20% of one
 within 2 mm of the other, a wrong one 55%.)
@@ -35,6 +36,7 @@ class RegisterConfig:
     fine: float = 0.002  # metres: second pass, and what counts as overlap
     turns: int = 24  # starting turns about the vertical per "up" direction
     refine: int = 8  # best coarse poses refined at full resolution
+    tukey: float = 0.001  # metres: scale of the robust loss of the last refinement
     min_fitness: float = 0.3  # of the second surface within ``fine`` of the first
     # Search all six "which way up" hypotheses, not only upside down. Off: a can's two ends (a recessed
     # lid, a domed bottom) look alike to ICP, and on the test capture the search put the can back upright.
@@ -106,6 +108,19 @@ def register_second_set(first: np.ndarray, second: np.ndarray, cfg: RegisterConf
         ):
             best = cand
     assert best is not None
+    # Last, a robust refinement (Tukey loss of ``tukey`` m, correspondences up to 2 ``fine``): the parts each
+    # hull got wrong (what its set could not see) no longer pull. With the true camera poses it took the
+    # upside-down can's offset along its axis from 2.0 to 0.4 mm, and the handset's error from 0.6 to 0.3 mm.
+    robust = reg.registration_icp(
+        b,
+        a,
+        2 * cfg.fine,
+        best.first_from_second,
+        reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=cfg.tukey)),
+        reg.ICPConvergenceCriteria(max_iteration=60),
+    )
+    check = reg.evaluate_registration(b, a, cfg.fine, robust.transformation)
+    best = Registration(np.asarray(robust.transformation).copy(), float(check.fitness), float(check.inlier_rmse))
     if best.fitness < cfg.min_fitness:
         raise UserError(
             f"the second photo set matches the first on only {100 * best.fitness:.0f}% of its surface (need "

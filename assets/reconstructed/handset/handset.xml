@@ -23,14 +23,12 @@
     <mesh file="handset_collision_3.obj"/>
     <mesh file="handset_collision_4.obj"/>
     <mesh file="handset_collision_5.obj"/>
-    <mesh file="handset_collision_6.obj"/>
-    <mesh file="handset_collision_7.obj"/>
   </asset>
 
   <worldbody>
     <body name="handset" childclass="handset">
       <freejoint name="handset_free"/>
-      <inertial pos="0.000272815 0.000713904 0.0237231" mass="0.151406" fullinertia="4.04234e-05 0.000529971 0.000534775 -6.86772e-06 3.03888e-08 6.92616e-07"/>
+      <inertial pos="0.000124104 0.000685276 0.023819" mass="0.15108" fullinertia="4.04134e-05 0.000529965 0.000534798 -6.76482e-06 -6.25958e-08 6.77975e-07"/>
       <geom mesh="handset" material="handset" class="visual"/>
       <geom mesh="handset_collision_0" class="collision"/>
       <geom mesh="handset_collision_1" class="collision"/>
@@ -38,8 +36,6 @@
       <geom mesh="handset_collision_3" class="collision"/>
       <geom mesh="handset_collision_4" class="collision"/>
       <geom mesh="handset_collision_5" class="collision"/>
-      <geom mesh="handset_collision_6" class="collision"/>
-      <geom mesh="handset_collision_7" class="collision"/>
     </body>
   </worldbody>
 </mujoco>
