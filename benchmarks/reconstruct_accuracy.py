@@ -17,6 +17,7 @@ procedural asset beside its reconstruction (textured from the photos).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import tempfile
@@ -109,31 +110,19 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.objects.split(","):
             meta = json.loads((assets.ROOT / name / "asset.json").read_text())
-            cap = capture(
-                CaptureConfig(
-                    width=args.width,
-                    height=args.height,
-                    elevations_deg=elevations,
-                    views_per_ring=args.views_per_ring,
-                    seed=2,
-                ),
-                assets.ROOT / name / "meshes" / f"{name}.obj",
-                Path(tmp) / name / "photos",
+            upright = CaptureConfig(
+                width=args.width,
+                height=args.height,
+                elevations_deg=elevations,
+                views_per_ring=args.views_per_ring,
+                seed=2,
             )
+            cap = capture(upright, assets.ROOT / name / "meshes" / f"{name}.obj", Path(tmp) / name / "photos")
             ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
             turned = None
             if name in args.turned_over.split(","):
                 turned = capture(
-                    CaptureConfig(
-                        width=args.width,
-                        height=args.height,
-                        elevations_deg=elevations,
-                        views_per_ring=args.views_per_ring,
-                        seed=3,
-                        turned_over=True,
-                        yaw_deg=35.0,
-                        offset=(0.015, -0.01),
-                    ),
+                    dataclasses.replace(upright, seed=3, turned_over=True, yaw_deg=35.0, offset=(0.015, -0.01)),
                     assets.ROOT / name / "meshes" / f"{name}.obj",
                     Path(tmp) / name / "photos_turned_over",
                 )
