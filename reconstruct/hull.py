@@ -298,13 +298,16 @@ def carve_sets(
     free = np.zeros(len(world_centres), np.int16)
     alive = np.arange(len(world_centres))  # voxels not carved yet: only these are projected
     used = 0
-    for ps, sils in zip(sets, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True):
-        to_set = np.linalg.inv(ps.world_from_set)  # voxel centres into this set's board frame
+    # The voxel centres in each set's board frame (the first set's is the grid's own).
+    centres = [_apply(np.linalg.inv(ps.world_from_set), world_centres) for ps in sets]
+    for ps, in_set, sils in zip(
+        sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
+    ):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
         for name, sil in sils.items():
             used += 1
             h, w = sil.shape
-            uv = project_points(_apply(to_set, world_centres[alive]), ps.K, dist, ps.poses[name])
+            uv = project_points(in_set[alive], ps.K, dist, ps.poses[name])
             inside_image = np.isfinite(uv).all(axis=1)
             p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
             inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
@@ -312,10 +315,9 @@ def carve_sets(
             on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
             misses[alive] += inside_image & ~on
             alive = alive[misses[alive] <= cfg.max_misses]
-    for ps in sets:
-        to_set = np.linalg.inv(ps.world_from_set)
+    for ps, in_set in zip(sets, centres, strict=True):
         for s in ps.stereo:
-            cam = (_apply(to_set, world_centres[alive]) - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+            cam = (in_set[alive] - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
             h, w = s.depth.shape
             z = cam[:, 2]
             front = z > 1e-6
@@ -330,7 +332,8 @@ def carve_sets(
             alive = alive[free[alive] < cfg.free_votes]
     if used < 3:
         raise UserError(f"only {used} photos gave the object's silhouette; capture the object from all around")
-    occupied = (misses <= cfg.max_misses) & (free < cfg.free_votes)
+    occupied = np.zeros(len(world_centres), bool)
+    occupied[alive] = True  # what neither the silhouettes nor the free space carved
     if not occupied.any():
         raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
     field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")

@@ -19,6 +19,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -31,6 +32,9 @@ from reconstruct.dense import DenseConfig
 from reconstruct.hull import HullConfig
 from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
+
+if TYPE_CHECKING:
+    from reconstruct.sfm import BoardAlignment, SfmResult
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -134,8 +138,8 @@ class _Photos:
     folder: Path
     images: Path
     names: list[str]
-    sfm: object  # reconstruct.sfm.SfmResult
-    alignment: object  # reconstruct.sfm.BoardAlignment
+    sfm: SfmResult
+    alignment: BoardAlignment
     poses: dict[str, np.ndarray]
     board: BoardConfig
 
@@ -172,14 +176,6 @@ def _register_photos(
     return _Photos(Path(photos), images, names, sfm, alignment, poses, board)
 
 
-def _hull_points(mesh, n: int = 20_000) -> np.ndarray:
-    """Points on a hull's surface, less its flat cap on the board (z < 2 mm): what registration matches."""
-    import trimesh
-
-    points, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
-    return points[points[:, 2] > 0.002]
-
-
 def reconstruct_asset(
     cfg: ReconstructConfig,
     photos: Path,
@@ -200,13 +196,11 @@ def reconstruct_asset(
     ``turned_over``: a second photo folder, of the object upside down on the same board (anywhere, turned
     any way about the vertical): it is registered to the first (``reconstruct.sides``) and carves the
     underside that the board hid; ``turned_over_poses``: its known poses, as ``known_poses``."""
-    import dataclasses as dc
-
     from assets.mjcf import AssetSpec, Material, write_asset
     from reconstruct.clean import clean_mesh, finish, largest_part
     from reconstruct.dense import fuse, stereo_depths
     from reconstruct.hull import PhotoSet, carve_sets, set_silhouettes
-    from reconstruct.sides import register_second_set
+    from reconstruct.sides import register_second_set, surface_points
 
     out = Path(out)
     if out.exists() and not overwrite:
@@ -235,29 +229,30 @@ def reconstruct_asset(
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
         try:
-            photo_sets = []
-            for ph in sets:
-                stereo = stereo_depths(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, dense)
-                fused = fuse(stereo, dense)
-                if cfg.surface == "poisson":
-                    break
-                seen = largest_part(fused, cfg.clean)
-                photo_sets.append(
-                    PhotoSet(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, stereo, np.asarray(seen.vertices), ph.board)
-                )
-                if ph is first:
-                    pairs = len(stereo)
-            if cfg.surface == "poisson":
-                pairs = len(stereo)
-                solid = clean_mesh(fused, cfg.clean)
+            stereo = [stereo_depths(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, dense) for ph in sets]
+            pairs = len(stereo[0])
+            if cfg.surface == "poisson":  # one set (checked above)
+                solid = clean_mesh(fuse(stereo[0], dense), cfg.clean)
                 break
+            photo_sets = [
+                PhotoSet(
+                    ph.images,
+                    ph.sfm.K,
+                    ph.sfm.radial,
+                    ph.poses,
+                    depths,
+                    np.asarray(largest_part(fuse(depths, dense), cfg.clean).vertices),
+                    ph.board,
+                )
+                for ph, depths in zip(sets, stereo, strict=True)
+            ]
             masks = [set_silhouettes(ps, cfg.hull) for ps in photo_sets]
             if len(photo_sets) > 1:
                 single = [
                     carve_sets([ps], cfg.hull, silhouettes=[m])[0] for ps, m in zip(photo_sets, masks, strict=True)
                 ]
-                registration = register_second_set(_hull_points(single[0]), _hull_points(single[1]), cfg.register)
-                photo_sets[1] = dc.replace(photo_sets[1], world_from_set=registration.first_from_second)
+                registration = register_second_set(surface_points(single[0]), surface_points(single[1]), cfg.register)
+                photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=registration.first_from_second)
             hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
             solid = finish(hull, cfg.clean)
             break
@@ -352,7 +347,7 @@ def reconstruct_asset(
             4,
             f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
             f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
-            f"set's (Open3D ICP over 24 turns: {100 * registration.fitness:.0f}% of its surface within "
+            f"set's (Open3D ICP over {cfg.register.turns} turns: {100 * registration.fitness:.0f}% of its surface within "
             f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS), then both sets carve one grid.",
         )
     if reference is not None:

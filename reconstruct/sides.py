@@ -50,6 +50,15 @@ class Registration:
     rms_m: float  # RMS distance of those points
 
 
+def surface_points(hull, n: int = 20_000, seed: int = 0) -> np.ndarray:
+    """(M, 3) points sampled on a visual hull's surface (trimesh, its set's board frame), less its flat cap on
+    the board (z < 2 mm, a cut, not a seen surface): what :func:`register_second_set` matches."""
+    import trimesh
+
+    points, _ = trimesh.sample.sample_surface(hull, n, seed=seed)
+    return points[points[:, 2] > 0.002]
+
+
 def _ups(any_way_up: bool) -> list[np.ndarray]:
     """Rotations taking the second set's down (-z: the object upside down) or, with ``any_way_up``, each of
     its six axis directions to +z."""

@@ -2,20 +2,13 @@
 
 import numpy as np
 import pytest
-import trimesh
 
 import assets
 from graspkit.errors import UserError
 from reconstruct.capture import CaptureConfig
-from reconstruct.sides import register_second_set
+from reconstruct.sides import register_second_set, surface_points
 
 pytest.importorskip("open3d")
-
-
-def _surface(mesh: trimesh.Trimesh, seed: int) -> np.ndarray:
-    """Surface points less the flat face on the board (what the pipeline registers)."""
-    points, _ = trimesh.sample.sample_surface(mesh, 20_000, seed=seed)
-    return points[points[:, 2] > 0.002]
 
 
 def test_upside_down_handset_is_registered_to_within_half_a_millimetre():
@@ -23,7 +16,7 @@ def test_upside_down_handset_is_registered_to_within_half_a_millimetre():
     tf = CaptureConfig(turned_over=True, yaw_deg=35.0, offset=(0.015, -0.01)).world_from_object(handset.vertices)
     turned = handset.copy()
     turned.apply_transform(tf)
-    reg = register_second_set(_surface(handset, 0), _surface(turned, 1))
+    reg = register_second_set(surface_points(handset, seed=0), surface_points(turned, seed=1))
     truth = np.linalg.inv(tf)
     v = turned.vertices
     err = np.linalg.norm(
@@ -38,4 +31,4 @@ def test_another_object_is_refused_in_one_line():
     handset = assets.watertight_mesh("handset")
     apple = assets.watertight_mesh("apple")
     with pytest.raises(UserError, match="turned over, on the same board"):
-        register_second_set(_surface(handset, 0), _surface(apple, 1))
+        register_second_set(surface_points(handset, seed=0), surface_points(apple, seed=1))
