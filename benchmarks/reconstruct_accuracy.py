@@ -150,6 +150,7 @@ def main() -> None:
             src = np.array([np.array(rec[n])[:3, 3] for n in names])
             dst = np.array([truth[n][:3, 3] for n in names])
             sim = umeyama(src, dst)
+            true_focal = json.loads((cap / "cameras.json").read_text())["views"][0]["K"][0][0]
             residual = np.sqrt(np.mean(np.sum((sim.apply(src) - dst) ** 2, axis=1)))
             q = facts["quality_vs_reference"]
             out["objects"][name] = {
@@ -160,6 +161,7 @@ def main() -> None:
                 "watertight": q["watertight"],
                 "metric_scale_error": round(float(sim.scale) - 1.0, 5),
                 "camera_centre_rms_mm": round(1000 * float(residual), 2),
+                "focal_error": round(facts["reconstruction"]["focal_px"] / true_focal - 1.0, 5),
                 "registered": facts["reconstruction"]["registered"],
                 "photos": facts["reconstruction"]["photos"],
                 "run_wall_s": round(wall, 1),

@@ -92,7 +92,13 @@ def estimate_pose_with(
     cfg: BoardConfig, image: np.ndarray, K: np.ndarray, dist: np.ndarray | None, min_corners: int = 6
 ) -> np.ndarray | None:
     """As :func:`estimate_pose`, with OpenCV distortion coefficients ``dist`` (or None)."""
-    ids, px = detect(cfg, image)
+    return pose_from_corners(cfg, *detect(cfg, image), K, dist, min_corners)
+
+
+def pose_from_corners(
+    cfg: BoardConfig, ids: np.ndarray, px: np.ndarray, K: np.ndarray, dist: np.ndarray | None, min_corners: int = 6
+) -> np.ndarray | None:
+    """World-from-camera (4, 4) by PnP from the corners :func:`detect` found; None if fewer than ``min_corners``."""
     if len(ids) < min_corners:
         return None
     obj = cfg.board().getChessboardCorners()[ids]

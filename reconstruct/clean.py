@@ -33,6 +33,29 @@ def largest_part(fused, cfg: CleanConfig = CleanConfig()):
     return max(fused.split(only_watertight=False), key=lambda m: len(m.faces))
 
 
+def object_part(fused, cfg: CleanConfig = CleanConfig(), join: float = 0.005):
+    """The largest connected component of the fused surface and every other of at least ``min_faces``
+    faces that comes within ``join`` metres of those kept (trimesh.Trimesh). Stereo on a plain band
+    splits one object into parts: on the cola capture the can's lid (7,300 faces) came apart from its body
+    (13,400) one run in two, and the largest part alone then lacked the top 20 mm (hull F@2mm 0.91 -> 0.76)."""
+    from scipy.spatial import cKDTree
+
+    parts = sorted(fused.split(only_watertight=False), key=lambda m: -len(m.faces))
+    if not parts or len(parts[0].faces) < cfg.min_faces:
+        raise UserError(f"the fused surface has only {len(fused.faces)} faces: too little of the object was seen")
+    kept, rest = [parts[0]], [p for p in parts[1:] if len(p.faces) >= cfg.min_faces]
+    grew = True
+    while grew and rest:
+        tree = cKDTree(np.concatenate([np.asarray(k.vertices) for k in kept]))
+        near = [p for p in rest if np.isfinite(tree.query(np.asarray(p.vertices), distance_upper_bound=join)[0]).any()]
+        grew = bool(near)
+        kept += near
+        rest = [p for p in rest if not any(p is n for n in near)]
+    import trimesh
+
+    return trimesh.util.concatenate(kept) if len(kept) > 1 else kept[0]
+
+
 def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     """trimesh.Trimesh (fused, open) -> watertight trimesh.Trimesh standing on z = 0."""
     import open3d as o3d

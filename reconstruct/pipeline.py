@@ -34,7 +34,7 @@ from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
 
 if TYPE_CHECKING:
-    from reconstruct.sfm import BoardAlignment, SfmResult
+    from reconstruct.sfm import BoardAdjustment, BoardAlignment, SfmResult
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -58,6 +58,9 @@ class ReconstructConfig:
     texture: TextureConfig = field(default_factory=TextureConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)
     register: RegisterConfig = field(default_factory=RegisterConfig)
+    # Each ChArUco corner sighting counts this often in the bundle adjustment with the board (0: no
+    # adjustment, the similarity alone); see reconstruct.sfm.adjust_to_board for why 10.
+    board_weight: int = 10
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
@@ -66,6 +69,10 @@ class ReconstructConfig:
             raise UserError(f"--density must be 100..20000 kg/m^3, got {self.density}")
         if self.surface not in ("hull", "poisson"):
             raise UserError(f"--surface must be hull or poisson, got {self.surface!r}")
+        if not 0 <= self.board_weight <= 100:
+            raise UserError(
+                f"board_weight must be 0..100 (0: no bundle adjustment with the board), got {self.board_weight}"
+            )
 
 
 def photo_folder(photos: Path) -> Path:
@@ -131,9 +138,24 @@ def _known(cameras: Path, names: list[str]):
     return sfm, BoardAlignment(Similarity(1.0, np.eye(3), np.zeros(3)), len(poses), 0.0), poses
 
 
+def _adjustment_facts(adjustment: BoardAdjustment | None) -> dict | None:
+    if adjustment is None:
+        return None
+    return {
+        "corners": adjustment.corners,
+        "sightings": adjustment.observations,
+        "corner_error_px": [round(adjustment.corner_error_before_px, 4), round(adjustment.corner_error_after_px, 4)],
+        "focal_px": [round(adjustment.focal_before_px, 3), round(adjustment.focal_after_px, 3)],
+    }
+
+
 @dataclass
 class _Photos:
-    """One photo set after SfM and the board: its photos, the model and the registered poses (board frame)."""
+    """One photo set after SfM and the board: its photos, the model and the registered poses (board frame).
+
+    ``sfm``: the model as SfM made it (SfM units); ``camera``: the one the later stages use, in the board
+    frame (after the bundle adjustment with the board, or ``sfm`` where there was none): its ``K`` and
+    ``radial`` go with ``poses``."""
 
     folder: Path
     images: Path
@@ -142,6 +164,12 @@ class _Photos:
     alignment: BoardAlignment
     poses: dict[str, np.ndarray]
     board: BoardConfig
+    camera: SfmResult | None = None
+    adjustment: BoardAdjustment | None = None
+
+    def __post_init__(self) -> None:
+        if self.camera is None:
+            self.camera = self.sfm
 
 
 def _register_photos(
@@ -149,7 +177,7 @@ def _register_photos(
 ) -> _Photos:
     """Check the photos, then SfM and the board (or the known poses); ``times`` gets ``<label>sfm_s`` and
     ``<label>board_s``."""
-    from reconstruct.sfm import align_to_board, run_sfm
+    from reconstruct.sfm import adjust_to_board, align_to_board, detect_board, run_sfm
 
     images = photo_folder(photos)
     if board is None:
@@ -170,10 +198,15 @@ def _register_photos(
             "the background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
         )
     t = time.perf_counter()
-    alignment = align_to_board(sfm, images, board)
+    detections = detect_board(images, sfm.world_from_camera, board)
+    alignment = align_to_board(sfm, images, board, detections=detections)
+    camera, adjustment = sfm, None
     poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
+    if cfg.board_weight:
+        camera, adjustment = adjust_to_board(sfm, alignment, detections, board, cfg.board_weight)
+        poses = camera.world_from_camera
     times[f"{label}board_s"] = time.perf_counter() - t
-    return _Photos(Path(photos), images, names, sfm, alignment, poses, board)
+    return _Photos(Path(photos), images, names, sfm, alignment, poses, board, camera, adjustment)
 
 
 def reconstruct_asset(
@@ -197,7 +230,7 @@ def reconstruct_asset(
     any way about the vertical): it is registered to the first (``reconstruct.sides``) and carves the
     underside that the board hid; ``turned_over_poses``: its known poses, as ``known_poses``."""
     from assets.mjcf import AssetSpec, Material, write_asset
-    from reconstruct.clean import clean_mesh, finish, largest_part
+    from reconstruct.clean import clean_mesh, finish, object_part
     from reconstruct.dense import fuse, stereo_depths
     from reconstruct.hull import PhotoSet, carve_sets, set_silhouettes
     from reconstruct.sides import register_second_set, surface_points
@@ -216,6 +249,7 @@ def reconstruct_asset(
     if turned_over is not None:
         sets.append(_register_photos(turned_over, board, cfg, turned_over_poses, times, "turned_over_"))
     sfm, alignment, poses, images, names = first.sfm, first.alignment, first.poses, first.images, first.names
+    camera = first.camera
     registered = len(poses)
     if cameras_out is not None:
         from graspkit.provenance import write_json
@@ -229,7 +263,7 @@ def reconstruct_asset(
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
         try:
-            stereo = [stereo_depths(ph.images, ph.sfm.K, ph.sfm.radial, ph.poses, dense) for ph in sets]
+            stereo = [stereo_depths(ph.images, ph.camera.K, ph.camera.radial, ph.poses, dense) for ph in sets]
             pairs = len(stereo[0])
             if cfg.surface == "poisson":  # one set (checked above)
                 solid = clean_mesh(fuse(stereo[0], dense), cfg.clean)
@@ -237,11 +271,11 @@ def reconstruct_asset(
             photo_sets = [
                 PhotoSet(
                     ph.images,
-                    ph.sfm.K,
-                    ph.sfm.radial,
+                    ph.camera.K,
+                    ph.camera.radial,
                     ph.poses,
                     depths,
-                    np.asarray(largest_part(fuse(depths, dense), cfg.clean).vertices),
+                    np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices),
                     ph.board,
                 )
                 for ph, depths in zip(sets, stereo, strict=True)
@@ -261,7 +295,7 @@ def reconstruct_asset(
     if solid is None:
         raise failure
     times["dense_and_clean_s"] = time.perf_counter() - t
-    colour = _mean_colour(images, poses, sfm.K, solid)
+    colour = _mean_colour(images, poses, camera.K, solid)
     t = time.perf_counter()
     from reconstruct.texture import bake_texture
 
@@ -269,8 +303,8 @@ def reconstruct_asset(
     if registration is not None:
         tf = registration.first_from_second
         second = sets[1]
-        more = [(second.images, second.sfm.K, second.sfm.radial, {n: tf @ p for n, p in second.poses.items()})]
-    textured = bake_texture(solid, images, sfm.K, sfm.radial, poses, cfg.texture, more=more)
+        more = [(second.images, second.camera.K, second.camera.radial, {n: tf @ p for n, p in second.poses.items()})]
+    textured = bake_texture(solid, images, camera.K, camera.radial, poses, cfg.texture, more=more)
     times["texture_s"] = time.perf_counter() - t
     category = CATEGORY_IDS.get(cfg.name, 0)
     spec = AssetSpec(
@@ -296,6 +330,9 @@ def reconstruct_asset(
             "board_views_rejected": alignment.rejected,
             "board_centre_residual_mm": round(1000 * alignment.centre_residual_m, 3),
             "metric_scale": round(alignment.similarity.scale, 6),
+            "board_adjustment": _adjustment_facts(first.adjustment),
+            "focal_px": round(float(camera.K[0, 0]), 3),
+            "radial": round(camera.radial, 6),
             "stereo_pairs": pairs,
             "surface": cfg.surface,
             "silhouettes": silhouettes,
@@ -314,6 +351,7 @@ def reconstruct_asset(
             "sfm_points": len(second.sfm.points),
             "board_views": second.alignment.n_views,
             "metric_scale": round(second.alignment.similarity.scale, 6),
+            "board_adjustment": _adjustment_facts(second.adjustment),
             "registration_fitness": round(registration.fitness, 4),
             "registration_rms_mm": round(1000 * registration.rms_m, 3),
             "first_from_second": np.round(registration.first_from_second, 7).tolist(),
@@ -326,7 +364,15 @@ def reconstruct_asset(
         f"reprojection error {sfm.mean_reprojection_error:.2f} px.",
         f"Metric scale, up axis and ground plane from the board seen in {alignment.n_views} photos "
         + (f"({alignment.rejected} more gave a board pose that disagreed, left out) " if alignment.rejected else "")
-        + f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS).",
+        + f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS)"
+        + (
+            f"; then a bundle adjustment with the board's {first.adjustment.corners} corners fixed at their printed "
+            f"positions ({first.adjustment.observations} sightings, each weighted {cfg.board_weight}x): corner error "
+            f"{first.adjustment.corner_error_before_px:.2f} -> {first.adjustment.corner_error_after_px:.2f} px, focal "
+            f"length {first.adjustment.focal_before_px:.1f} -> {first.adjustment.focal_after_px:.1f} px."
+            if first.adjustment
+            else "."
+        ),
         f"Dense: OpenCV StereoSGBM on {pairs} rectified neighbour pairs, fused in an Open3D TSDF "
         f"(voxel {cfg.dense.voxel * 1000:.1f} mm, baselines {dense.baseline[0] * 100:.0f}-{dense.baseline[1] * 100:.0f} cm).",
         (

@@ -4,7 +4,10 @@
 SIMPLE_RADIAL camera); keeps the largest model. ``align_to_board(sfm, images, board)``: in each
 registered photo the board's pose (PnP with the SfM intrinsics) gives the camera centre in the board's
 world frame; a similarity (scale, rotation, translation) fitted to all those centres (Umeyama) maps
-the SfM model into metres, z up, board centred at the origin.
+the SfM model into metres, z up, board centred at the origin. ``adjust_to_board(sfm, alignment, ...)``:
+a bundle adjustment of that metric model in which the board's ChArUco corners are points of known,
+fixed position: the board then sets the scale, the frame and the intrinsics together with the SIFT
+tracks, instead of the camera centres alone.
 
 Pixel conventions: COLMAP puts the top-left pixel's centre at (0.5, 0.5); this project at (0, 0), so
 principal points are shifted by 0.5 where they cross.
@@ -13,13 +16,13 @@ principal points are shifted by 0.5 where they cross.
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from graspkit.charuco import BoardConfig, estimate_pose_with
+from graspkit.charuco import BoardConfig, board_to_world, detect, pose_from_corners
 from graspkit.errors import UserError
 
 
@@ -33,6 +36,7 @@ class SfmResult:
     points: np.ndarray  # (N, 3) sparse points, SfM units
     n_images: int
     mean_reprojection_error: float  # pixels
+    model: object = field(default=None, compare=False, repr=False)  # the pycolmap.Reconstruction, if any
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,11 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
             "the photos need overlap (rings of views around the object)"
         )
     recon = max(models.values(), key=lambda r: r.num_reg_images())
+    return _result(recon, len(names))
+
+
+def _result(recon, n_images: int) -> SfmResult:
+    """SfmResult of a pycolmap.Reconstruction (one SIMPLE_RADIAL camera)."""
     cam = next(iter(recon.cameras.values()))
     f, cx, cy, k = cam.params
     K = np.array([[f, 0, cx - 0.5], [0, f, cy - 0.5], [0, 0, 1.0]])
@@ -110,7 +119,8 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
         cam_from_world[:3, :] = image.cam_from_world().matrix()
         poses[image.name] = np.linalg.inv(cam_from_world)
     points = np.array([p.xyz for p in recon.points3D.values()]) if recon.num_points3D() else np.zeros((0, 3))
-    return SfmResult(K, float(k), poses, points, len(names), float(recon.compute_mean_reprojection_error()))
+    recon.update_point_3d_errors()
+    return SfmResult(K, float(k), poses, points, n_images, float(recon.compute_mean_reprojection_error()), recon)
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray) -> Similarity:
@@ -150,14 +160,35 @@ class BoardAlignment:
     rejected: int = 0  # photos whose board pose disagreed (a flipped PnP solution)
 
 
-def align_to_board(sfm: SfmResult, images: Path, board: BoardConfig, min_views: int = 3) -> BoardAlignment:
-    src, dst = [], []
-    dist = np.array([sfm.radial, 0.0, 0.0, 0.0])
-    for name, pose in sorted(sfm.world_from_camera.items()):
+Detections = dict[str, tuple[np.ndarray, np.ndarray]]  # photo name -> ChArUco (ids (N,), pixels (N, 2) (x, y))
+
+
+def detect_board(images: Path, names, board: BoardConfig) -> Detections:
+    """The board's ChArUco corners in each named photo (those where any are found)."""
+    out = {}
+    for name in sorted(names):
         img = cv2.imread(str(Path(images) / name))
         if img is None:
             continue
-        board_pose = estimate_pose_with(board, cv2.cvtColor(img, cv2.COLOR_BGR2RGB), sfm.K, dist)
+        ids, px = detect(board, cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        if len(ids):
+            out[name] = (ids, px)
+    return out
+
+
+def align_to_board(
+    sfm: SfmResult, images: Path, board: BoardConfig, min_views: int = 3, detections: Detections | None = None
+) -> BoardAlignment:
+    """The similarity from the SfM model to the board frame (see the module docstring); ``detections``:
+    :func:`detect_board` of the photos, if already made."""
+    if detections is None:
+        detections = detect_board(images, sfm.world_from_camera, board)
+    src, dst = [], []
+    dist = np.array([sfm.radial, 0.0, 0.0, 0.0])
+    for name, pose in sorted(sfm.world_from_camera.items()):
+        if name not in detections:
+            continue
+        board_pose = pose_from_corners(board, *detections[name], sfm.K, dist)
         if board_pose is not None:
             src.append(pose[:3, 3])
             dst.append(board_pose[:3, 3])
@@ -175,3 +206,103 @@ def align_to_board(sfm: SfmResult, images: Path, board: BoardConfig, min_views: 
         )
     residual = float(np.sqrt(np.mean(np.sum((sim.apply(src[keep]) - dst[keep]) ** 2, axis=1))))
     return BoardAlignment(sim, int(keep.sum()), residual, int((~keep).sum()))
+
+
+@dataclass(frozen=True)
+class BoardAdjustment:
+    """What :func:`adjust_to_board` did."""
+
+    corners: int  # board corners in the adjustment (each seen in at least two photos)
+    observations: int  # their sightings
+    corner_error_before_px: float  # mean reprojection error of the fixed corners, before and after
+    corner_error_after_px: float
+    focal_before_px: float
+    focal_after_px: float
+
+
+def adjust_to_board(
+    sfm: SfmResult, alignment: BoardAlignment, detections: Detections, board: BoardConfig, weight: int = 10
+) -> tuple[SfmResult, BoardAdjustment | None]:
+    """Bundle adjustment (pycolmap) of the SfM model, mapped into the board frame by ``alignment``, with the
+    board's corners as points fixed at their printed positions, seen where ``detections`` found them;
+    camera poses, SIFT points, focal length and radial distortion are refined. Returns the model in the
+    board frame (metres) and the adjustment's figures, or the mapped model and None where fewer than four
+    corners were seen twice.
+
+    ``weight``: each corner sighting counts this many times (COLMAP's adjustment has no per-residual
+    weights, so the sighting is repeated). ChArUco corners are located far better than SIFT keypoints:
+    after the adjustment their residuals are ~0.08 px against SIFT's ~0.3 px, an inverse-variance weight of
+    about 14. Measured on the 48-photo handset captures (both photo sets): the focal length's error fell
+    from +0.27% to +0.10% (weight 1: +0.25%), the camera centres' from 1.9 to 1.1 mm RMS, and the two-set
+    hull's F@2mm rose from 0.923 to 0.972 (weight 1: 0.943; true poses: 0.971)."""
+    import pycolmap
+
+    old = pycolmap.Reconstruction(sfm.model)  # a copy: ``sfm`` stays in SfM units
+    s = alignment.similarity
+    old.transform(pycolmap.Sim3d(s.scale, pycolmap.Rotation3d(s.rotation), s.translation))
+    mapped = _result(old, sfm.n_images)
+    corners = board_to_world(board)[:3, :3] @ board.board().getChessboardCorners().T
+    corners = corners.T + board_to_world(board)[:3, 3]  # (48, 3) world
+    # COLMAP cannot add keypoints to a registered image: rebuild the model with each image's SIFT
+    # observations followed by its corner sightings.
+    recon = pycolmap.Reconstruction()
+    recon.add_camera_with_trivial_rig(next(iter(old.cameras.values())))
+    sift: dict[int, list] = {}
+    sightings: dict[int, list] = {}
+    for image in old.images.values():
+        if not image.has_pose:
+            continue
+        keypoints = []
+        for p in image.points2D:
+            if p.has_point3D():
+                sift.setdefault(p.point3D_id, []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
+                keypoints.append(p.xy)
+        for i, xy in zip(*detections.get(image.name, ((), ())), strict=True):
+            for _ in range(weight):
+                sightings.setdefault(int(i), []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
+                keypoints.append(np.asarray(xy) + 0.5)  # COLMAP's pixel convention
+        new = pycolmap.Image(
+            name=image.name,
+            keypoints=np.array(keypoints, float).reshape(-1, 2),
+            camera_id=image.camera_id,
+            image_id=image.image_id,
+        )
+        recon.add_image_with_trivial_frame(new, image.cam_from_world())
+    for pid, track in sift.items():
+        recon.add_point3D(old.point3D(pid).xyz, pycolmap.Track(track))
+    fixed = {
+        i: recon.add_point3D(corners[i], pycolmap.Track(t))
+        for i, t in sightings.items()
+        if len({e.image_id for e in t}) >= 2
+    }
+    if len(fixed) < 4:
+        return mapped, None
+
+    def corner_error() -> float:
+        errs = []
+        for pid in fixed.values():
+            point = recon.point3D(pid)
+            for e in point.track.elements[::weight]:
+                image = recon.image(e.image_id)
+                errs.append(np.linalg.norm(image.project_point(point.xyz) - image.point2D(e.point2D_idx).xy))
+        return float(np.mean(errs))
+
+    before = corner_error()
+    config = pycolmap.BundleAdjustmentConfig()
+    for image_id in recon.reg_image_ids():
+        config.add_image(image_id)
+    for pid in fixed.values():
+        config.add_constant_point(pid)
+    options = pycolmap.BundleAdjustmentOptions()
+    options.print_summary = False
+    pycolmap.create_default_bundle_adjuster(options, config, recon).solve()
+    adjusted = _result(recon, sfm.n_images)
+    report = BoardAdjustment(
+        len(fixed),
+        sum(len(t) for t in sightings.values()) // weight,
+        before,
+        corner_error(),
+        float(mapped.K[0, 0]),
+        float(adjusted.K[0, 0]),
+    )
+    return adjusted, report

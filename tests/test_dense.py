@@ -137,3 +137,21 @@ def test_board_print_mask_marks_the_visible_board_and_never_the_can(cola_stereo)
         moved = poses[name].copy()
         moved[:3, 3] += [0.01, 0.0, 0.0]
         assert board_print_mask(image, K, np.zeros(5), moved, board).mean() < 0.2 * shows.mean()
+
+
+def test_object_part_joins_the_pieces_of_one_object_and_drops_what_stands_apart():
+    import trimesh
+
+    from reconstruct.clean import CleanConfig, object_part
+
+    def sphere(centre, radius, subdivisions):
+        return trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius).apply_translation(centre)
+
+    body = sphere([0, 0, 0.05], 0.03, 4)  # 5,120 faces
+    lid = sphere([0, 0, 0.0835], 0.003, 3)  # 1,280 faces, 0.5 mm above the body: split off by a stereo gap
+    speck = sphere([0.0, 0.031, 0.05], 0.0005, 1)  # 80 faces, touching: too small to count
+    far = sphere([0.1, 0, 0.05], 0.01, 3)  # 1,280 faces, 6 cm away: something else on the board
+    part = object_part(trimesh.util.concatenate([body, lid, speck, far]), CleanConfig(min_faces=200))
+    assert len(part.faces) == len(body.faces) + len(lid.faces)
+    assert part.bounds[1, 2] == pytest.approx(0.0865)
+    assert part.bounds[1, 0] < 0.031

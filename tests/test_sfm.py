@@ -9,7 +9,7 @@ import pytest
 import assets
 from graspkit.charuco import BoardConfig
 from reconstruct.capture import CaptureConfig, capture
-from reconstruct.sfm import align_to_board, run_sfm, umeyama
+from reconstruct.sfm import adjust_to_board, align_to_board, detect_board, run_sfm, umeyama
 
 pytest.importorskip("pycolmap")
 
@@ -60,3 +60,18 @@ def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
     d_tru = np.linalg.norm(tru[:, None] - tru[None], axis=2)
     far = d_tru > 0.05
     assert np.abs(d_est[far] / d_tru[far] - 1).mean() < 0.01  # metric scale within 1%
+
+    # The bundle adjustment with the board's corners fixed: closer to the truth than the similarity alone
+    # (here: corner error 0.30 -> 0.07 px, focal error +0.52% -> +0.19%, camera centres 3.9 -> 1.3 mm RMS).
+    board = BoardConfig.load(photos / "board.json")
+    adjusted, report = adjust_to_board(sfm, al, detect_board(photos / "images", names, board), board)
+    assert report is not None
+    assert report.corners >= 20
+    assert report.corner_error_after_px < 0.5 * report.corner_error_before_px
+    true_focal = json.loads((photos / "cameras.json").read_text())["views"][0]["K"][0][0]
+    assert abs(adjusted.K[0, 0] / true_focal - 1) < abs(sfm.K[0, 0] / true_focal - 1)
+    after = np.array([adjusted.world_from_camera[n][:3, 3] for n in names])
+    rms = lambda e: float(np.sqrt(np.mean(np.sum(e**2, axis=1))))  # noqa: E731
+    assert rms(after - tru) < 0.6 * rms(est - tru)
+    assert sfm.model.num_points3D() == len(sfm.points)  # the SfM model itself is left in SfM units
+    np.testing.assert_allclose(sfm.model.points3D[next(iter(sfm.model.points3D))].xyz, sfm.points[0])
