@@ -27,12 +27,16 @@
     <mesh file="cola_collision_7.obj"/>
     <mesh file="cola_collision_8.obj"/>
     <mesh file="cola_collision_9.obj"/>
+    <mesh file="cola_collision_10.obj"/>
+    <mesh file="cola_collision_11.obj"/>
+    <mesh file="cola_collision_12.obj"/>
+    <mesh file="cola_collision_13.obj"/>
   </asset>
 
   <worldbody>
     <body name="cola" childclass="cola">
       <freejoint name="cola_free"/>
-      <inertial pos="0.000150785 1.09998e-05 0.0596519" mass="0.355489" fullinertia="0.000503419 0.000503391 0.000188681 -1.35825e-07 -7.48166e-07 5.02545e-07"/>
+      <inertial pos="-0.000104626 2.79407e-06 0.0595589" mass="0.355028" fullinertia="0.000501665 0.000501623 0.000188376 1.16973e-07 -1.35358e-06 1.13311e-06"/>
       <geom mesh="cola" material="cola" class="visual"/>
       <geom mesh="cola_collision_0" class="collision"/>
       <geom mesh="cola_collision_1" class="collision"/>
@@ -44,6 +48,10 @@
       <geom mesh="cola_collision_7" class="collision"/>
       <geom mesh="cola_collision_8" class="collision"/>
       <geom mesh="cola_collision_9" class="collision"/>
+      <geom mesh="cola_collision_10" class="collision"/>
+      <geom mesh="cola_collision_11" class="collision"/>
+      <geom mesh="cola_collision_12" class="collision"/>
+      <geom mesh="cola_collision_13" class="collision"/>
     </body>
   </worldbody>
 </mujoco>

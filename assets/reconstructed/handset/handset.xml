@@ -23,12 +23,14 @@
     <mesh file="handset_collision_3.obj"/>
     <mesh file="handset_collision_4.obj"/>
     <mesh file="handset_collision_5.obj"/>
+    <mesh file="handset_collision_6.obj"/>
+    <mesh file="handset_collision_7.obj"/>
   </asset>
 
   <worldbody>
     <body name="handset" childclass="handset">
       <freejoint name="handset_free"/>
-      <inertial pos="0.000124104 0.000685276 0.023819" mass="0.15108" fullinertia="4.04134e-05 0.000529965 0.000534798 -6.76482e-06 -6.25958e-08 6.77975e-07"/>
+      <inertial pos="0.0029862 -1.05505e-05 0.0235284" mass="0.156311" fullinertia="4.2906e-05 0.000571388 0.000577218 -2.16931e-07 4.43472e-06 -1.15427e-09"/>
       <geom mesh="handset" material="handset" class="visual"/>
       <geom mesh="handset_collision_0" class="collision"/>
       <geom mesh="handset_collision_1" class="collision"/>
@@ -36,6 +38,8 @@
       <geom mesh="handset_collision_3" class="collision"/>
       <geom mesh="handset_collision_4" class="collision"/>
       <geom mesh="handset_collision_5" class="collision"/>
+      <geom mesh="handset_collision_6" class="collision"/>
+      <geom mesh="handset_collision_7" class="collision"/>
     </body>
   </worldbody>
 </mujoco>
