@@ -3,6 +3,7 @@
 reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 12] [--seed 0]
     [--turned-over [--yaw DEG] [--offset X,Y]]
 reconstruct run PHOTOS_DIR --name cola --out assets/cola [--board charuco.json] [--turned-over PHOTOS_2]
+    [--board-weight 10]
 reconstruct evaluate ASSET_DIR --reference REF.obj [--out FILE.json]
 """
 
@@ -47,6 +48,12 @@ def _parser() -> argparse.ArgumentParser:
         help="hull: silhouettes carved by the stereo free space (default); poisson: the stereo surface alone",
     )
     r.add_argument("--hull-voxel-mm", type=float, default=1.0, help="voxel of the hull grid, mm (default 1)")
+    r.add_argument(
+        "--board-weight",
+        type=int,
+        default=10,
+        help="weight of each board corner in the bundle adjustment with the board (default 10; 0: no adjustment)",
+    )
     r.add_argument("--overwrite", action="store_true", help="replace an existing asset folder")
     r.add_argument(
         "--turned-over",
@@ -107,6 +114,7 @@ def _main(args: argparse.Namespace) -> int:
             density=args.density,
             surface=args.surface,
             hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
+            board_weight=args.board_weight,
         )
         board = BoardConfig.load(args.board) if args.board else None
         facts = reconstruct_asset(

@@ -71,7 +71,7 @@ class ReconstructConfig:
             raise UserError(f"--surface must be hull or poisson, got {self.surface!r}")
         if not 0 <= self.board_weight <= 100:
             raise UserError(
-                f"board_weight must be 0..100 (0: no bundle adjustment with the board), got {self.board_weight}"
+                f"--board-weight must be 0..100 (0: no bundle adjustment with the board), got {self.board_weight}"
             )
 
 

@@ -36,9 +36,16 @@ def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_refe
     assert rec["surface"] == "hull"
     assert rec["silhouettes"] == 48
     assert q["watertight"]
-    assert q["chamfer_mm"] < 1.0  # 0.64 mm here; 1.57 mm with the Poisson surface of the stereo alone
+    assert q["chamfer_mm"] < 1.0  # 0.58 mm here; 1.57 mm with the Poisson surface of the stereo alone
     assert q["volume_error"] < 0.05
-    assert "reconstructed from 48 photos" in (out / "README.md").read_text()
+    adjusted = rec["board_adjustment"]  # the bundle adjustment with the board's corners
+    assert adjusted["corners"] >= 20
+    assert adjusted["corner_error_px"][1] < 0.5 * adjusted["corner_error_px"][0]
+    true_focal = json.loads((photos / "cameras.json").read_text())["views"][0]["K"][0][0]
+    assert abs(adjusted["focal_px"][1] / true_focal - 1) < abs(adjusted["focal_px"][0] / true_focal - 1)
+    readme = (out / "README.md").read_text()
+    assert "reconstructed from 48 photos" in readme
+    assert "bundle adjustment with the board" in readme
     # The asset tests of the foundation: compiles, rests upright on a plane, convex hulls.
     model = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))
     data = mujoco.MjData(model)
@@ -77,6 +84,8 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     assert "cannot read the photo" in _run_error(["run", str(corrupt), "--name", "x", "--out", str(out)], capsys)
     err = _run_error(["run", str(photos), "--turned-over", str(empty), "--name", "x", "--out", str(out)], capsys)
     assert "no JPEG or PNG photos" in err
+    err = _run_error(["run", str(photos), "--board-weight", "-1", "--name", "x", "--out", str(out)], capsys)
+    assert "--board-weight must be 0..100" in err
     noise = tmp_path / "noise"
     noise.mkdir()
     import cv2
