@@ -1,6 +1,7 @@
 """``reconstruct run``: photos of an object on a ChArUco board -> a MuJoCo asset, as one straight pipeline.
 
-check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the board -> dense stereo
+check photos -> SfM (pycolmap, CPU) -> metric scale and ground plane from the board, then a bundle
+adjustment with the board's corners fixed (``reconstruct.sfm.adjust_to_board``) -> dense stereo
 (SGBM pairs, fused in a TSDF) -> surface: by default the visual hull carved by the stereo free space
 (``reconstruct.hull``), or Poisson on the fused stereo alone (``surface="poisson"``); cut and capped on the
 board, decimated, watertight ->
@@ -259,12 +260,13 @@ def reconstruct_asset(
     # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
     t = time.perf_counter()
     solid, failure, registration = None, None, None
-    silhouettes = 0
+    silhouettes, most_pairs = 0, [0] * len(sets)
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
         try:
             stereo = [stereo_depths(ph.images, ph.camera.K, ph.camera.radial, ph.poses, dense) for ph in sets]
             pairs = len(stereo[0])
+            most_pairs = [max(m, len(s)) for m, s in zip(most_pairs, stereo, strict=True)]
             if cfg.surface == "poisson":  # one set (checked above)
                 solid = clean_mesh(fuse(stereo[0], dense), cfg.clean)
                 break
@@ -293,6 +295,14 @@ def reconstruct_asset(
         except UserError as e:
             failure = e
     if solid is None:
+        for ph, n in zip(sets, most_pairs, strict=True):
+            if n < len(ph.names) / 3:  # a capture of 48 photos in two rings of 24 makes 26-30 pairs
+                raise UserError(
+                    f"stereo matched only {n} neighbour pairs among the {len(ph.names)} photos of {ph.folder}, too "
+                    "few to make the object's surface; take 24 or more views a ring, so that neighbours stand "
+                    f"{100 * cfg.dense.baseline[0]:.0f}-{100 * cfg.dense.baseline[1]:.0f} cm apart and look within "
+                    f"{cfg.dense.max_axis_angle_deg:.0f} degrees of each other"
+                ) from None
         raise failure
     times["dense_and_clean_s"] = time.perf_counter() - t
     colour = _mean_colour(images, poses, camera.K, solid)

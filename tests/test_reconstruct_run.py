@@ -86,6 +86,15 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     assert "no JPEG or PNG photos" in err
     err = _run_error(["run", str(photos), "--board-weight", "-1", "--name", "x", "--out", str(out)], capsys)
     assert "--board-weight must be 0..100" in err
+    sparse = tmp_path / "sparse"  # 12 of the 48 photos, 60 degrees apart: no stereo neighbours
+    (sparse / "images").mkdir(parents=True)
+    for k in range(0, 48, 4):
+        shutil.copy(photos / "images" / f"view_{k:03d}.png", sparse / "images")
+    err = _run_error(
+        ["run", str(sparse), "--poses", str(photos / "cameras.json"), "--name", "x", "--out", str(out)], capsys
+    )
+    assert "stereo matched only 0 neighbour pairs among the 12 photos" in err
+    assert "24 or more views a ring" in err
     noise = tmp_path / "noise"
     noise.mkdir()
     import cv2
