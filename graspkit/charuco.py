@@ -74,6 +74,13 @@ def board_to_world(cfg: BoardConfig) -> np.ndarray:
     return tf
 
 
+def corners_in_world(cfg: BoardConfig) -> np.ndarray:
+    """(N, 3) the board's ChArUco corners in the world frame (metres, on z = 0), in corner-id order."""
+    corners = cfg.board().getChessboardCorners().astype(np.float64)
+    tf = board_to_world(cfg)
+    return corners @ tf[:3, :3].T + tf[:3, 3]
+
+
 def detect(cfg: BoardConfig, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners in an image: (ids (N,), pixels (N, 2) as (x, y)); empty arrays if none."""
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)

@@ -38,6 +38,7 @@ def object_part(fused, cfg: CleanConfig = CleanConfig(), join: float = 0.005):
     faces that comes within ``join`` metres of those kept (trimesh.Trimesh). Stereo on a plain band
     splits one object into parts: on the cola capture the can's lid (7,300 faces) came apart from its body
     (13,400) one run in two, and the largest part alone then lacked the top 20 mm (hull F@2mm 0.91 -> 0.76)."""
+    import trimesh
     from scipy.spatial import cKDTree
 
     parts = sorted(fused.split(only_watertight=False), key=lambda m: -len(m.faces))
@@ -51,8 +52,6 @@ def object_part(fused, cfg: CleanConfig = CleanConfig(), join: float = 0.005):
         grew = bool(near)
         kept += near
         rest = [p for p in rest if not any(p is n for n in near)]
-    import trimesh
-
     return trimesh.util.concatenate(kept) if len(kept) > 1 else kept[0]
 
 

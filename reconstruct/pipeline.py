@@ -201,11 +201,12 @@ def _register_photos(
     t = time.perf_counter()
     detections = detect_board(images, sfm.world_from_camera, board)
     alignment = align_to_board(sfm, images, board, detections=detections)
-    camera, adjustment = sfm, None
-    poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
     if cfg.board_weight:
         camera, adjustment = adjust_to_board(sfm, alignment, detections, board, cfg.board_weight)
         poses = camera.world_from_camera
+    else:
+        camera, adjustment = sfm, None
+        poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
     times[f"{label}board_s"] = time.perf_counter() - t
     return _Photos(Path(photos), images, names, sfm, alignment, poses, board, camera, adjustment)
 

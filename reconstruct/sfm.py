@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from graspkit.charuco import BoardConfig, board_to_world, detect, pose_from_corners
+from graspkit.charuco import BoardConfig, corners_in_world, detect, pose_from_corners
 from graspkit.errors import UserError
 
 
@@ -232,17 +232,17 @@ def adjust_to_board(
     ``weight``: each corner sighting counts this many times (COLMAP's adjustment has no per-residual
     weights, so the sighting is repeated). ChArUco corners are located far better than SIFT keypoints:
     after the adjustment their residuals are ~0.08 px against SIFT's ~0.3 px, an inverse-variance weight of
-    about 14. Measured on the 48-photo handset captures (both photo sets): the focal length's error fell
-    from +0.27% to +0.10% (weight 1: +0.25%), the camera centres' from 1.9 to 1.1 mm RMS, and the two-set
-    hull's F@2mm rose from 0.923 to 0.972 (weight 1: 0.943; true poses: 0.971)."""
+    about 14. Measured on the benchmark's 48-photo handset captures (upright / upside-down set): the focal
+    length's error went from +0.27 / +0.23% to +0.16 / +0.09% (weight 1: +0.25 / +0.21%), the camera
+    centres' from 2.0 / 1.7 to 1.4 / 0.8 mm RMS, and the two-set hull's F@2mm from 0.923 to 0.972 (weight 1:
+    0.943; true poses: 0.971)."""
     import pycolmap
 
     old = pycolmap.Reconstruction(sfm.model)  # a copy: ``sfm`` stays in SfM units
     s = alignment.similarity
     old.transform(pycolmap.Sim3d(s.scale, pycolmap.Rotation3d(s.rotation), s.translation))
     mapped = _result(old, sfm.n_images)
-    corners = board_to_world(board)[:3, :3] @ board.board().getChessboardCorners().T
-    corners = corners.T + board_to_world(board)[:3, 3]  # (48, 3) world
+    corners = corners_in_world(board)
     # COLMAP cannot add keypoints to a registered image: rebuild the model with each image's SIFT
     # observations followed by its corner sightings.
     recon = pycolmap.Reconstruction()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import assets
-from graspkit.charuco import BoardConfig, board_to_world, detect, estimate_pose
+from graspkit.charuco import BoardConfig, corners_in_world, detect, estimate_pose
 from reconstruct.capture import CaptureConfig, capture
 
 CFG = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 55.0), views_per_ring=2)
@@ -40,8 +40,7 @@ def test_board_pose_from_each_photo_matches_the_truth(photos):
 
 def test_board_frame_maps_the_corners_onto_the_world_plane():
     cfg = BoardConfig()
-    corners = cfg.board().getChessboardCorners()
-    world = (board_to_world(cfg) @ np.c_[corners, np.ones(len(corners))].T).T[:, :3]
+    world = corners_in_world(cfg)
     w, h = cfg.size
     assert np.allclose(world[:, 2], 0)
     assert np.allclose(world.mean(axis=0)[:2], 0, atol=1e-6)  # centred (corners are float32)
