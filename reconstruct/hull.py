@@ -16,13 +16,15 @@ from above, such as the recessed lid of a can):
 2. **Carving** on a voxel grid (``voxel``) over the object's box: a voxel stays when at most
    ``max_misses`` of the photos that see it put it outside their silhouette (one bad silhouette then
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
-   ``free_margin`` in front of their surface (free space).
+   ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
+   voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
    cubes (scikit-image), closed on the board plane z = 0: watertight by construction.
 
 A visual hull cannot see a concavity that no photo looks into, nor what the board hides (a can's domed
 bottom, the underside of a handset's bar): those come out filled, unless a second photo set of the object
-upside down (``carve_sets``, registered by ``reconstruct.sides``) carves them. Frames: world = board frame, metres, z up; poses world_from_camera
+upside down (``carve_sets``, registered by ``reconstruct.sides``) carves them. Then each set's silhouettes
+are seeded by both sets' stereo surfaces (:func:`seeds_from_others`). Frames: world = board frame, metres, z up; poses world_from_camera
 (4, 4), OpenCV camera frame; pixels (x, y).
 """
 
@@ -53,6 +55,11 @@ class HullConfig:
     # the cola alone 0.906 -> 0.909.
     free_margin: float = 0.001
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
+    # metres behind a stereo surface (along its rays) that no silhouette carves when ``free_votes`` maps
+    # see it so: GrabCut gives a can's bright rim to the bright wall behind it in the low views, and the
+    # rim came out 2-3 mm low. Benchmark can (two sets, cached carve inputs): F@2 0.954 -> 0.962 (1 mm:
+    # 0.958, 3 mm: 0.948, stereo's errors then stay); upright set alone 0.936 -> 0.945; handset 0.969 -> 0.969.
+    stereo_keep: float = 0.002
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
     # The board's print (board_print_mask): a pixel shows it when, in a window of print_window px, the
@@ -239,13 +246,33 @@ def carve(
     return carve_sets([PhotoSet(Path(images), K, radial, poses, stereo, object_points, board)], cfg, progress)
 
 
-def set_silhouettes(ps: PhotoSet, cfg: HullConfig = HullConfig(), progress: bool = False) -> dict[str, np.ndarray]:
+def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's depth in the rectified camera of ``s`` and the stereo depth at its pixel (N,) each,
+    metres (0 where the map has none or the point is outside the image or behind the camera)."""
+    cam = (points - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+    h, w = s.depth.shape
+    z = cam[:, 2]
+    front = z > 1e-6
+    u = np.full(len(points), -1)
+    v = np.full(len(points), -1)
+    u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
+    v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
+    ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d = np.zeros(len(points), np.float32)
+    d[ok] = s.depth[v[ok], u[ok]]
+    return z, d
+
+
+def set_silhouettes(
+    ps: PhotoSet, cfg: HullConfig = HullConfig(), progress: bool = False, seeds: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Silhouette (H, W) bool of each photo of a set that gave one (see :func:`silhouette`), seeded by the
-    set's own surface, board and stereo (its own frame: the masks do not depend on ``world_from_set``)."""
+    set's own surface, board and stereo (its own frame: the masks do not depend on ``world_from_set``)
+    and by ``seeds`` (N, 3), more points of the object in the set's frame (see :func:`seeds_from_others`)."""
     from tqdm import tqdm
 
     dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
-    own = ps.object_points
+    own = ps.object_points if seeds is None else np.concatenate([ps.object_points, seeds])
     box = (np.array([*(own[:, :2].min(axis=0) - cfg.margin), 0.0]), own.max(axis=0) + cfg.margin)
     board_seen = {s.name: s.world_points() for s in ps.stereo}
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
@@ -260,6 +287,17 @@ def set_silhouettes(ps: PhotoSet, cfg: HullConfig = HullConfig(), progress: bool
         if sil.any():
             out[name] = sil
     return out
+
+
+def seeds_from_others(sets: list[PhotoSet], k: int) -> np.ndarray:
+    """The fused stereo surfaces of all sets but the ``k``-th, in the ``k``-th set's board frame (N, 3):
+    registered, they seed its silhouettes where its own stereo found nothing. A point of the object
+    projects inside the object's silhouette whether or not that photo sees it, so another set's surface
+    holds there too: the upside-down can's neck stands dark on the board and its own stereo starts 28 mm
+    up, but the upright photos' stereo has the neck."""
+    to_k = np.linalg.inv(sets[k].world_from_set)
+    others = [_apply(to_k @ ps.world_from_set, ps.object_points) for j, ps in enumerate(sets) if j != k]
+    return np.concatenate(others) if others else np.zeros((0, 3))
 
 
 def carve_sets(
@@ -300,6 +338,15 @@ def carve_sets(
     used = 0
     # The voxel centres in each set's board frame (the first set's is the grid's own).
     centres = [_apply(np.linalg.inv(ps.world_from_set), world_centres) for ps in sets]
+    # The voxels that stereo saw as the object: within ``stereo_keep`` behind the surface of a depth map
+    # (along its rays), in ``free_votes`` maps or more. No silhouette carves them.
+    behind = np.zeros(len(world_centres), np.int16)
+    if cfg.stereo_keep > 0:
+        for ps, in_set in zip(sets, centres, strict=True):
+            for s in ps.stereo:
+                z, d = _depth_at(s, in_set)
+                behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
+    protected = behind >= cfg.free_votes
     for ps, in_set, sils in zip(
         sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
     ):
@@ -313,21 +360,11 @@ def carve_sets(
             inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
             on = np.zeros(len(alive), bool)
             on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
-            misses[alive] += inside_image & ~on
+            misses[alive] += inside_image & ~on & ~protected[alive]
             alive = alive[misses[alive] <= cfg.max_misses]
     for ps, in_set in zip(sets, centres, strict=True):
         for s in ps.stereo:
-            cam = (in_set[alive] - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
-            h, w = s.depth.shape
-            z = cam[:, 2]
-            front = z > 1e-6
-            u = np.full(len(alive), -1)
-            v = np.full(len(alive), -1)
-            u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
-            v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
-            ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-            d = np.zeros(len(alive), np.float32)
-            d[ok] = s.depth[v[ok], u[ok]]
+            z, d = _depth_at(s, in_set[alive])
             free[alive] += (d > 0) & (z < d - cfg.free_margin)
             alive = alive[free[alive] < cfg.free_votes]
     if used < 3:

@@ -234,8 +234,8 @@ def reconstruct_asset(
     from assets.mjcf import AssetSpec, Material, write_asset
     from reconstruct.clean import clean_mesh, finish, object_part
     from reconstruct.dense import fuse, stereo_depths
-    from reconstruct.hull import PhotoSet, carve_sets, set_silhouettes
-    from reconstruct.sides import register_second_set, surface_points
+    from reconstruct.hull import PhotoSet, carve_sets, seeds_from_others, set_silhouettes
+    from reconstruct.sides import refine_height, register_second_set, surface_points
 
     out = Path(out)
     if out.exists() and not overwrite:
@@ -260,7 +260,7 @@ def reconstruct_asset(
     # Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
     # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
     t = time.perf_counter()
-    solid, failure, registration = None, None, None
+    solid, failure, registration, height = None, None, None, None
     silhouettes, most_pairs = 0, [0] * len(sets)
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
@@ -283,13 +283,28 @@ def reconstruct_asset(
                 )
                 for ph, depths in zip(sets, stereo, strict=True)
             ]
-            masks = [set_silhouettes(ps, cfg.hull) for ps in photo_sets]
-            if len(photo_sets) > 1:
-                single = [
-                    carve_sets([ps], cfg.hull, silhouettes=[m])[0] for ps, m in zip(photo_sets, masks, strict=True)
-                ]
+            if len(photo_sets) == 1:
+                masks = [set_silhouettes(photo_sets[0], cfg.hull)]
+            else:
+                # Each set's own hull, from every other photo's silhouette (enough to register them), ...
+                single = []
+                for ps in photo_sets:
+                    half = dataclasses.replace(ps, poses={n: ps.poses[n] for n in sorted(ps.poses)[::2]})
+                    single.append(carve_sets([half], cfg.hull, silhouettes=[set_silhouettes(half, cfg.hull)])[0])
                 registration = register_second_set(surface_points(single[0]), surface_points(single[1]), cfg.register)
-                photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=registration.first_from_second)
+                height = refine_height(
+                    (photo_sets[0].stereo, photo_sets[0].object_points),
+                    (photo_sets[1].stereo, photo_sets[1].object_points),
+                    registration.first_from_second,
+                    np.asarray(single[0].center_mass)[:2],
+                    cfg.register,
+                )
+                photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=height.first_from_second)
+                # ... then every photo's silhouette, seeded by both sets' stereo surfaces.
+                masks = [
+                    set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k))
+                    for k, ps in enumerate(photo_sets)
+                ]
             hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
             solid = finish(hull, cfg.clean)
             break
@@ -312,7 +327,7 @@ def reconstruct_asset(
 
     more = []
     if registration is not None:
-        tf = registration.first_from_second
+        tf = height.first_from_second
         second = sets[1]
         more = [(second.images, second.camera.K, second.camera.radial, {n: tf @ p for n, p in second.poses.items()})]
     textured = bake_texture(solid, images, camera.K, camera.radial, poses, cfg.texture, more=more)
@@ -365,7 +380,13 @@ def reconstruct_asset(
             "board_adjustment": _adjustment_facts(second.adjustment),
             "registration_fitness": round(registration.fitness, 4),
             "registration_rms_mm": round(1000 * registration.rms_m, 3),
-            "first_from_second": np.round(registration.first_from_second, 7).tolist(),
+            "height_from_texture": {
+                "sift_matches": height.matches,
+                "agreeing": height.inliers,
+                "offset_mm": round(1000 * height.offset_m, 3),
+                "turn_deg": round(float(np.degrees(height.turn_rad)), 3),
+            },
+            "first_from_second": np.round(height.first_from_second, 7).tolist(),
         }
     pose_note = f" (known camera poses from {Path(known_poses).name}, not SfM)" if known_poses else ""
     steps = [
@@ -405,7 +426,10 @@ def reconstruct_asset(
             f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
             f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
             f"set's (Open3D ICP over {cfg.register.turns} turns: {100 * registration.fitness:.0f}% of its surface within "
-            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS), then both sets carve one grid.",
+            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS); its height then set by the "
+            f"label both sets see ({height.inliers} of {height.matches} SIFT matches agreeing: "
+            f"{1000 * height.offset_m:+.2f} mm); then both sets carve one grid, each set's silhouettes seeded by "
+            "both sets' stereo surfaces.",
         )
     if reference is not None:
         from graspkit.meshes import load_mesh

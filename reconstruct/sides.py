@@ -41,6 +41,12 @@ class RegisterConfig:
     # Search all six "which way up" hypotheses, not only upside down. Off: a can's two ends (a recessed
     # lid, a domed bottom) look alike to ICP, and on the test capture the search put the can back upright.
     any_way_up: bool = False
+    # Height from the texture (refine_height): SIFT matches between the sets' rectified stereo images with
+    # a depth, a RANSAC rigid fit (inliers within ``feature_tol``), and the median vertical offset of its
+    # inliers under the hull registration, applied when at least ``min_feature_matches`` agree.
+    feature_tol: float = 0.002  # metres
+    min_feature_matches: int = 30
+    ransac_rounds: int = 1000
 
 
 @dataclass(frozen=True)
@@ -136,3 +142,116 @@ def register_second_set(first: np.ndarray, second: np.ndarray, cfg: RegisterConf
             f"{100 * cfg.min_fitness:.0f}%): photograph the same object, turned over, on the same board"
         )
     return best
+
+
+@dataclass(frozen=True)
+class HeightFix:
+    """What :func:`refine_height` did: ``matches`` SIFT matches between the sets, ``inliers`` of them
+    agreeing on one rigid pose, ``offset_m`` the vertical shift and ``turn_rad`` the turn about the
+    vertical applied (0 when too few agreed)."""
+
+    first_from_second: np.ndarray  # (4, 4)
+    matches: int
+    inliers: int
+    offset_m: float
+    turn_rad: float = 0.0
+
+
+def _features(stereo, object_points: np.ndarray, near: float = 0.003) -> tuple[np.ndarray, np.ndarray]:
+    """SIFT keypoints of a set's rectified stereo images that have a depth and lie within ``near`` of
+    its fused object surface: (N, 3) points in the set's board frame and (N, 128) float32 descriptors."""
+    import cv2
+    from scipy.spatial import cKDTree
+
+    sift = cv2.SIFT_create(nfeatures=4000)
+    tree = cKDTree(object_points)
+    points, descriptors = [], []
+    for s in stereo:
+        kps, des = sift.detectAndCompute(cv2.cvtColor(s.colour, cv2.COLOR_RGB2GRAY), None)
+        if des is None or not len(kps):
+            continue
+        uv = np.array([k.pt for k in kps])
+        px = np.clip(np.round(uv).astype(int), 0, [s.depth.shape[1] - 1, s.depth.shape[0] - 1])
+        z = s.depth[px[:, 1], px[:, 0]].astype(float)
+        cam = np.stack([(uv[:, 0] - s.K[0, 2]) / s.K[0, 0] * z, (uv[:, 1] - s.K[1, 2]) / s.K[1, 1] * z, z], axis=1)
+        world = cam @ s.world_from_cam[:3, :3].T + s.world_from_cam[:3, 3]
+        d, _ = tree.query(world, distance_upper_bound=near)
+        keep = (z > 0) & np.isfinite(d) & (world[:, 2] > near)
+        points.append(world[keep])
+        descriptors.append(des[keep])
+    if not points:
+        return np.zeros((0, 3)), np.zeros((0, 128), np.float32)
+    return np.concatenate(points), np.concatenate(descriptors).astype(np.float32)
+
+
+def _rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Least-squares rigid transform (4, 4) with dst ~ R src + t (Kabsch); (N, 3) each, N >= 3."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    u, _, vt = np.linalg.svd((dst - md).T @ (src - ms))
+    rot = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    tf = np.eye(4)
+    tf[:3, :3], tf[:3, 3] = rot, md - rot @ ms
+    return tf
+
+
+def refine_height(
+    first,
+    second,
+    first_from_second: np.ndarray,
+    pivot: np.ndarray,
+    cfg: RegisterConfig = RegisterConfig(),
+    seed: int = 0,
+) -> HeightFix:
+    """The hull registration's vertical offset corrected by the texture both sets see.
+
+    ``first``, ``second``: the sets' stereo depths (lists of ``dense.StereoDepth``) and fused object
+    surfaces, as ``(stereo, object_points)``; ``pivot`` (2,): (x, y) in the first set's frame of the
+    vertical the turn is about, the object's centre (the centroid of the first set's visual hull: for a
+    can, on its axis, so the turn leaves where ICP put the axis). A surface whose sides are vertical (a can's wall) lets ICP
+    slide along them, and where the slide stops is decided by the ends, where each hull is wrong (the end
+    that stood on the board was hidden, the top edge is where silhouettes err): on the benchmark's can
+    the hulls put the second set 0.68 mm too high. Points of the label seen in both sets do not slide.
+    The rigid fit of the matches (RANSAC over 3-point samples, drawn from ``seed``) finds which matches
+    agree; from them only the median vertical offset and the turn about the vertical through ``pivot``
+    are taken, as shape pins tilt and position across the axis better than ~100
+    features with 0.6 mm of stereo noise do (on that can their own fit tilted the axis 0.3 deg). The
+    turn matters to a symmetric object, where ICP leaves it anywhere: the second set's photos then
+    texture the right side of it."""
+    import cv2
+
+    p2, d2 = _features(*second)
+    p1, d1 = _features(*first)
+    if len(p1) < 3 or len(p2) < 3:
+        return HeightFix(first_from_second, 0, 0, 0.0)
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d2, d1, k=2)
+    pairs = np.array(
+        [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]
+    )
+    if len(pairs) < cfg.min_feature_matches:
+        return HeightFix(first_from_second, len(pairs), 0, 0.0)
+    src, dst = p2[pairs[:, 0]], p1[pairs[:, 1]]
+    rng = np.random.default_rng(seed)
+    best = np.zeros(len(src), bool)
+    for _ in range(cfg.ransac_rounds):
+        tf = _rigid(*(x[rng.choice(len(src), 3, replace=False)] for x in (src, dst)))
+        inl = np.linalg.norm(src @ tf[:3, :3].T + tf[:3, 3] - dst, axis=1) < 1.5 * cfg.feature_tol
+        if inl.sum() > best.sum():
+            best = inl
+    if best.sum() < 3:
+        return HeightFix(first_from_second, len(pairs), 0, 0.0)
+    tf = _rigid(src[best], dst[best])
+    inliers = np.linalg.norm(src @ tf[:3, :3].T + tf[:3, 3] - dst, axis=1) < cfg.feature_tol
+    if inliers.sum() < cfg.min_feature_matches:
+        return HeightFix(first_from_second, len(pairs), int(inliers.sum()), 0.0)
+    placed = src[inliers] @ first_from_second[:3, :3].T + first_from_second[:3, 3]
+    offset = float(np.median(dst[inliers, 2] - placed[:, 2]))
+    # The turn about the vertical through the pivot that best lays the matches over each other (2D
+    # Procrustes about a fixed point).
+    centre = np.asarray(pivot, float)[:2]
+    a, b = placed[:, :2] - centre, dst[inliers, :2] - centre
+    turn = float(np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b)))
+    fix = np.eye(4)
+    fix[:2, :2] = [[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]
+    fix[:2, 3] = centre - fix[:2, :2] @ centre
+    fix[2, 3] = offset
+    return HeightFix(fix @ first_from_second, len(pairs), int(inliers.sum()), offset, turn)
