@@ -65,10 +65,15 @@ def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     o3m.compute_vertex_normals()
     pcd = o3d.geometry.PointCloud(o3m.vertices)
     pcd.normals = o3m.vertex_normals
+    # Poisson's grid is a cube of `scale` x the points' largest extent about their box centre; it must reach
+    # below the board (z = 0) or the surface is clipped open above it and the cut cannot close it (the cola
+    # with its printed lid: the fused points start 8 mm up and the 1.1 cube ended 2.5 mm up).
+    lo, hi = big.bounds
+    scale = max(1.1, 2.0 * ((lo[2] + hi[2]) / 2 + 0.003) / float((hi - lo).max()))
     # One thread: multi-threaded Poisson is not bit-stable, and a run-to-run difference decided whether the
     # surface closed on a test capture.
     poisson, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        pcd, depth=cfg.poisson_depth, n_threads=1
+        pcd, depth=cfg.poisson_depth, scale=scale, n_threads=1
     )
     density = np.asarray(density)
     if cfg.density_quantile > 0:

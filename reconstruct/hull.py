@@ -19,7 +19,8 @@ from above, such as the recessed lid of a can):
    ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
    voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
-   cubes (scikit-image), closed on the board plane z = 0: watertight by construction.
+   cubes (scikit-image), closed on the board plane z = 0: watertight by construction; then ``taubin``
+   iterations of Taubin smoothing (trimesh), which keep the volume.
 
 A visual hull cannot see a concavity that no photo looks into, nor what the board hides (a can's domed
 bottom, the underside of a handset's bar): those come out filled, unless a second photo set of the object
@@ -57,8 +58,9 @@ class HullConfig:
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
     # metres behind a stereo surface (along its rays) that no silhouette carves when ``free_votes`` maps
     # see it so: GrabCut gives a can's bright rim to the bright wall behind it in the low views, and the
-    # rim came out 2-3 mm low. Benchmark can (two sets, cached carve inputs): F@2 0.954 -> 0.962 (1 mm:
-    # 0.958, 3 mm: 0.948, stereo's errors then stay); upright set alone 0.936 -> 0.945; handset 0.969 -> 0.969.
+    # rim came out 2-3 mm low. Benchmark can (two sets, cached carve inputs, no smoothing): F@2 0.954 ->
+    # 0.964 (1 mm: 0.958, 3 mm: 0.948, stereo's errors then stay); upright set alone 0.936 -> 0.945; handset
+    # 0.969 -> 0.969. It roughens the can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.
     stereo_keep: float = 0.002
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
@@ -71,6 +73,9 @@ class HullConfig:
     print_ncc: float = 0.8
     print_tol: float = 0.1
     smooth: float = 1.0  # Gaussian sigma of the occupancy, voxels
+    # Taubin iterations on the surface (0: none). Benchmark carve inputs, 10 iterations: can (two sets) F@2
+    # 0.964 -> 0.962 and median normal error on its wall 7.9 -> 4.6 deg; handset F@2 0.969 -> 0.972, 11.4 -> 7.6 deg.
+    taubin: int = 10
     max_voxels: int = 20_000_000
 
     def __post_init__(self) -> None:
@@ -340,13 +345,19 @@ def carve_sets(
     centres = [_apply(np.linalg.inv(ps.world_from_set), world_centres) for ps in sets]
     # The voxels that stereo saw as the object: within ``stereo_keep`` behind the surface of a depth map
     # (along its rays), in ``free_votes`` maps or more. No silhouette carves them.
-    behind = np.zeros(len(world_centres), np.int16)
+    # Only voxels near the fused surfaces can be (a k-d tree query is much cheaper than projecting all).
+    protected = np.zeros(len(world_centres), bool)
     if cfg.stereo_keep > 0:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(points).query(world_centres, distance_upper_bound=cfg.stereo_keep + cfg.voxel)
+        near = np.flatnonzero(np.isfinite(d))
+        behind = np.zeros(len(near), np.int16)
         for ps, in_set in zip(sets, centres, strict=True):
             for s in ps.stereo:
-                z, d = _depth_at(s, in_set)
+                z, d = _depth_at(s, in_set[near])
                 behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
-    protected = behind >= cfg.free_votes
+        protected[near[behind >= cfg.free_votes]] = True
     for ps, in_set, sils in zip(
         sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
     ):
@@ -383,4 +394,8 @@ def carve_sets(
     mesh = trimesh.Trimesh(verts, faces[:, ::-1], process=True)
     mesh = max(mesh.split(only_watertight=False), key=lambda m: len(m.faces))
     mesh = mesh.slice_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], cap=True)
+    if cfg.taubin > 0:  # volume-keeping smoothing of the voxel steps and stereo's ripples; the cap stays on z = 0
+        cap = np.abs(mesh.vertices[:, 2]) < 1e-9
+        trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=cfg.taubin)
+        mesh.vertices[cap, 2] = 0.0
     return mesh, used

@@ -287,10 +287,10 @@ def reconstruct_asset(
                 masks = [set_silhouettes(photo_sets[0], cfg.hull)]
             else:
                 # Each set's own hull, from every other photo's silhouette (enough to register them), ...
-                single = []
+                single, quick = [], dataclasses.replace(cfg.hull, stereo_keep=0.0)
                 for ps in photo_sets:
                     half = dataclasses.replace(ps, poses={n: ps.poses[n] for n in sorted(ps.poses)[::2]})
-                    single.append(carve_sets([half], cfg.hull, silhouettes=[set_silhouettes(half, cfg.hull)])[0])
+                    single.append(carve_sets([half], quick, silhouettes=[set_silhouettes(half, quick)])[0])
                 registration = register_second_set(surface_points(single[0]), surface_points(single[1]), cfg.register)
                 height = refine_height(
                     (photo_sets[0].stereo, photo_sets[0].object_points),
