@@ -28,15 +28,12 @@
     <mesh file="cola_collision_8.obj"/>
     <mesh file="cola_collision_9.obj"/>
     <mesh file="cola_collision_10.obj"/>
-    <mesh file="cola_collision_11.obj"/>
-    <mesh file="cola_collision_12.obj"/>
-    <mesh file="cola_collision_13.obj"/>
   </asset>
 
   <worldbody>
     <body name="cola" childclass="cola">
       <freejoint name="cola_free"/>
-      <inertial pos="-0.000104626 2.79407e-06 0.0595589" mass="0.355028" fullinertia="0.000501665 0.000501623 0.000188376 1.16973e-07 -1.35358e-06 1.13311e-06"/>
+      <inertial pos="-7.20718e-05 3.76472e-05 0.0595846" mass="0.355746" fullinertia="0.000500721 0.000500008 0.000189427 -9.32628e-08 -1.39876e-06 8.65859e-07"/>
       <geom mesh="cola" material="cola" class="visual"/>
       <geom mesh="cola_collision_0" class="collision"/>
       <geom mesh="cola_collision_1" class="collision"/>
@@ -49,9 +46,6 @@
       <geom mesh="cola_collision_8" class="collision"/>
       <geom mesh="cola_collision_9" class="collision"/>
       <geom mesh="cola_collision_10" class="collision"/>
-      <geom mesh="cola_collision_11" class="collision"/>
-      <geom mesh="cola_collision_12" class="collision"/>
-      <geom mesh="cola_collision_13" class="collision"/>
     </body>
   </worldbody>
 </mujoco>

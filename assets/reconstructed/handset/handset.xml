@@ -30,7 +30,7 @@
   <worldbody>
     <body name="handset" childclass="handset">
       <freejoint name="handset_free"/>
-      <inertial pos="0.0029862 -1.05505e-05 0.0235284" mass="0.156311" fullinertia="4.2906e-05 0.000571388 0.000577218 -2.16931e-07 4.43472e-06 -1.15427e-09"/>
+      <inertial pos="0.00299379 -6.0447e-05 0.0235121" mass="0.157914" fullinertia="4.36259e-05 0.000576085 0.000582288 -5.83443e-07 4.34501e-06 3.92099e-08"/>
       <geom mesh="handset" material="handset" class="visual"/>
       <geom mesh="handset_collision_0" class="collision"/>
       <geom mesh="handset_collision_1" class="collision"/>
