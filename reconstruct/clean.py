@@ -66,8 +66,8 @@ def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     pcd = o3d.geometry.PointCloud(o3m.vertices)
     pcd.normals = o3m.vertex_normals
     # Poisson's grid is a cube of `scale` x the points' largest extent about their box centre; it must reach
-    # below the board (z = 0) or the surface is clipped open above it and the cut cannot close it (the cola
-    # with its printed lid: the fused points start 8 mm up and the 1.1 cube ended 2.5 mm up).
+    # below the board (z = 0) or the surface is clipped open above it and the cut cannot close it (seen on a
+    # cola capture whose fused points started 8 mm up: the default 1.1 cube ended 2.5 mm up).
     lo, hi = big.bounds
     scale = max(1.1, 2.0 * ((lo[2] + hi[2]) / 2 + 0.003) / float((hi - lo).max()))
     # One thread: multi-threaded Poisson is not bit-stable, and a run-to-run difference decided whether the

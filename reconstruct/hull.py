@@ -58,9 +58,10 @@ class HullConfig:
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
     # metres behind a stereo surface (along its rays) that no silhouette carves when ``free_votes`` maps
     # see it so: GrabCut gives a can's bright rim to the bright wall behind it in the low views, and the
-    # rim came out 2-3 mm low. Benchmark can (two sets, cached carve inputs, no smoothing): F@2 0.954 ->
-    # 0.964 (1 mm: 0.958, 3 mm: 0.948, stereo's errors then stay); upright set alone 0.936 -> 0.945; handset
-    # 0.969 -> 0.969. It roughens the can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.
+    # rim came out 2-3 mm low. Measured on the carve inputs of an experiment capture of the can with printed
+    # ends (two sets, no smoothing): F@2 0.954 -> 0.964 (1 mm: 0.958, 3 mm: 0.948, stereo's errors then
+    # stay); its upright set alone 0.936 -> 0.945; the benchmark handset 0.969 -> 0.969. It roughens the
+    # can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.
     stereo_keep: float = 0.002
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
@@ -73,8 +74,9 @@ class HullConfig:
     print_ncc: float = 0.8
     print_tol: float = 0.1
     smooth: float = 1.0  # Gaussian sigma of the occupancy, voxels
-    # Taubin iterations on the surface (0: none). Benchmark carve inputs, 10 iterations: can (two sets) F@2
-    # 0.964 -> 0.962 and median normal error on its wall 7.9 -> 4.6 deg; handset F@2 0.969 -> 0.972, 11.4 -> 7.6 deg.
+    # Taubin iterations on the surface (0: none). 10 iterations on the same carve inputs: the printed-ends can
+    # (two sets) F@2 0.964 -> 0.962 and median normal error on its wall 7.9 -> 4.6 deg; the benchmark
+    # handset F@2 0.969 -> 0.972, 11.4 -> 7.6 deg.
     taubin: int = 10
     max_voxels: int = 20_000_000
 

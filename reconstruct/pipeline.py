@@ -426,10 +426,15 @@ def reconstruct_asset(
             f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
             f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
             f"set's (Open3D ICP over {cfg.register.turns} turns: {100 * registration.fitness:.0f}% of its surface within "
-            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS); its height then set by the "
-            f"label both sets see ({height.inliers} of {height.matches} SIFT matches agreeing: "
-            f"{1000 * height.offset_m:+.2f} mm); then both sets carve one grid, each set's silhouettes seeded by "
-            "both sets' stereo surfaces.",
+            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS); "
+            + (
+                f"its height and turn then set by the texture both sets see ({height.inliers} of {height.matches} "
+                f"SIFT matches agreeing: {1000 * height.offset_m:+.2f} mm, {np.degrees(height.turn_rad):+.1f} deg)"
+                if height.inliers >= cfg.register.min_feature_matches
+                else f"too few SIFT matches of the texture agreed ({height.inliers} of {height.matches}) to correct "
+                "its height and turn"
+            )
+            + "; then both sets carve one grid, each set's silhouettes seeded by both sets' stereo surfaces.",
         )
     if reference is not None:
         from graspkit.meshes import load_mesh

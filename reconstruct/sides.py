@@ -16,8 +16,12 @@ hulls differ where each set could not see (the underside), so the fitness of a c
 (The fused stereo surfaces alone overlap too little: on the handset the right pose brought 20% of one
 within 2 mm of the other, a wrong one 55%.)
 
-Frames: both board frames, metres, z up. A rotationally symmetric object (a can) registers up to its
-turn about its axis, which changes nothing of its shape.
+Then :func:`refine_height` corrects the height and the turn about the vertical from SIFT matches of the
+texture both sets see, which ICP cannot pin on vertical walls.
+
+Frames: both board frames, metres, z up. ICP registers a rotationally symmetric object (a can) up to its
+turn about its axis, which changes nothing of its shape but would put the second set's colours on the
+wrong side of it; the texture's matches set the turn.
 """
 
 from __future__ import annotations
@@ -209,7 +213,7 @@ def refine_height(
     vertical the turn is about, the object's centre (the centroid of the first set's visual hull: for a
     can, on its axis, so the turn leaves where ICP put the axis). A surface whose sides are vertical (a can's wall) lets ICP
     slide along them, and where the slide stops is decided by the ends, where each hull is wrong (the end
-    that stood on the board was hidden, the top edge is where silhouettes err): on the benchmark's can
+    that stood on the board was hidden, the top edge is where silhouettes err): on a capture of the can
     the hulls put the second set 0.68 mm too high. Points of the label seen in both sets do not slide.
     The rigid fit of the matches (RANSAC over 3-point samples, drawn from ``seed``) finds which matches
     agree; from them only the median vertical offset and the turn about the vertical through ``pivot``
