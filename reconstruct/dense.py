@@ -131,8 +131,13 @@ class StereoDepth:
     def world_points(self) -> np.ndarray:
         """(N, 3) world points of the pixels with a depth."""
         v, u = np.nonzero(self.depth > 0)
-        z = self.depth[v, u]
-        pc = np.stack([(u - self.K[0, 2]) / self.K[0, 0] * z, (v - self.K[1, 2]) / self.K[1, 1] * z, z], axis=-1)
+        return self.unproject(np.stack([u, v], axis=1), self.depth[v, u])
+
+    def unproject(self, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """(N, 3) world points of rectified pixels ``uv`` (N, 2) as (x, y) at depths ``z`` (N,), metres."""
+        pc = np.stack(
+            [(uv[:, 0] - self.K[0, 2]) / self.K[0, 0] * z, (uv[:, 1] - self.K[1, 2]) / self.K[1, 1] * z, z], axis=-1
+        )
         return pc @ self.world_from_cam[:3, :3].T + self.world_from_cam[:3, 3]
 
 

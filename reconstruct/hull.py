@@ -352,8 +352,8 @@ def carve_sets(
     if cfg.stereo_keep > 0:
         from scipy.spatial import cKDTree
 
-        d, _ = cKDTree(points).query(world_centres, distance_upper_bound=cfg.stereo_keep + cfg.voxel)
-        near = np.flatnonzero(np.isfinite(d))
+        gap, _ = cKDTree(points).query(world_centres, distance_upper_bound=cfg.stereo_keep + cfg.voxel)
+        near = np.flatnonzero(np.isfinite(gap))
         behind = np.zeros(len(near), np.int16)
         for ps, in_set in zip(sets, centres, strict=True):
             for s in ps.stereo:

@@ -326,7 +326,7 @@ def reconstruct_asset(
     from reconstruct.texture import bake_texture
 
     more = []
-    if registration is not None:
+    if height is not None:
         tf = height.first_from_second
         second = sets[1]
         more = [(second.images, second.camera.K, second.camera.radial, {n: tf @ p for n, p in second.poses.items()})]

@@ -123,14 +123,15 @@ def _result(recon, n_images: int) -> SfmResult:
     return SfmResult(K, float(k), poses, points, n_images, float(recon.compute_mean_reprojection_error()), recon)
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray) -> Similarity:
-    """Least-squares similarity with dst ~ s R src + t (Umeyama 1991); (N, 3) each, N >= 3."""
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Similarity:
+    """Least-squares similarity with dst ~ s R src + t (Umeyama 1991); (N, 3) each, N >= 3. Without
+    ``with_scale``, s = 1: the least-squares rigid transform (Kabsch)."""
     mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
     a, b = src - mu_s, dst - mu_d
     u, sig, vt = np.linalg.svd(b.T @ a / len(src))
     d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
     rot = u @ d @ vt
-    scale = float(np.trace(np.diag(sig) @ d) / (a**2).sum(axis=1).mean())
+    scale = float(np.trace(np.diag(sig) @ d) / (a**2).sum(axis=1).mean()) if with_scale else 1.0
     return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
 
 

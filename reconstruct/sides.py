@@ -177,8 +177,7 @@ def _features(stereo, object_points: np.ndarray, near: float = 0.003) -> tuple[n
         uv = np.array([k.pt for k in kps])
         px = np.clip(np.round(uv).astype(int), 0, [s.depth.shape[1] - 1, s.depth.shape[0] - 1])
         z = s.depth[px[:, 1], px[:, 0]].astype(float)
-        cam = np.stack([(uv[:, 0] - s.K[0, 2]) / s.K[0, 0] * z, (uv[:, 1] - s.K[1, 2]) / s.K[1, 1] * z, z], axis=1)
-        world = cam @ s.world_from_cam[:3, :3].T + s.world_from_cam[:3, 3]
+        world = s.unproject(uv, z)
         d, _ = tree.query(world, distance_upper_bound=near)
         keep = (z > 0) & np.isfinite(d) & (world[:, 2] > near)
         points.append(world[keep])
@@ -186,16 +185,6 @@ def _features(stereo, object_points: np.ndarray, near: float = 0.003) -> tuple[n
     if not points:
         return np.zeros((0, 3)), np.zeros((0, 128), np.float32)
     return np.concatenate(points), np.concatenate(descriptors).astype(np.float32)
-
-
-def _rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Least-squares rigid transform (4, 4) with dst ~ R src + t (Kabsch); (N, 3) each, N >= 3."""
-    ms, md = src.mean(axis=0), dst.mean(axis=0)
-    u, _, vt = np.linalg.svd((dst - md).T @ (src - ms))
-    rot = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    tf = np.eye(4)
-    tf[:3, :3], tf[:3, 3] = rot, md - rot @ ms
-    return tf
 
 
 def refine_height(
@@ -223,6 +212,8 @@ def refine_height(
     texture the right side of it."""
     import cv2
 
+    from reconstruct.sfm import umeyama
+
     p2, d2 = _features(*second)
     p1, d1 = _features(*first)
     if len(p1) < 3 or len(p2) < 3:
@@ -237,14 +228,15 @@ def refine_height(
     rng = np.random.default_rng(seed)
     best = np.zeros(len(src), bool)
     for _ in range(cfg.ransac_rounds):
-        tf = _rigid(*(x[rng.choice(len(src), 3, replace=False)] for x in (src, dst)))
-        inl = np.linalg.norm(src @ tf[:3, :3].T + tf[:3, 3] - dst, axis=1) < 1.5 * cfg.feature_tol
+        pick = rng.choice(len(src), 3, replace=False)
+        inl = np.linalg.norm(umeyama(src[pick], dst[pick], with_scale=False).apply(src) - dst, axis=1)
+        inl = inl < 1.5 * cfg.feature_tol
         if inl.sum() > best.sum():
             best = inl
     if best.sum() < 3:
         return HeightFix(first_from_second, len(pairs), 0, 0.0)
-    tf = _rigid(src[best], dst[best])
-    inliers = np.linalg.norm(src @ tf[:3, :3].T + tf[:3, 3] - dst, axis=1) < cfg.feature_tol
+    fit = umeyama(src[best], dst[best], with_scale=False)
+    inliers = np.linalg.norm(fit.apply(src) - dst, axis=1) < cfg.feature_tol
     if inliers.sum() < cfg.min_feature_matches:
         return HeightFix(first_from_second, len(pairs), int(inliers.sum()), 0.0)
     placed = src[inliers] @ first_from_second[:3, :3].T + first_from_second[:3, 3]

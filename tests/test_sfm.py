@@ -24,6 +24,9 @@ def test_umeyama_recovers_a_similarity():
     assert sim.scale == pytest.approx(0.37)
     np.testing.assert_allclose(sim.rotation, rot, atol=1e-9)
     np.testing.assert_allclose(sim.apply(src), dst, atol=1e-9)
+    rigid = umeyama(src, src @ rot.T + [0.1, -0.2, 0.3], with_scale=False)  # Kabsch
+    assert rigid.scale == 1.0
+    np.testing.assert_allclose(rigid.apply(src), src @ rot.T + [0.1, -0.2, 0.3], atol=1e-9)
 
 
 def test_robust_similarity_ignores_a_flipped_board_pose():
