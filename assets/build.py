@@ -76,10 +76,19 @@ def _wall_band(part: shapes.VisualPart, radius: float) -> tuple[float, float]:
     return float(v.min()), float(v.max())
 
 
+def _end_tables(part: shapes.VisualPart, v_wall: tuple[float, float]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """(v, radius) along the meridian (the u = 0 column) below and above the wall band ``v_wall``."""
+    col = np.abs(part.uv[:, 0]) < 1e-9
+    v, r = part.uv[col, 1], np.linalg.norm(part.vertices[col, :2], axis=1)
+    below, above = v <= v_wall[0] + 1e-9, v >= v_wall[1] - 1e-9
+    return (v[below], r[below]), (v[above], r[above])
+
+
 def materials_for(name: str, geom: shapes.ObjectGeometry) -> tuple[dict[str, Material], dict[str, str]]:
     """Materials of an object and the material of each visual part."""
     if name == "cola":
-        tex = textures.cola(_wall_band(geom.parts[0], 0.033))
+        band = _wall_band(geom.parts[0], 0.033)
+        tex = textures.cola(band, ends=_end_tables(geom.parts[0], band))
         return {"cola": Material(texture=tex, specular=0.6, shininess=0.6)}, {"cola": "cola"}
     if name == "cup":
         return (
