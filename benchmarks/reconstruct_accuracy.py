@@ -2,7 +2,7 @@
 and a picture of each reconstruction beside its reference.
 
     python benchmarks/reconstruct_accuracy.py [--objects cola,handset] [--width 640 --height 480]
-        [--views-per-ring 24] [--elevations 25,50] [--turned-over handset] [--picture benchmarks/results/reconstruct.png]
+        [--views-per-ring 24] [--elevations 25,50] [--turned-over cola,handset] [--picture benchmarks/results/reconstruct.png]
 
 Per object: `reconstruct capture` of the asset's visual mesh (seed 2) and, for the objects named by
 ``--turned-over``, a second capture of it upside down (seed 3, turned 35 deg, 15 mm / -10 mm off centre)
@@ -90,7 +90,7 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--views-per-ring", type=int, default=24)
     ap.add_argument("--elevations", default="25,50")
-    ap.add_argument("--turned-over", default="handset", help="objects also photographed upside down ('' for none)")
+    ap.add_argument("--turned-over", default="cola,handset", help="objects also photographed upside down ('' for none)")
     ap.add_argument("--picture", type=Path, default=None)
     ap.add_argument("--keep", type=Path, default=None, help="copy each reconstructed asset folder into KEEP/<name>")
     args = ap.parse_args()

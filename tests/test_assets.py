@@ -112,3 +112,36 @@ def test_build_is_deterministic(tmp_path: Path):
     assert names == sorted(p.relative_to(rebuilt) for p in rebuilt.rglob("*") if p.is_file())
     changed = [str(n) for n in names if (committed / n).read_bytes() != (rebuilt / n).read_bytes()]
     assert not changed, f"rebuild differs in {changed}; regenerate with `python -m assets.build`"
+
+
+def test_cola_ends_carry_print_that_stereo_can_match():
+    """The can's lid and base show texture at a capture's scale (photos from 0.25 m, 640x480): SIFT finds
+    keypoints inside both ends, as on a real can's tab, lettering and stamped rings (207 on the lid, 96 on
+    the base). Plain aluminium grain finer than a pixel (the ends before 2026-12-15) gave 0 and 8 here, and
+    the reconstruction's stereo nothing to match."""
+    import cv2
+
+    model = mujoco.MjModel.from_xml_path(str(assets.ROOT / "cola" / "scene.xml"))
+    model.mat_specular[:] = 0  # matte, dimmer light: a highlight would saturate the lid
+    model.light_specular[:] = 0
+    model.vis.headlight.specular[:] = 0
+    model.vis.headlight.diffuse[:] = 0.4
+    model.vis.headlight.ambient[:] = 0.3
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    option = mujoco.MjvOption()
+    option.geomgroup[:] = 0
+    option.geomgroup[2] = 1  # the visual meshes only: no floor in front of the base
+    disc = np.zeros((480, 640), np.uint8)
+    cv2.circle(disc, (320, 240), 80, 255, -1)  # inside either end: its rim is ~100 px from the centre
+    sift = cv2.SIFT_create()
+    found = {}
+    with mujoco.Renderer(model, 480, 640) as renderer:
+        for end, elevation in (("lid", -89.9), ("base", 89.9)):
+            cam = mujoco.MjvCamera()
+            cam.lookat[:] = model.stat.center
+            cam.distance, cam.elevation, cam.azimuth = 0.25, elevation, 90.0
+            renderer.update_scene(data, cam, option)
+            found[end] = len(sift.detect(cv2.cvtColor(renderer.render(), cv2.COLOR_RGB2GRAY), disc))
+    assert found["lid"] >= 20, found
+    assert found["base"] >= 20, found
