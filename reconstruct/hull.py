@@ -58,7 +58,7 @@ class HullConfig:
     free_votes: int = 2  # stereo depth maps that must see a voxel as free to carve it
     # metres behind a stereo surface (along its rays) that no silhouette carves when ``free_votes`` maps
     # see it so: GrabCut gives a can's bright rim to the bright wall behind it in the low views, and the
-    # rim came out 2-3 mm low. Measured on the carve inputs of an experiment capture of the can with printed
+    # rim came out 2-3 mm low. Measured on the carve inputs of the benchmark capture of the can with printed
     # ends (two sets, no smoothing): F@2 0.954 -> 0.964 (1 mm: 0.958, 3 mm: 0.948, stereo's errors then
     # stay); its upright set alone 0.936 -> 0.945; the benchmark handset 0.969 -> 0.969. It roughens the
     # can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.

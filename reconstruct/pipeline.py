@@ -245,11 +245,24 @@ def reconstruct_asset(
     if turned_over is not None:
         check_photos(photo_folder(turned_over), cfg.min_views)  # before the first set's SfM: fail fast
     times: dict[str, float] = {}
-    first = _register_photos(photos, board, cfg, known_poses, times, "")
-    board = first.board
-    sets = [first]
-    if turned_over is not None:
-        sets.append(_register_photos(turned_over, board, cfg, turned_over_poses, times, "turned_over_"))
+    if board is None:
+        board_file = Path(photos) / "board.json"
+        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
+    if turned_over is None:
+        sets = [_register_photos(photos, board, cfg, known_poses, times, "")]
+    else:
+        # The two sets' SfM side by side: each extracts and maps on one thread (for the same model from the
+        # same photos), and pycolmap releases the GIL for much of it: two 48-photo SfMs took 57 s together
+        # against 40 s each one after the other. Each set's result does not depend on the other's.
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(2) as pool:
+            jobs = [
+                pool.submit(_register_photos, photos, board, cfg, known_poses, times, ""),
+                pool.submit(_register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_"),
+            ]
+            sets = [job.result() for job in jobs]
+    first = sets[0]
     sfm, alignment, poses, images, names = first.sfm, first.alignment, first.poses, first.images, first.names
     camera = first.camera
     registered = len(poses)

@@ -30,7 +30,7 @@
   <worldbody>
     <body name="handset" childclass="handset">
       <freejoint name="handset_free"/>
-      <inertial pos="0.00299379 -6.0447e-05 0.0235121" mass="0.157914" fullinertia="4.36259e-05 0.000576085 0.000582288 -5.83443e-07 4.34501e-06 3.92099e-08"/>
+      <inertial pos="0.00298918 -5.83159e-05 0.0235131" mass="0.157871" fullinertia="4.36134e-05 0.000575996 0.000582188 -5.81623e-07 4.3353e-06 4.22115e-08"/>
       <geom mesh="handset" material="handset" class="visual"/>
       <geom mesh="handset_collision_0" class="collision"/>
       <geom mesh="handset_collision_1" class="collision"/>
