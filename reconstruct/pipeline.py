@@ -174,16 +174,13 @@ class _Photos:
 
 
 def _register_photos(
-    photos: Path, board: BoardConfig | None, cfg: ReconstructConfig, known_poses: Path | None, times: dict, label: str
+    photos: Path, board: BoardConfig, cfg: ReconstructConfig, known_poses: Path | None, times: dict, label: str
 ) -> _Photos:
     """Check the photos, then SfM and the board (or the known poses); ``times`` gets ``<label>sfm_s`` and
     ``<label>board_s``."""
     from reconstruct.sfm import adjust_to_board, align_to_board, detect_board, run_sfm
 
     images = photo_folder(photos)
-    if board is None:
-        board_file = Path(photos) / "board.json"
-        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
     names = check_photos(images, cfg.min_views)
     t = time.perf_counter()
     if known_poses is not None:
@@ -245,7 +242,7 @@ def reconstruct_asset(
     if turned_over is not None:
         check_photos(photo_folder(turned_over), cfg.min_views)  # before the first set's SfM: fail fast
     times: dict[str, float] = {}
-    if board is None:
+    if board is None:  # the first set's board.json (a capture writes one), else the default board; both sets use it
         board_file = Path(photos) / "board.json"
         board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
     if turned_over is None:
