@@ -28,9 +28,9 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from perception.cli import SHIPPED_DETECTOR
     from perception.dgbcm import DGBCM, match, solov2_detector
     from perception.grasp_net import GraspNet, GraspNetConfig
+    from perception.inference import SHIPPED_DETECTOR
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--weights", default=None)
@@ -63,8 +63,8 @@ def main() -> None:
         return res
 
     out = {"threads": 2, "solov2_ms": {}, "grasp_net_ms": {}}
+    from perception.inference import detect, load_detector
     from perception.solov2 import SOLOv2, SOLOv2Config, solo_loss
-    from perception.train_detector import detect, load_detector
 
     for cbam in (True, False):
         det = SOLOv2(SOLOv2Config(cbam=cbam)).eval()
@@ -103,13 +103,13 @@ def main() -> None:
             res.update(forward_ms(net, (1, 4, h, w)))
         out["grasp_net_ms"][name] = res
     from grasp_eval.planners import ground_truth_detections
-    from perception.train_grasp import load_weights
+    from perception.inference import load_grasp_net
     from scenegen.config import SceneConfig
     from scenegen.scene import make_scene
 
     scene = make_scene(SceneConfig(objects=("cola", "cup", "apple"), clutter=3, seed=0, grasp_trials=0))
     model = (
-        load_weights(args.weights)
+        load_grasp_net(args.weights)
         if args.weights
         else GraspNet(GraspNetConfig()).eval().to(memory_format=torch.channels_last)
     )

@@ -25,6 +25,7 @@ from grasp_eval.robot import GRIPPER, HOME, RobotConfig, RobotHandles, add_robot
 from graspkit.camera import Camera
 from graspkit.charuco import BoardConfig, detect, write_board_mesh
 from graspkit.errors import UserError
+from graspkit.files import imwrite
 
 METHODS = {
     "tsai": cv2.CALIB_HAND_EYE_TSAI,
@@ -98,7 +99,7 @@ def calibrate(
         raise UserError(f"unknown hand-eye method {cfg.method!r}; known: {', '.join(METHODS)}")
     with tempfile.TemporaryDirectory() as tmp:
         png, obj = Path(tmp) / "board.png", Path(tmp) / "board.obj"
-        cv2.imwrite(str(png), cfg.board.image())
+        imwrite(png, cfg.board.image())
         write_board_mesh(obj, cfg.board)
         spec = mujoco.MjSpec()
         spec.visual.global_.offwidth, spec.visual.global_.offheight = max(width, 640), max(height, 480)

@@ -8,12 +8,13 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, run
+from graspkit.cli import OneLineParser, debug_flag, names, parse, run
 from graspkit.errors import UserError, gl_error
 
 
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="grasp-eval", description=__doc__)
+    debug_flag(p)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     r = sub.add_parser("run", help="seeded grasp trials -> results.jsonl, summary.json, report.html")
     r.add_argument(
@@ -57,7 +58,7 @@ def _config(args: argparse.Namespace, planner: str):
         raise UserError(f"--clutter must be whole numbers like 0,3,6, got {args.clutter!r}") from None
     return RunConfig(
         planner=planner,
-        objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
+        objects=names(args.objects, "--objects"),
         trials=args.trials,
         clutter=clutter,
         seed=args.seed,
@@ -69,51 +70,60 @@ def _config(args: argparse.Namespace, planner: str):
 
 def _run(args: argparse.Namespace) -> int:
     try:
-        from grasp_eval.report import run_benchmark, write_comparison
+        from grasp_eval.report import write_comparison
     except (ImportError, AttributeError, OSError) as exc:
         if "pinocchio" in str(exc):
             raise UserError("Pinocchio is not installed; pip install 'graspkit[grasp]'") from None
         raise gl_error(exc) from None
     from grasp_eval.planners import make_planner
-    from grasp_eval.report import NIGHTLY
+    from grasp_eval.report import NIGHTLY, read_history
+    from graspkit.files import _check_can_create_in, check_output_dir
+    from graspkit.provenance import atomic_output_dir
 
     default = ",".join(NIGHTLY["planners"]) if args.suite == "nightly" else "oracle"
-    planners = [p.strip() for p in (args.planner or default).split(",") if p.strip()]
-    configs = [_config(args, p) for p in planners]
-    for cfg in configs:
-        make_planner(
-            cfg.planner, cfg.grasp_weights, cfg.detector_weights
-        )  # a bad --planner or missing weights fail before any work
-    history = args.history or (Path("reports/history.jsonl") if args.suite else None)
+    planners = list(names(args.planner or default, "--planner"))
     if len(set(planners)) != len(planners):
         raise UserError("a planner is named twice in --planner")
-    if len(configs) > 1:
-        if args.out.exists() and not args.overwrite:
-            raise UserError(f"{args.out} already exists; pass --overwrite or choose another --out")
-        args.out.mkdir(parents=True, exist_ok=True)
+    configs = [_config(args, p) for p in planners]
+    check_output_dir(args.out, "--out", args.overwrite)
+    history = args.history or (Path("reports/history.jsonl") if args.suite else None)
+    if history is not None:
+        read_history(history)
+        _check_can_create_in(history, "--history")
+    for cfg in configs:  # a bad --planner or bad weights fail before any work
+        make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights)
+    if len(configs) == 1:
+        return _run_one(configs[0], args.out, history, args.overwrite, single=True)
     summaries = {}
-    for cfg in configs:
-        out = args.out if len(configs) == 1 else args.out / cfg.planner
-        t0 = time.perf_counter()
-        s = run_benchmark(cfg, out, history=history, overwrite=args.overwrite)
-        summaries[cfg.planner] = s
-        o = s["overall"]
-        print(
-            f"grasp-eval {cfg.planner}: {o['successes']}/{o['trials']} successes ({o['success_rate']:.3f}, 95% CI {o['ci95']}) "
-            f"in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
-        )
-        print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
-    if len(configs) > 1:
-        write_comparison(args.out, summaries)
-        print(f"  look at {args.out / 'index.html'} (planners side by side) and {args.out}/<planner>/report.html")
-    else:
-        print(f"  look at {args.out / 'report.html'}")
+    with atomic_output_dir(args.out, overwrite=args.overwrite) as tmp:  # all planners' reports or none
+        for cfg in configs:
+            summaries[cfg.planner] = _run_one(cfg, tmp / cfg.planner, history, False, single=False)
+        write_comparison(tmp, summaries)
+    print(f"  look at {args.out / 'index.html'} (planners side by side) and {args.out}/<planner>/report.html")
     return 0
 
 
+def _run_one(cfg, out: Path, history: Path | None, overwrite: bool, single: bool):
+    """One planner's report in ``out``; prints its figures. Returns 0 (``single``) or its summary."""
+    from grasp_eval.report import run_benchmark
+
+    t0 = time.perf_counter()
+    s = run_benchmark(cfg, out, history=history, overwrite=overwrite)
+    o = s["overall"]
+    print(
+        f"grasp-eval {cfg.planner}: {o['successes']}/{o['trials']} successes ({o['success_rate']:.3f}, "
+        f"95% CI {o['ci95']}) in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
+    )
+    print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
+    if single:
+        print(f"  look at {out / 'report.html'}")
+        return 0
+    return s
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    return run("grasp-eval", lambda: _run(args))
+    args, debug = parse(_parser(), argv)
+    return run("grasp-eval", lambda: _run(args), debug)
 
 
 if __name__ == "__main__":

@@ -129,23 +129,19 @@ class DgbcmPlanner:
         detector_weights: str | None = None,
         min_score: float = 0.3,
     ):
-        from perception.cli import SHIPPED_DETECTOR, SHIPPED_GRASP
         from perception.dgbcm import DGBCM, solov2_detector
-        from perception.runs import weights_or_shipped
-        from perception.train_grasp import load_weights
+        from perception.inference import load_detector, load_grasp_net, weights_or_shipped
 
-        grasp = weights_or_shipped(grasp_weights, SHIPPED_GRASP, "grasp", "--grasp-weights")
+        grasp = weights_or_shipped(grasp_weights, "grasp", "--grasp-weights")
         self.rule, self.detector = rule, detector
         self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
         find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
         if detector == "solov2":
-            from perception.train_detector import load_detector
-
-            detector_file = weights_or_shipped(detector_weights, SHIPPED_DETECTOR, "detector", "--detector-weights")
-            find = solov2_detector(load_detector(detector_file), min_score)
+            detector_file = weights_or_shipped(detector_weights, "detector", "--detector-weights")
+            find = solov2_detector(load_detector(detector_file, "--detector-weights"), min_score)
         elif detector != "truth":
             raise ValueError(f"detector must be solov2 or truth, got {detector!r}")
-        self._dgbcm = DGBCM(find, load_weights(grasp), rule=rule)
+        self._dgbcm = DGBCM(find, load_grasp_net(grasp, "--grasp-weights"), rule=rule)
 
     def plan(self, obs: Observation, target: str) -> Plan:
         from perception.dgbcm import match

@@ -19,6 +19,8 @@ import numpy as np
 
 from grasp_eval.benchmark import RunConfig, run_trial, summarise
 from grasp_eval.planners import make_planner
+from graspkit.errors import UserError
+from graspkit.files import imwrite, write_text
 from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
 
 #: The nightly suite: fixed and versioned; change it only with a new version.
@@ -94,7 +96,7 @@ def _save_pictures(folder: Path, n: int, res) -> dict:
         if img is None:
             continue
         name = f"trial{n:04d}_{key}.png"
-        cv2.imwrite(str(folder / name), cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR))
+        imwrite(folder / name, cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR))
         names[key] = f"images/{name}"
     return {"trial": n, "record": res.record, "images": names}
 
@@ -112,10 +114,28 @@ def _append_history(history: Path, cfg: RunConfig, summary: dict) -> list[dict]:
         "per_class": {k: v["success_rate"] for k, v in summary["per_class"].items()},
         "versions": {k: v for k, v in versions().items() if k in ("graspkit", "mujoco")},
     }
+    runs = [*read_history(history), json.loads(dumps(entry))]
     with history.open("a") as f:
         f.write(dumps(entry).replace("\n", " ") + "\n")
-    runs = [json.loads(line) for line in history.read_text().splitlines() if line.strip()]
-    return [r for r in runs if r["suite"] == cfg.suite and r["planner"] == cfg.planner]
+    return [r for r in runs if r.get("suite") == cfg.suite and r.get("planner") == cfg.planner]
+
+
+def read_history(history: Path) -> list[dict]:
+    """The runs in a history file (JSON lines; none if it does not exist); a corrupt line is a one-line error."""
+    history = Path(history)
+    if not history.exists():
+        return []
+    if history.is_dir():
+        raise UserError(f"--history {history} is a folder; give a file, e.g. {history / 'history.jsonl'}")
+    runs = []
+    for n, line in enumerate(history.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            runs.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise UserError(f"--history {history}: line {n} is not JSON; fix or move the file") from None
+    return runs
 
 
 def drop_flag(trend: list[dict]) -> str | None:
@@ -229,13 +249,14 @@ def write_comparison(out: Path, summaries: dict[str, dict]) -> None:
             f'<tr><td><a href="{e(name)}/report.html">{e(name)}</a></td><td>{s["success_rate"]:.3f}</td>{cells}'
             f"<td>{s['wrong_object_lifts']}</td><td>{e(causes)}</td></tr>"
         )
-    (out / "index.html").write_text(
+    write_text(
+        out / "index.html",
         f"""<!doctype html><html><head><meta charset="utf-8"><title>graspkit planners</title>
 <style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}</style>
 </head><body><h1>Grasp benchmark: planners side by side</h1>
 <table><tr><th>planner</th><th>overall</th>{head}<th>wrong-object lifts</th><th>failure causes</th></tr>{rows}</table>
 </body></html>
-"""
+""",
     )
     write_json(
         out / "comparison.json",

@@ -1,8 +1,20 @@
-"""The one exception type that CLIs turn into a one-line message (no traceback)."""
+"""The exceptions that CLIs turn into a one-line message (no traceback), and their exit codes."""
 
 
 class UserError(Exception):
-    """Bad input from a user: the message says what is wrong and how to fix it, on one line."""
+    """Bad input from a user: the message says what is wrong and how to fix it, on one line. Exit 2."""
+
+    exit_code = 2
+
+
+class EnvironmentFaultError(UserError):
+    """The machine, not the input: a full or read-only disk, a cluster that does not answer. Exit 1."""
+
+    exit_code = 1
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that the clean-up of Ctrl-C runs for it too."""
 
 
 GL_HELP = "use MUJOCO_GL=egl with Debian's libegl1 libegl-mesa0 libgl1-mesa-dri, or MUJOCO_GL=osmesa with libosmesa6"
@@ -13,4 +25,6 @@ def gl_error(exc: BaseException) -> UserError:
     import os
 
     backend = os.environ.get("MUJOCO_GL", "(unset)")
-    return UserError(f"offscreen rendering failed with MUJOCO_GL={backend} ({type(exc).__name__}: {exc}); {GL_HELP}")
+    return EnvironmentFaultError(
+        f"offscreen rendering failed with MUJOCO_GL={backend} ({type(exc).__name__}: {exc}); {GL_HELP}"
+    )

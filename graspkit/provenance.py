@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import platform
 import shutil
 import tempfile
@@ -13,8 +12,6 @@ from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
-
-from graspkit.errors import UserError
 
 #: Distributions whose versions are recorded in every output folder.
 TRACKED_PACKAGES = ("graspkit", "mujoco", "numpy", "opencv-python-headless", "trimesh", "coacd", "pycocotools")
@@ -55,39 +52,22 @@ def write_json(path: Path, obj: Any) -> None:
     Path(path).write_text(dumps(obj), encoding="utf-8")
 
 
-def check_writable_parent(out: Path) -> None:
-    """Raise UserError unless ``out``'s parent folder exists (or can be made) and is writable."""
-    parent = out.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {parent}: {exc.strerror}; choose another --out") from None
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UserError(f"output folder {parent} is not writable; choose another --out")
-
-
 @contextlib.contextmanager
 def atomic_output_dir(out: Path, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success rename it to ``out``, on error delete it.
 
     ``out`` never holds a half-written result: it is either absent, the old result, or the new one.
-    An existing non-empty ``out`` is replaced only with ``overwrite=True``.
+    It is checked first (:func:`graspkit.files.check_output_dir`): an existing non-empty ``out`` is
+    replaced only with ``overwrite=True``, and only when graspkit wrote it.
     """
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise UserError(f"{out} already exists and is not empty; pass --overwrite or choose another --out")
-    check_writable_parent(out)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.resolve().parent))
+    from graspkit.files import check_output_dir, replace_dir
+
+    out = check_output_dir(Path(out), overwrite=overwrite)
+    out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.absolute().parent))
     try:
         yield tmp
+        replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    os.chmod(tmp, 0o755)  # mkdtemp makes it 0700
-    if out.exists():
-        trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.resolve().parent))
-        os.replace(out, trash / out.name)
-        os.replace(tmp, out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(tmp, out)

@@ -8,17 +8,15 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, run
+from graspkit.cli import OneLineParser, debug_flag, parse, run
 from graspkit.errors import UserError
-from perception.runs import weights_or_shipped
-
-WEIGHTS = Path(__file__).resolve().parent / "weights"
-SHIPPED_GRASP = WEIGHTS / "grasp_improved.safetensors"
-SHIPPED_DETECTOR = WEIGHTS / "solov2_improved.safetensors"
+from graspkit.files import check_input_dir, check_output_file, write_text
+from perception.inference import weights_or_shipped
 
 
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="perception", description=__doc__)
+    debug_flag(p)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     t = sub.add_parser("train-grasp", help="train GR-ConvNet (improved by default); rerun to resume")
     t.add_argument("--data", required=True, help="scenegen dataset folder (train/, val/), or a Cornell / Jacquard root")
@@ -62,22 +60,42 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     v.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
     v.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON (and a PNG beside it)")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     e = sub.add_parser("eval-grasp", help="grasp accuracy (IoU > 0.25, angle < 30 deg) on a split")
     e.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     e.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
     e.add_argument("--depth", default="noisy", choices=("noisy", "perfect"))
     e.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     return p
 
 
 def _report(metrics: dict, out: Path | None) -> int:
-    """Print the metrics as JSON and write them to ``out`` when given."""
+    """Print the metrics as JSON and write them to ``out`` (atomically) when given."""
     text = json.dumps(metrics, indent=2)
-    print(text)
     if out:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text + "\n")
+        write_text(out, text + "\n")
+    print(text)
     return 0
+
+
+def _check_eval(args: argparse.Namespace) -> None:
+    """Inputs and output of an evaluation, before any work."""
+    check_input_dir(args.data, "--data", "split")
+    if args.out is not None:
+        check_output_file(args.out, "--out", args.overwrite)
+        if args.command == "eval-detector":
+            check_output_file(args.out.with_suffix(".png"), "--out (its picture)", args.overwrite)
+
+
+def _check_train(args: argparse.Namespace) -> None:
+    """A training run's data and run folder, before any work."""
+    check_input_dir(Path(args.data), "--data", "dataset")
+    if args.out.exists() and not args.out.is_dir():
+        raise UserError(f"--out {args.out} is a file; give a run folder, e.g. runs/NAME")
+    from graspkit.files import _check_can_create_in
+
+    _check_can_create_in(args.out, "--out")
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -97,6 +115,7 @@ def _train(args: argparse.Namespace) -> int:
         split_by=args.split_by,
         threads=args.threads,
     )
+    _check_train(args)
     t0 = time.perf_counter()
     result = train_grasp(cfg, args.out)
     print(f"perception: trained in {time.perf_counter() - t0:.0f} s; last validation {json.dumps(result)}")
@@ -106,11 +125,13 @@ def _train(args: argparse.Namespace) -> int:
 
 def _eval(args: argparse.Namespace) -> int:
     from perception.grasp_data import generated_split
-    from perception.train_grasp import evaluate, load_weights
+    from perception.inference import load_grasp_net
+    from perception.train_grasp import evaluate
 
-    weights = weights_or_shipped(args.weights, SHIPPED_GRASP, "grasp", "--weights")
-    model = load_weights(weights)
+    _check_eval(args)
+    weights = weights_or_shipped(args.weights, "grasp", "--weights")
     files = generated_split(args.data, args.depth)
+    model = load_grasp_net(weights)
     net = (
         json.loads(Path(weights).with_suffix(".json").read_text())
         if Path(weights).with_suffix(".json").exists()
@@ -154,6 +175,7 @@ def _train_detector(args: argparse.Namespace) -> int:
         zoom=_pair(args.zoom, "--zoom"),
         seed=args.seed,
     )
+    _check_train(args)
     t0 = time.perf_counter()
     result = train_detector(cfg, args.out)
     print(f"perception: trained in {time.perf_counter() - t0:.0f} s; last validation {json.dumps(result)}")
@@ -161,9 +183,12 @@ def _train_detector(args: argparse.Namespace) -> int:
 
 
 def _eval_detector(args: argparse.Namespace) -> int:
-    from perception.train_detector import evaluate_detector, load_detector
+    from perception.inference import load_detector
+    from perception.train_detector import CocoSplit, evaluate_detector
 
-    weights = weights_or_shipped(args.weights, SHIPPED_DETECTOR, "detector", "--weights")
+    _check_eval(args)
+    weights = weights_or_shipped(args.weights, "detector", "--weights")
+    CocoSplit(args.data)  # the labels and the images they list, before the model is loaded
     picture = args.out.with_suffix(".png") if args.out else None
     metrics = {
         "weights": str(weights),
@@ -183,9 +208,15 @@ COMMANDS = {
 }
 
 
+def _interrupted(args: argparse.Namespace) -> str:
+    if args.command.startswith("train"):
+        return f"the run folder {args.out} keeps its last checkpoint; the same command resumes from it"
+    return "no output written"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    return run("perception", lambda: COMMANDS[args.command](args))
+    args, debug = parse(_parser(), argv)
+    return run("perception", lambda: COMMANDS[args.command](args), debug, lambda: _interrupted(args))
 
 
 if __name__ == "__main__":

@@ -83,7 +83,7 @@ def solov2_detector(model, min_score: float = 0.3, scale: float = 0.5) -> Detect
     >= ``min_score``, boxes from their masks, in full-resolution pixels."""
 
     def detector(rgb: np.ndarray) -> list[Detection]:
-        from perception.train_detector import detect
+        from perception.inference import detect
 
         return [Detection(*d) for d in detect(model, rgb, scale=scale) if d[1] >= min_score]
 
@@ -115,7 +115,7 @@ class DGBCM:
 
         from perception.grasp_data import normalise_input
         from perception.grasp_metric import detect_grasps
-        from perception.train_grasp import predict_maps
+        from perception.inference import predict_maps
 
         h, w = depth.shape
         sh, sw = (round(h * self.scale) // 4) * 4, (round(w * self.scale) // 4) * 4

@@ -24,7 +24,6 @@ reading = the mean) then RGB / 255 minus its mean, (4, crop, crop) float32.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import cv2
 import numpy as np
 
 from graspkit.errors import UserError
+from graspkit.files import check_input_dir, imread, read_json
 from graspkit.formats.grasp import GraspRect, read_cornell, read_jacquard
 from perception.grasp_net import WIDTH_SCALE
 
@@ -45,10 +45,8 @@ class GraspFile:
     key: str  # object (or scene) key, for splits by object
 
     def load(self) -> tuple[np.ndarray, np.ndarray, list[GraspRect]]:
-        rgb = cv2.imread(str(self.rgb), cv2.IMREAD_COLOR)
-        depth = cv2.imread(str(self.depth), cv2.IMREAD_UNCHANGED)
-        if rgb is None or depth is None:
-            raise UserError(f"cannot read {self.rgb} or {self.depth}: missing or corrupt image")
+        rgb = imread(self.rgb, cv2.IMREAD_COLOR)
+        depth = imread(self.depth, cv2.IMREAD_UNCHANGED, "depth image")
         rects = read_cornell(self.rects) if self.kind == "cornell" else read_jacquard(self.rects)
         depth = depth.astype(np.float32)
         if depth.ndim == 3:
@@ -57,18 +55,22 @@ class GraspFile:
 
 
 def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
-    split_dir = Path(split_dir)
+    split_dir = check_input_dir(Path(split_dir), "--data", "split")
     files = sorted(split_dir.glob("cornell/*/pcd*cpos.txt"))
     if not files:
         raise UserError(f"{split_dir} has no cornell/NN/pcd*cpos.txt: give a split folder of a scenegen dataset")
     names = {}
     if depth == "noisy":
-        names = json.loads((split_dir / "split.json").read_text())["cornell"]
+        names = read_json(split_dir / "split.json", "split record").get("cornell")
+        if not isinstance(names, dict):
+            raise UserError(f"{split_dir / 'split.json'} has no 'cornell' map; regenerate the split")
     out = []
     for f in files:
         stem = f.name[: -len("cpos.txt")]
         d = f.with_name(stem + "d.tiff")
         if depth == "noisy":
+            if stem not in names:
+                raise UserError(f"{split_dir / 'split.json'} does not name {f}; regenerate the split")
             d = split_dir / "images" / f"{names[stem]}_depth_noisy.tiff"
         out.append(GraspFile(f.with_name(stem + "r.png"), d, f, "cornell", names.get(stem, stem)))
     return out

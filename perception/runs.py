@@ -141,12 +141,3 @@ class RunLog:
     def rows(self) -> list[dict]:
         with self.path.open() as f:
             return list(csv.DictReader(f))
-
-
-def weights_or_shipped(given, shipped: Path, what: str, flag: str) -> Path:
-    """``given`` weights, or the ``shipped`` file; a one-line error naming ``flag`` when neither exists."""
-    if given is not None:
-        return Path(given)
-    if not shipped.exists():
-        raise UserError(f"no shipped {what} weights; pass {flag} runs/NAME/best.safetensors")
-    return shipped

@@ -24,11 +24,13 @@ import cv2
 import numpy as np
 
 from graspkit.errors import UserError
+from graspkit.files import check_input_dir, imread, imwrite, read_json
 from graspkit.formats.categories import CATEGORY_IDS
-from perception.runs import Checkpoint, RunLog, load_fp16, open_run, plot_curves, save_fp16
+from perception.inference import CLASSES, _pad, detect
+from perception.runs import Checkpoint, RunLog, open_run, plot_curves, save_fp16
 from perception.solov2 import SOLOv2Config
 
-CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
+COCO_KEYS = ("images", "annotations", "categories")
 
 
 @dataclass(frozen=True)
@@ -57,24 +59,34 @@ class TrainDetectorConfig:
             raise UserError(f"--zoom must be LO,HI with 0 < LO <= HI <= 4, like 0.75,1.33; got {self.zoom}")
 
 
-def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
-    h, w = x.shape[:2]
-    ph, pw = -h % mult, -w % mult
-    return np.pad(x, ((0, ph), (0, pw)) + ((0, 0),) * (x.ndim - 2))
-
-
 class CocoSplit:
     """Images and instance masks of one split (pycocotools)."""
 
     def __init__(self, split_dir: Path):
         from pycocotools.coco import COCO
 
-        self.dir = Path(split_dir)
+        self.dir = check_input_dir(Path(split_dir), "--data", "split")
         ann = self.dir / "coco.json"
         if not ann.exists():
             raise UserError(f"{ann} is missing: give a split folder of a scenegen dataset (e.g. data/v1/val)")
+        data = read_json(ann, "COCO labels")
+        if not isinstance(data, dict) or not all(isinstance(data.get(k), list) for k in COCO_KEYS):
+            raise UserError(f"{ann} is not COCO instances (it needs the lists {', '.join(COCO_KEYS)})")
+        if not data["images"]:
+            raise UserError(f"{ann} lists no images; give a split that holds some")
+        missing = [im.get("file_name") for im in data["images"] if not (self.dir / str(im.get("file_name"))).is_file()]
+        if missing:
+            raise UserError(f"{len(missing)} images that {ann} lists are missing, e.g. {self.dir / str(missing[0])}")
+        unknown = sorted({c.get("name") for c in data["categories"]} - set(CATEGORY_IDS), key=str)
+        if unknown:
+            raise UserError(f"{ann} has classes the detector does not know: {unknown}")
         with contextlib.redirect_stdout(io.StringIO()):
-            self.coco = COCO(str(ann))
+            self.coco = COCO()
+            self.coco.dataset = data
+            try:
+                self.coco.createIndex()
+            except (KeyError, TypeError) as exc:
+                raise UserError(f"{ann} is not valid COCO instances (an entry lacks {exc})") from None
         self.ids = sorted(self.coco.getImgIds())
         self.label_of = {CATEGORY_IDS[c]: k for k, c in enumerate(CLASSES)}
 
@@ -88,7 +100,7 @@ class CocoSplit:
         mask), so its edges stay sub-pixel; the instance's pixels are those of coverage >= 128, and an
         instance with none of those is left out."""
         info = self.coco.loadImgs(self.ids[k])[0]
-        rgb = cv2.cvtColor(cv2.imread(str(self.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(imread(self.dir / info["file_name"]), cv2.COLOR_BGR2RGB)
         anns = self.coco.loadAnns(self.coco.getAnnIds(imgIds=self.ids[k], iscrowd=False))
         size = (round(rgb.shape[1] * scale), round(rgb.shape[0] * scale))
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -143,43 +155,6 @@ def save_detector(model, path: Path, info: dict) -> None:
     save_fp16(model, path, "model", model.cfg, info)
 
 
-def load_detector(path: Path):
-    import torch
-
-    from perception.solov2 import SOLOv2
-
-    state, m = load_fp16(path, "model", "detector weights")
-    m["grids"] = tuple(m["grids"])
-    m["scale_ranges"] = tuple(tuple(r) for r in m["scale_ranges"])
-    model = SOLOv2(SOLOv2Config(**m))
-    model.load_state_dict(state)
-    return model.eval().to(memory_format=torch.channels_last)
-
-
-def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> list[tuple[str, float, tuple, np.ndarray]]:
-    """The inference API DG-BCM uses: (H, W, 3) uint8 RGB -> [(label, score, box (x0, y0, x1, y1) in
-    pixels, mask (H, W) bool)], highest score first. One image, CPU."""
-    import torch
-
-    from perception.solov2 import predict
-
-    h, w = rgb.shape[:2]
-    sh, sw = round(h * scale), round(w * scale)
-    small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
-    x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        instances = predict(model, x.contiguous(), valid=(sh, sw), out_size=(h, w))
-    out = []
-    for inst in instances:
-        m = inst.mask.numpy()
-        cols, rows = np.flatnonzero(m.any(0)), np.flatnonzero(m.any(1))
-        if len(cols) == 0:
-            continue
-        box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))  # exclusive x1, y1
-        out.append((CLASSES[inst.label], inst.score, box, m))
-    return out
-
-
 def evaluate_detector(
     model, split_dir: Path, limit: int | None = None, scale: float = 0.5, picture: Path | None = None
 ) -> dict:
@@ -192,7 +167,7 @@ def evaluate_detector(
     results, times, shown = [], [], []
     for img_id in ids:
         info = split.coco.loadImgs(img_id)[0]
-        rgb = cv2.cvtColor(cv2.imread(str(split.dir / info["file_name"])), cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(imread(split.dir / info["file_name"]), cv2.COLOR_BGR2RGB)
         t0 = time.perf_counter()
         dets = detect(model, rgb, scale)
         times.append(time.perf_counter() - t0)
@@ -215,7 +190,8 @@ def evaluate_detector(
     if shown:
         from graspkit.drawing import tile
 
-        cv2.imwrite(str(picture), cv2.cvtColor(tile(shown, 3), cv2.COLOR_RGB2BGR))
+        picture.parent.mkdir(parents=True, exist_ok=True)
+        imwrite(picture, cv2.cvtColor(tile(shown, 3), cv2.COLOR_RGB2BGR))
     out = {"images": len(ids), "latency_ms": round(1000 * float(np.median(times)), 1) if times else None}
     return {**out, **coco_metrics(split.coco, ids, results)}
 

@@ -25,9 +25,10 @@ import numpy as np
 
 from graspkit.errors import UserError
 from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
-from perception.grasp_metric import correct, detect_grasps, post_process
+from perception.grasp_metric import correct, detect_grasps
 from perception.grasp_net import GraspNetConfig
-from perception.runs import Checkpoint, RunLog, load_fp16, open_run, plot_curves, save_fp16
+from perception.inference import predict_maps
+from perception.runs import Checkpoint, RunLog, open_run, plot_curves, save_fp16
 
 
 @dataclass(frozen=True)
@@ -96,16 +97,6 @@ def make_model(net: GraspNetConfig):
     from perception.grasp_net import GraspNet
 
     return GraspNet(net)
-
-
-def predict_maps(model, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(C, H, W) input -> post-processed (quality, angle, opening in pixels) maps (H, W)."""
-    import torch
-
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        t = torch.from_numpy(x[None]).contiguous(memory_format=torch.channels_last)
-        q, cos, sin, w = (o.float()[0, 0].numpy() for o in model(t))
-    return post_process(q, cos, sin, w)
 
 
 def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
@@ -236,13 +227,3 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
 def save_weights(model, path: Path, net: GraspNetConfig, info: dict) -> None:
     """fp16 safetensors with the network config in its metadata, and a JSON beside it."""
     save_fp16(model, path, "net", net, info)
-
-
-def load_weights(path: Path):
-    """A GraspNet in eval mode from ``save_weights``' file (fp32 on the CPU)."""
-    torch = _torch(2)
-    state, net = load_fp16(path, "net", "weights")
-    net["aspp_rates"] = tuple(net["aspp_rates"])
-    model = make_model(GraspNetConfig(**net))
-    model.load_state_dict(state)
-    return model.eval().to(memory_format=torch.channels_last)

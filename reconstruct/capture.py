@@ -29,6 +29,7 @@ import numpy as np
 from graspkit.camera import Camera
 from graspkit.charuco import BoardConfig, write_board_mesh
 from graspkit.errors import UserError
+from graspkit.files import imwrite
 from graspkit.meshes import load_mesh
 from graspkit.provenance import atomic_output_dir, versions, write_json
 
@@ -168,7 +169,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         work = tmp / ".scene"
         work.mkdir()
         board_png = work / "board.png"
-        cv2.imwrite(str(board_png), cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
+        imwrite(board_png, cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
         write_board_mesh(work / "board.obj", cfg.board)
         world_from_object = cfg.world_from_object(load_mesh(mesh, process=False).vertices)
         model = mujoco.MjModel.from_xml_string(
@@ -195,7 +196,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
                     img = cv2.GaussianBlur(img, (0, 0), sigma)
                 img = np.clip(img + rng.normal(0.0, cfg.noise_sigma, img.shape), 0, 255).astype(np.uint8)
                 name = f"view_{k:03d}.png"
-                cv2.imwrite(str(images / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                imwrite(images / name, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
                 records.append({"image": f"images/{name}", "K": cam.K, "world_from_camera": cam.world_from_camera})
         shutil.rmtree(work)
         write_json(

@@ -13,7 +13,7 @@ import argparse
 import os
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, run
+from graspkit.cli import OneLineParser, debug_flag, parse, run
 from graspkit.errors import gl_error
 
 
@@ -21,6 +21,7 @@ def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(
         prog="reconstruct", description="Photos of an object -> a MuJoCo asset (capture: synthetic photos)."
     )
+    debug_flag(p)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     c = sub.add_parser("capture", help="render a photo set of a reference mesh on a ChArUco board, with true poses")
     c.add_argument("--mesh", type=Path, required=True, help="reference OBJ (metres, z up, origin at its footprint)")
@@ -71,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("asset_dir", type=Path, help="asset folder (holds meshes/<name>_watertight.obj)")
     e.add_argument("--reference", type=Path, required=True, help="reference mesh (same frame, metres)")
     e.add_argument("--out", type=Path, default=None, help="write the metrics as JSON here")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     return p
 
 
@@ -116,6 +118,12 @@ def _main(args: argparse.Namespace) -> int:
             hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
             board_weight=args.board_weight,
         )
+        from graspkit.files import check_input_dir, check_input_file
+
+        if args.board:
+            check_input_file(args.board, "--board", "board description")
+        if args.turned_over is not None:
+            check_input_dir(args.turned_over, "--turned-over", "photo")
         board = BoardConfig.load(args.board) if args.board else None
         facts = reconstruct_asset(
             cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses, turned_over=args.turned_over
@@ -129,17 +137,22 @@ def _main(args: argparse.Namespace) -> int:
             )
         return 0
     if args.command == "evaluate":
+        from graspkit.files import check_input_dir, check_input_file, check_output_file
         from reconstruct.evaluate import evaluate, format_metrics
 
+        check_input_dir(args.asset_dir, "ASSET_DIR", "asset")
+        check_input_file(args.reference, "--reference", "reference mesh")
+        if args.out is not None:
+            check_output_file(args.out, "--out", args.overwrite)
         print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
         return 0
     return 2
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args, debug = parse(_parser(), argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    return run("reconstruct", lambda: _main(args))
+    return run("reconstruct", lambda: _main(args), debug)
 
 
 if __name__ == "__main__":

@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from graspkit.errors import UserError
+from graspkit.files import write_text
 from graspkit.meshes import load_mesh
-from graspkit.provenance import versions, write_json
+from graspkit.provenance import dumps, versions
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,13 @@ class EvalConfig:
 def asset_mesh_path(asset_dir: Path) -> Path:
     """The watertight mesh of an asset folder (``meshes/<name>_watertight.obj``)."""
     asset_dir = Path(asset_dir)
-    path = asset_dir / "meshes" / f"{asset_dir.name}_watertight.obj"
+    record = asset_dir / "asset.json"
+    name = asset_dir.name
+    if record.is_file():  # the asset's own name: its folder may be called anything
+        from graspkit.files import read_json
+
+        name = read_json(record, "asset record").get("name", name)
+    path = asset_dir / "meshes" / f"{name}_watertight.obj"
     if not path.is_file():
         raise UserError(f"{asset_dir} is not an asset folder: {path.relative_to(asset_dir)} is missing")
     return path
@@ -69,10 +76,7 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
     if out is not None:
-        out = Path(out)
-        tmp = out.with_name(f".{out.name}.tmp")
-        write_json(tmp, {**metrics, "config": cfg, "versions": versions()})
-        tmp.replace(out)
+        write_text(Path(out), dumps({**metrics, "config": cfg, "versions": versions()}))
     return metrics
 
 

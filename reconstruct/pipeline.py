@@ -15,7 +15,6 @@ own visual hull, is registered to the first (``reconstruct.sides``) and carves t
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ import numpy as np
 
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
+from graspkit.files import check_input_dir, check_input_file, check_output_dir, read_json
 from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
@@ -86,6 +86,7 @@ def photo_folder(photos: Path) -> Path:
 
 
 def check_photos(images: Path, min_views: int) -> list[str]:
+    check_input_dir(images, "PHOTOS", "photo")
     names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not names:
         raise UserError(f"no JPEG or PNG photos in {images}; point at the folder of photos")
@@ -127,12 +128,22 @@ def _mean_colour(images: Path, poses: dict[str, np.ndarray], K: np.ndarray, mesh
 
 def _known(cameras: Path, names: list[str]):
     """SfM-like results from a capture's true camera poses."""
-    import json
-
     from reconstruct.sfm import BoardAlignment, SfmResult, Similarity
 
-    views = json.loads(cameras.read_text())["views"]
-    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in views if Path(v["image"]).name in names}
+    data = read_json(cameras, "--poses file")
+    try:
+        views = data["views"]
+        poses = {
+            Path(v["image"]).name: np.array(v["world_from_camera"], float).reshape(4, 4)
+            for v in views
+            if Path(v["image"]).name in names
+        }
+        np.array(views[0]["K"], float).reshape(3, 3)
+    except (KeyError, TypeError, ValueError, IndexError):
+        raise UserError(
+            f"{cameras} is not a cameras.json of known poses (views with image, K and world_from_camera), "
+            "as `reconstruct capture` writes"
+        ) from None
     if not poses:
         raise UserError(f"{cameras} names none of the photos")
     sfm = SfmResult(np.array(views[0]["K"]), 0.0, poses, np.zeros((0, 3)), len(names), 0.0)
@@ -235,8 +246,11 @@ def reconstruct_asset(
     from reconstruct.sides import refine_height, register_second_set, surface_points
 
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise UserError(f"{out} already exists; pass --overwrite or choose another --out")
+    check_output_dir(out, overwrite=overwrite)  # before any work, and the old asset stays until the new is written
+    if reference is not None:
+        check_input_file(reference, "--reference", "reference mesh")
+    if known_poses is not None:
+        read_json(known_poses, "--poses file")
     if turned_over is not None and cfg.surface != "hull":
         raise UserError("--turned-over needs --surface hull (the photo sets are merged by carving)")
     if turned_over is not None:
@@ -458,8 +472,6 @@ def reconstruct_asset(
             f"volume error {100 * metrics['volume_error']:.1f}%."
         )
     material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
-    if out.exists():
-        shutil.rmtree(out)
     write_asset(
         spec,
         solid,

@@ -11,12 +11,13 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, run
+from graspkit.cli import OneLineParser, debug_flag, names, parse, run
 from graspkit.errors import UserError, gl_error
 
 
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="scenegen", description="Randomised, labelled tabletop scenes in MuJoCo.")
+    debug_flag(p)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     b = sub.add_parser("build", help="one settled, rendered and labelled scene")
     b.add_argument("--objects", required=True, help="comma-separated names: cola,cup,handset,apple,pear")
@@ -77,7 +78,7 @@ def _dataset(args: argparse.Namespace) -> int:
     except ValueError:
         raise UserError(f"--split must be three fractions like 0.8,0.1,0.1, got {args.split!r}") from None
     cfg = DatasetConfig(
-        objects=tuple(n.strip() for n in args.objects.split(",") if n.strip()),
+        objects=names(args.objects, "--objects"),
         scenes=args.scenes,
         seed=args.seed,
         clutter=_range(args.clutter, "--clutter"),
@@ -106,9 +107,9 @@ def _build(args: argparse.Namespace) -> int:
     except (ImportError, AttributeError, OSError) as exc:
         raise gl_error(exc) from None
 
-    names = tuple(n.strip() for n in args.objects.split(",") if n.strip())
+    objects = names(args.objects, "--objects")
     cfg = SceneConfig(
-        objects=names,
+        objects=objects,
         seed=args.seed,
         clutter=args.clutter,
         width=args.width,
@@ -117,12 +118,15 @@ def _build(args: argparse.Namespace) -> int:
         grasp_turned_trials=args.turned_trials,
     )
     out = args.out or Path("out") / f"scene-seed{args.seed}"
-    t0 = time.perf_counter()
-    print(f"scenegen: building {','.join(names)} + {cfg.clutter} distractors, seed {cfg.seed} ...", file=sys.stderr)
-    build_scene(cfg, out, overwrite=args.overwrite)
-    import json
+    from graspkit.files import check_output_dir
 
-    meta = json.loads((out / "meta.json").read_text())
+    check_output_dir(out, "--out", args.overwrite)  # before the work and its progress line
+    t0 = time.perf_counter()
+    print(f"scenegen: building {','.join(objects)} + {cfg.clutter} distractors, seed {cfg.seed} ...", file=sys.stderr)
+    build_scene(cfg, out, overwrite=args.overwrite)
+    from graspkit.files import read_json
+
+    meta = read_json(out / "meta.json", "scene record")
     n_grasps = sum(i["grasps"] for i in meta["instances"])
     tried = {k: sum(v.values()) for k, v in meta["grasp_trials"].items()}
     ok = {k: v.get("success", 0) for k, v in meta["grasp_trials"].items()}
@@ -144,10 +148,18 @@ def _main(args: argparse.Namespace) -> int:
     return 2
 
 
+def _interrupted(args: argparse.Namespace) -> str:
+    if args.command != "dataset":
+        return "no output written"
+    from scenegen.dataset import interrupted_note
+
+    return interrupted_note(args.out)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args, debug = parse(_parser(), argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; must be set before mujoco is imported
-    return run("scenegen", lambda: _main(args))
+    return run("scenegen", lambda: _main(args), debug, lambda: _interrupted(args))
 
 
 if __name__ == "__main__":

@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspkit.errors import UserError
+from graspkit.errors import EnvironmentFaultError, UserError
+from graspkit.files import check_output_dir, imwrite, read_json
 from graspkit.formats.categories import CATEGORY_IDS, coco_categories
 from graspkit.provenance import dumps, versions, write_json
 
@@ -316,19 +317,23 @@ def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, 
         tiles.append(img)
     if not tiles:
         return
-    cv2.imwrite(str(out / "contact_sheet.png"), tile(tiles, cols))
+    imwrite(out / "contact_sheet.png", tile(tiles, cols))
 
 
 def _check_existing(cfg: DatasetConfig, out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was changed)")
     record = out / "dataset.json"
     if record.is_file():
-        old = json.loads(record.read_text())["config"]
+        old = read_json(record, "dataset record").get("config")
         if old != json.loads(dumps(cfg)):
             raise UserError(
                 f"{out} holds a dataset made with other settings; rerun with those, or choose another --out"
             )
     elif out.exists() and any(p.name != "logs" for p in out.iterdir()):
         raise UserError(f"{out} exists and is not a scenegen dataset; choose another --out")
+    else:
+        check_output_dir(out)  # not the current folder, and writable
 
 
 def run_shards(
@@ -356,14 +361,34 @@ def run_shards(
         bar.close()
 
 
+def _worker_init(parent_pid: int, q) -> None:
+    """A pool worker: dies with the job's process, leaves Ctrl-C to it, reports progress on ``q``."""
+    from graspkit.procs import die_with_parent
+
+    die_with_parent(parent_pid)
+    _WORKER["progress"] = q
+
+
+_WORKER: dict = {}  # a pool worker's progress queue
+
+
+def _pool_shard(cfg: DatasetConfig, j: int, out: Path) -> Path:
+    return build_shard(cfg, j, out, _WORKER.get("progress"))
+
+
 def _run_pool(cfg, out, todo, workers, bar) -> None:
+    """Shards in ``workers`` spawned processes. Each dies with this process (even on kill -9); on an
+    error, Ctrl-C or SIGTERM here they are stopped at once, their unfinished shards left for a rerun."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    from graspkit.procs import stop_processes
+
     ctx = mp.get_context("spawn")  # fresh interpreters: no OpenGL or thread state inherited by fork
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        q = manager.Queue()
-        pending = {pool.submit(build_shard, cfg, j, out, q) for j in todo}
+    q = ctx.SimpleQueue()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(), q))
+    try:
+        pending = {pool.submit(_pool_shard, cfg, j, out) for j in todo}
         while pending:
             done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             while not q.empty():
@@ -372,13 +397,95 @@ def _run_pool(cfg, out, todo, workers, bar) -> None:
                 f.result()  # re-raise a shard's error here
         while not q.empty():
             bar.update(q.get())
+    except BaseException:
+        processes = list((pool._processes or {}).values())  # the executor has no public terminate
+        pool.shutdown(wait=False, cancel_futures=True)
+        stop_processes(processes)
+        raise
+    pool.shutdown(wait=True)
+
+
+RAY_CONNECT_TIMEOUT_S = 10.0
+
+
+def _check_ray_address(address: str) -> None:
+    """Fail in seconds, with one line, where Ray itself would hang or raise: nothing listening at a
+    host:port, or a ray:// address without Ray Client installed."""
+    import socket
+
+    if address == "auto":  # the cluster `ray start` recorded on this machine (Ray's own lookup)
+        try:
+            from ray._private.services import canonicalize_bootstrap_address_or_die
+        except ImportError:
+            return
+        try:
+            address = canonicalize_bootstrap_address_or_die("auto")
+        except ConnectionError as exc:
+            raise EnvironmentFaultError(
+                f"--ray-address auto: {' '.join(str(exc).split())[:160]}; start one with `ray start --head`"
+            ) from None
+    if address.startswith("ray://"):
+        from ray._private.utils import get_ray_client_dependency_error
+
+        if get_ray_client_dependency_error() is not None:
+            raise UserError(
+                f"--ray-address {address} needs Ray Client: pip install 'ray[client]', or give the head's "
+                "host:port (GCS, default port 6379) instead"
+            ) from None
+        address = address[len("ray://") :]
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise UserError(f"--ray-address must be auto, HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=5.0):
+            pass
+    except OSError as exc:
+        raise EnvironmentFaultError(
+            f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one with `ray start --head` "
+            "or leave out --ray-address to run a local one"
+        ) from None
+
+
+def _check_ray(address: str | None) -> None:
+    """Before any work: Ray is installed, and a cluster answers at ``address`` (when given)."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise UserError("--executor ray needs Ray: pip install 'graspkit[ray]' (or pip install ray)") from None
+    if address is not None:
+        _check_ray_address(address)
+
+
+def _ray_init(ray, address: str | None, workers: int, env: dict) -> None:
+    """ray.init, its failures as one line; a connection is given RAY_CONNECT_TIMEOUT_S."""
+    if address is None:
+        ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env)
+        return
+    import threading
+
+    errors: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            ray.init(address=address, runtime_env=env, logging_level="ERROR")
+        except Exception as exc:
+            errors.append(exc)
+
+    t = threading.Thread(target=connect, daemon=True)
+    t.start()
+    t.join(RAY_CONNECT_TIMEOUT_S)
+    if t.is_alive():
+        raise EnvironmentFaultError(
+            f"Ray did not connect to {address} within {RAY_CONNECT_TIMEOUT_S:.0f} s; is it a Ray head (GCS port)?"
+        )
+    if errors:
+        text = " ".join(str(errors[0]).split())[:200]
+        raise EnvironmentFaultError(f"Ray could not connect to {address} ({type(errors[0]).__name__}: {text})")
 
 
 def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise UserError("--executor ray needs Ray: pip install 'graspkit[ray]' (or pip install ray)") from None
+    import ray
+
     started = not ray.is_initialized()
     if started:
         # Workers render offscreen too: hand them the OpenGL backend (EGL unless the user chose another).
@@ -388,10 +495,7 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
                 "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE"),
             }
         }
-        if ray_address:
-            ray.init(address=ray_address, runtime_env=env)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env)
+        _ray_init(ray, ray_address, workers, env)
     try:
         task = ray.remote(num_cpus=1)(build_shard)
         refs = {task.remote(cfg, j, Path(out).resolve()): j for j in todo}
@@ -402,8 +506,17 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
                 j = refs.pop(ref)
                 bar.update(len(cfg.shard_scenes(j)))
     finally:
-        if started:
+        if started and ray.is_initialized():
             ray.shutdown()
+
+
+def interrupted_note(out: Path) -> str:
+    """What an interrupted dataset job kept, and how to go on."""
+    out = Path(out)
+    done = len(list((out / "shards").glob("shard-*/manifest.json"))) if (out / "shards").is_dir() else 0
+    if not done:
+        return f"no shard was finished; the same command starts {out} again"
+    return f"{done} finished shard(s) are kept in {out}/shards; run the same command again to resume"
 
 
 def build_dataset(
@@ -416,6 +529,8 @@ def build_dataset(
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out)
     _check_existing(cfg, out)
+    if executor == "ray":
+        _check_ray(ray_address)
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)

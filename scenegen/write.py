@@ -17,6 +17,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from graspkit.files import imwrite
 from graspkit.formats.grasp import GraspRect, cornell_text, jacquard_text
 
 CORNELL_SIZE = (640, 480)
@@ -28,23 +29,23 @@ TIFF_LZW = [cv2.IMWRITE_TIFF_COMPRESSION, 5]  # lossless; standard readers (tiff
 
 def write_tiff(path: Path, image: np.ndarray) -> None:
     """float32 TIFF, LZW-compressed."""
-    cv2.imwrite(str(path), image.astype(np.float32), TIFF_LZW)
+    imwrite(path, image.astype(np.float32), TIFF_LZW)
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:
-    cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
 def write_mask(path: Path, mask: np.ndarray) -> None:
     """uint16 PNG: 0 = background, else the instance id."""
-    cv2.imwrite(str(path), mask.astype(np.uint16))
+    imwrite(path, mask.astype(np.uint16))
 
 
 def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth") -> None:
     """``<stem>.tiff`` (float32 metres) and ``<stem>.png`` (uint16 millimetres, 0 = no reading)."""
     write_tiff(folder / f"{stem}.tiff", depth)
     mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
-    cv2.imwrite(str(folder / f"{stem}.png"), mm)
+    imwrite(folder / f"{stem}.png", mm)
 
 
 def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = None) -> None:
@@ -107,8 +108,8 @@ def write_jacquard(
     crop = (slice(yi, yi + side), slice(xi, xi + side))
     write_rgb(sub / f"{stem}_RGB.png", cv2.resize(rgb[crop], size, interpolation=cv2.INTER_LINEAR))
     write_tiff(sub / f"{stem}_perfect_depth.tiff", cv2.resize(depth[crop], size, interpolation=cv2.INTER_NEAREST))
-    cv2.imwrite(
-        str(sub / f"{stem}_mask.png"),
+    imwrite(
+        sub / f"{stem}_mask.png",
         cv2.resize((mask[crop] > 0).astype(np.uint8) * 255, size, interpolation=cv2.INTER_NEAREST),
     )
     # Pixel centres: our x maps to (x - x0 + 0.5) * s - 0.5 in the scaled crop.

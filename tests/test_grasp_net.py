@@ -17,7 +17,8 @@ from perception.dgbcm import NO_DETECTION, NO_GRASP_IN_BOX, Detection, by_label,
 from perception.grasp_data import GraspDataset, cornell, draw_targets, jacquard, split_files
 from perception.grasp_metric import angle_difference, correct, detect_grasps, iou, post_process
 from perception.grasp_net import GraspNet, GraspNetConfig
-from perception.train_grasp import TrainGraspConfig, evaluate, grasp_files, load_weights, train_grasp
+from perception.inference import load_grasp_net as load_weights
+from perception.train_grasp import TrainGraspConfig, evaluate, grasp_files, train_grasp
 from scenegen.dataset import DatasetConfig, build_dataset
 
 

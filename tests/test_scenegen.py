@@ -275,7 +275,9 @@ def test_cli_unwritable_out(tmp_path):
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith("scenegen: error: cannot create output folder")
+    assert (
+        proc.stderr.strip().splitlines()[-1].startswith(f"scenegen: error: --out {blocker / 'x'}: {blocker} is a file")
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
 
 

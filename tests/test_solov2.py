@@ -248,7 +248,8 @@ def test_coco_eval_of_the_ground_truth_is_one(tiny_dataset):
 def test_detector_training_resumes_and_weights_round_trip(tiny_dataset, tmp_path):
     import csv
 
-    from perception.train_detector import TrainDetectorConfig, detect, load_detector, train_detector
+    from perception.inference import detect, load_detector
+    from perception.train_detector import TrainDetectorConfig, train_detector
 
     cfg = TrainDetectorConfig(
         data=str(tiny_dataset), epochs=2, batch=1, warmup_steps=2, log_every=1, val_images=1, eval_every=2

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspkit.errors import UserError
+
 
 def wrap_angle(a: float) -> float:
     """Wrap to [-pi/2, pi/2): a parallel-jaw grasp is the same after a half turn."""
@@ -67,7 +69,12 @@ def cornell_text(rects: list[GraspRect]) -> str:
 def read_cornell(path: Path) -> list[GraspRect]:
     """Read a Cornell corner file; rectangles with NaN corners (present in the original data) are skipped."""
     vals = [line.split() for line in Path(path).read_text().splitlines() if line.strip()]
-    pts = np.array(vals, float).reshape(-1, 4, 2) if vals else np.zeros((0, 4, 2))
+    try:
+        pts = np.array(vals, float).reshape(-1, 4, 2) if vals else np.zeros((0, 4, 2))
+    except ValueError:
+        raise UserError(
+            f"{path} is not a Cornell rectangle file (four 'x y' lines of numbers a rectangle); regenerate it"
+        ) from None
     return [GraspRect.from_corners(p) for p in pts if np.all(np.isfinite(p))]
 
 
@@ -80,6 +87,9 @@ def read_jacquard(path: Path) -> list[GraspRect]:
     out = []
     for line in Path(path).read_text().splitlines():
         if line.strip():
-            x, y, theta, w, h = (float(v) for v in line.split(";"))
+            try:
+                x, y, theta, w, h = (float(v) for v in line.split(";"))
+            except ValueError:
+                raise UserError(f"{path}: {line.strip()!r} is not a Jacquard grasp line (x;y;theta;w;h)") from None
             out.append(GraspRect(x, y, wrap_angle(np.radians(theta)), w, h))
     return out

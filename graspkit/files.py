@@ -1,0 +1,187 @@
+"""Checked reads and writes: outputs validated before the work, every write checked, one-line errors.
+
+A folder this toolkit writes carries the marker :data:`MARKER`; ``--overwrite`` replaces only such
+folders, never a user's file or a foreign folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspkit.errors import EnvironmentFaultError, UserError
+
+#: Written into every output folder; ``--overwrite`` replaces only folders that hold it.
+MARKER = ".graspkit-output"
+#: Files that mark a folder written by a graspkit older than the marker.
+_LEGACY_MARKS = ("asset.json", "meta.json", "summary.json", "cameras.json")
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _check_can_create_in(path: Path, flag: str) -> None:
+    """Raise unless ``path`` (which need not exist) could be created: its nearest existing ancestor is a
+    folder in which a file can be made (tried for real: root ignores permission bits)."""
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise UserError(f"{flag} {path}: {base} is a file, not a folder; choose another {flag}")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".graspkit-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        from graspkit.cli import describe
+
+        code, _ = describe(exc)
+        err = EnvironmentFaultError if code == 1 else UserError
+        why = exc.strerror or type(exc).__name__
+        raise err(f"{flag} {path} cannot be written ({why.lower()} in {base}); choose another {flag}") from None
+
+
+def check_output_file(out: Path, flag: str = "--out", overwrite: bool = False) -> Path:
+    """Validate a file to write before any work: not a folder, not an existing file (unless
+    ``overwrite``), and creatable. Returns ``out``."""
+    out = Path(out)
+    if out.is_dir():
+        raise UserError(f"{flag} {out} is a folder; give a file path, e.g. {out / 'metrics.json'}")
+    if out.exists() and not overwrite:
+        raise UserError(f"{flag} {out} already exists; pass --overwrite or choose another {flag}")
+    _check_can_create_in(out, flag)
+    return out
+
+
+def is_tool_output(folder: Path) -> bool:
+    """True when ``folder`` was written by graspkit (the marker, or an older output's provenance file)."""
+    return (folder / MARKER).is_file() or any((folder / f).is_file() for f in _LEGACY_MARKS)
+
+
+def check_output_dir(out: Path, flag: str = "--out", overwrite: bool = False) -> Path:
+    """Validate a result folder before any work: not a file, not the current folder or one holding it,
+    absent or empty or (with ``overwrite``) written by graspkit, and creatable. Returns ``out``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{flag} {out} is a file, not a folder; choose another {flag} (nothing was changed)")
+    here, target = Path.cwd().resolve(), out.resolve()
+    if target == here or target in here.parents:
+        raise UserError(f"{flag} {out} is the current folder or holds it; choose a new folder for the result")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise UserError(f"{flag} {out} already exists and is not empty; pass --overwrite or choose another {flag}")
+        if not is_tool_output(out):
+            raise UserError(
+                f"{flag} {out} was not written by graspkit (no {MARKER}); --overwrite replaces only graspkit's "
+                f"output folders: remove it yourself or choose another {flag}"
+            )
+    _check_can_create_in(out.parent if out.exists() else out, flag)
+    return out
+
+
+def replace_dir(tmp: Path, out: Path, marker: bool = True) -> None:
+    """Move the finished folder ``tmp`` to ``out``; an old ``out`` is removed only once the new one is
+    in place, and comes back if the move fails. ``marker``: write :data:`MARKER` into it first (an
+    asset folder goes without: its ``asset.json`` marks it)."""
+    tmp, out = Path(tmp), Path(out)
+    if marker:
+        (tmp / MARKER).write_text("written by graspkit; --overwrite may replace this folder\n")
+    os.chmod(tmp, 0o755)  # mkdtemp makes it 0700
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.resolve().parent))
+    os.replace(out, trash / out.name)
+    try:
+        os.replace(tmp, out)
+    except BaseException:
+        os.replace(trash / out.name, out)
+        shutil.rmtree(trash, ignore_errors=True)
+        raise
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (a temporary file beside it, then renamed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def imwrite(path: Path, image: np.ndarray, params: list[int] | tuple[int, ...] = ()) -> None:
+    """cv2.imwrite, checked: OpenCV returns False (no exception) when it cannot write."""
+    import cv2
+
+    path = Path(path)
+    if not cv2.imwrite(str(path), image, list(params)):
+        try:
+            free = shutil.disk_usage(_nearest_existing(path)).free / 1e6
+            where = f"{free:.1f} MB free there"
+        except OSError:
+            where = "its folder cannot be read"
+        raise EnvironmentFaultError(
+            f"could not write the image {path} ({where}); free some space or choose another --out"
+        )
+
+
+def imread(path: Path, flags: int | None = None, what: str = "image") -> np.ndarray:
+    """cv2.imread, checked: a missing, truncated or non-image file is a one-line error naming it."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"the {what} {path} is missing; regenerate the dataset or fix its labels")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
+    if img is None or img.size == 0:
+        raise UserError(f"the {what} {path} is not a readable image (truncated or corrupt); regenerate it")
+    return img
+
+
+def read_json(path: Path, what: str = "file") -> Any:
+    """Parsed JSON of ``path``; a missing or invalid file is a one-line error naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"the {what} {path} is missing" + ("; it is a folder" if path.is_dir() else ""))
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise UserError(
+            f"the {what} {path} is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}); "
+            "it is truncated or corrupt: regenerate it"
+        ) from None
+    except UnicodeDecodeError:
+        raise UserError(f"the {what} {path} is not JSON text; is it the file you meant?") from None
+
+
+def check_input_file(path: Path, flag: str, what: str) -> Path:
+    """Raise a one-line error unless ``path`` is an existing file."""
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{flag} {path} is a folder; give the {what} file")
+    if not path.is_file():
+        raise UserError(f"{flag} {path}: no such {what} file")
+    return path
+
+
+def check_input_dir(path: Path, flag: str, what: str) -> Path:
+    """Raise a one-line error unless ``path`` is an existing folder."""
+    path = Path(path)
+    if path.is_file():
+        raise UserError(f"{flag} {path} is a file; give the {what} folder")
+    if not path.is_dir():
+        raise UserError(f"{flag} {path}: no such {what} folder")
+    return path

@@ -1,0 +1,166 @@
+"""Inference: the shipped weights, loading either network (checked before any work), detection and
+grasp maps on one frame. Used by the perception CLI, DG-BCM and grasp_eval; the training modules train.
+
+Weights are fp16 safetensors written by :func:`perception.runs.save_fp16`; their metadata names the
+network: ``model`` (a SOLOv2 config) for the detector, ``net`` (a GraspNet config) for the grasp network.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspkit.errors import UserError
+from graspkit.formats.categories import CATEGORY_IDS
+
+WEIGHTS = Path(__file__).resolve().parent / "weights"
+#: The shipped weights: name -> file. ``grasp`` and ``detector`` are the defaults (the improved networks).
+SHIPPED = {
+    "grasp": WEIGHTS / "grasp_improved.safetensors",
+    "grasp-original": WEIGHTS / "grasp_original.safetensors",
+    "detector": WEIGHTS / "solov2_improved.safetensors",
+    "detector-original": WEIGHTS / "solov2_original.safetensors",
+}
+SHIPPED_GRASP = SHIPPED["grasp"]
+SHIPPED_DETECTOR = SHIPPED["detector"]
+CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
+
+#: kind -> (metadata key, what it is, the other kind's key)
+_KINDS = {"detector": ("model", "SOLOv2 detector weights"), "grasp": ("net", "grasp-network weights")}
+_FLAGS = {"detector": "--detector-weights", "grasp": "--grasp-weights"}
+
+
+def weights_or_shipped(given, kind: str, flag: str) -> Path:
+    """``given`` weights, or the shipped ones of ``kind`` ('grasp' or 'detector'), checked by
+    :func:`check_weights` before any work."""
+    if given is None:
+        path = SHIPPED[kind]
+        if not path.exists():
+            raise UserError(f"no shipped {kind} weights; pass {flag} runs/NAME/best.safetensors")
+        return check_weights(path, kind, flag)
+    return check_weights(Path(given), kind, flag)
+
+
+def check_weights(path: Path, kind: str, flag: str = "--weights") -> Path:
+    """Raise a one-line error unless ``path`` is a safetensors file of the ``kind`` network (its header
+    is read, not the tensors). Returns ``path``."""
+    from safetensors import SafetensorError, safe_open
+
+    key, what = _KINDS[kind]
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{flag} {path} is a folder; give its weights file, e.g. {path / 'best.safetensors'}")
+    if not path.is_file():
+        raise UserError(f"{flag} {path}: no such weights file")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        reason = " ".join(str(exc).split())[:120]
+        raise UserError(
+            f"{flag} {path} is not a safetensors weights file ({reason}); pass weights that training wrote"
+        ) from None
+    if key not in meta:
+        other = next((k for k, (m, _) in _KINDS.items() if m in meta), None)
+        hint = f"; they are {_KINDS[other][1]}: pass them to {_FLAGS[other]}" if other else ""
+        raise UserError(f"{flag} {path} does not hold {what}{hint}")
+    try:
+        json.loads(meta[key])
+    except json.JSONDecodeError:
+        raise UserError(f"{flag} {path}: the network config in its metadata is corrupt; retrain or re-save") from None
+    return path
+
+
+def _load(path: Path, kind: str, flag: str):
+    from perception.runs import load_fp16
+
+    check_weights(path, kind, flag)
+    key, what = _KINDS[kind]
+    try:
+        return load_fp16(path, key, what)
+    except Exception as exc:  # a header that reads but tensors that do not (a truncated file)
+        raise UserError(
+            f"{flag} {path}: the weights cannot be read ({type(exc).__name__}); the file is truncated"
+        ) from None
+
+
+def _build(model, state: dict, path: Path, flag: str):
+    try:
+        model.load_state_dict(state)
+    except RuntimeError:
+        raise UserError(
+            f"{flag} {path}: the tensors do not fit the network its metadata describes; the file is damaged"
+        ) from None
+    return model
+
+
+def load_detector(path: Path, flag: str = "--weights"):
+    """A SOLOv2 in eval mode (fp32, channels_last) from its weights file."""
+    import torch
+
+    from perception.solov2 import SOLOv2, SOLOv2Config
+
+    state, m = _load(path, "detector", flag)
+    m["grids"] = tuple(m["grids"])
+    m["scale_ranges"] = tuple(tuple(r) for r in m["scale_ranges"])
+    model = _build(SOLOv2(SOLOv2Config(**m)), state, path, flag)
+    return model.eval().to(memory_format=torch.channels_last)
+
+
+def load_grasp_net(path: Path, flag: str = "--weights"):
+    """A GraspNet in eval mode (fp32, channels_last, on the CPU) from its weights file."""
+    import torch
+
+    from perception.grasp_net import GraspNet, GraspNetConfig
+
+    torch.set_num_threads(2)
+    state, net = _load(path, "grasp", flag)
+    net["aspp_rates"] = tuple(net["aspp_rates"])
+    model = _build(GraspNet(GraspNetConfig(**net)), state, path, flag)
+    return model.eval().to(memory_format=torch.channels_last)
+
+
+def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
+    """Zero-pad an (H, W, ...) array at the bottom and right to multiples of ``mult``."""
+    h, w = x.shape[:2]
+    ph, pw = -h % mult, -w % mult
+    return np.pad(x, ((0, ph), (0, pw)) + ((0, 0),) * (x.ndim - 2))
+
+
+def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> list[tuple[str, float, tuple, np.ndarray]]:
+    """(H, W, 3) uint8 RGB -> [(label, score, box (x0, y0, x1, y1) in pixels, mask (H, W) bool)], highest
+    score first. One image, CPU; the network sees it at ``scale``."""
+    import torch
+
+    from perception.solov2 import predict
+
+    h, w = rgb.shape[:2]
+    sh, sw = round(h * scale), round(w * scale)
+    small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
+    x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        instances = predict(model, x.contiguous(), valid=(sh, sw), out_size=(h, w))
+    out = []
+    for inst in instances:
+        m = inst.mask.numpy()
+        cols, rows = np.flatnonzero(m.any(0)), np.flatnonzero(m.any(1))
+        if len(cols) == 0:
+            continue
+        box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))  # exclusive x1, y1
+        out.append((CLASSES[inst.label], inst.score, box, m))
+    return out
+
+
+def predict_maps(model, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, H, W) normalised input -> post-processed (quality, angle in rad, opening in pixels) maps (H, W)."""
+    import torch
+
+    from perception.grasp_metric import post_process
+
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        t = torch.from_numpy(x[None]).contiguous(memory_format=torch.channels_last)
+        q, cos, sin, w = (o.float()[0, 0].numpy() for o in model(t))
+    return post_process(q, cos, sin, w)
