@@ -6,10 +6,12 @@ folders, never a user's file or a foreign folder.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +35,7 @@ def _nearest_existing(path: Path) -> Path:
 def _check_can_create_in(path: Path, flag: str) -> None:
     """Raise unless ``path`` (which need not exist) could be created: its nearest existing ancestor is a
     folder in which a file can be made (tried for real: root ignores permission bits)."""
-    base = _nearest_existing(path)
+    base = _nearest_existing(path.parent if path.exists() else path)
     if not base.is_dir():
         raise UserError(f"{flag} {path}: {base} is a file, not a folder; choose another {flag}")
     try:
@@ -83,7 +85,7 @@ def check_output_dir(out: Path, flag: str = "--out", overwrite: bool = False) ->
                 f"{flag} {out} was not written by graspkit (no {MARKER}); --overwrite replaces only graspkit's "
                 f"output folders: remove it yourself or choose another {flag}"
             )
-    _check_can_create_in(out.parent if out.exists() else out, flag)
+    _check_can_create_in(out, flag)
     return out
 
 
@@ -127,7 +129,9 @@ def imwrite(path: Path, image: np.ndarray, params: list[int] | tuple[int, ...] =
     import cv2
 
     path = Path(path)
-    if not cv2.imwrite(str(path), image, list(params)):
+    with _quiet_stderr():  # OpenCV's own lines about the failure; ours below says it in one
+        ok = cv2.imwrite(str(path), image, list(params))
+    if not ok:
         try:
             free = shutil.disk_usage(_nearest_existing(path)).free / 1e6
             where = f"{free:.1f} MB free there"
@@ -138,6 +142,23 @@ def imwrite(path: Path, image: np.ndarray, params: list[int] | tuple[int, ...] =
         )
 
 
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 (libpng and libtiff print their own lines on a corrupt file)."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def imread(path: Path, flags: int | None = None, what: str = "image") -> np.ndarray:
     """cv2.imread, checked: a missing, truncated or non-image file is a one-line error naming it."""
     import cv2
@@ -145,7 +166,8 @@ def imread(path: Path, flags: int | None = None, what: str = "image") -> np.ndar
     path = Path(path)
     if not path.is_file():
         raise UserError(f"the {what} {path} is missing; regenerate the dataset or fix its labels")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
+    with _quiet_stderr():
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
     if img is None or img.size == 0:
         raise UserError(f"the {what} {path} is not a readable image (truncated or corrupt); regenerate it")
     return img

@@ -18,7 +18,8 @@ def load_mesh(path: Path, process: bool = True) -> trimesh.Trimesh:
     try:
         mesh = trimesh.load_mesh(path, process=process)
     except Exception as exc:
-        raise UserError(f"cannot read the mesh {path}: {exc}") from None
+        reason = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise UserError(f"cannot read the mesh {path}: {reason}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise UserError(f"{path} holds no triangle mesh")
     return mesh

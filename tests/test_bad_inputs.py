@@ -1,0 +1,489 @@
+"""Bad input and faults across the four command lines, table-driven.
+
+Each case runs a CLI's ``main`` in this process on files made here and checks: the exit code (2 bad
+input, 1 a fault of the machine), exactly one line on stderr, naming the problem, no traceback, nothing
+written or changed in the case's folder, and no process left behind. The signal cases run the CLI as a
+child process. Full and read-only disks are small tmpfs mounts: those cases need root (skipped otherwise).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grasp_eval.cli import main as grasp_eval_main
+from graspkit.cli import describe
+from perception.cli import main as perception_main
+from reconstruct.cli import main as reconstruct_main
+from scenegen.cli import main as scenegen_main
+
+ROOT = Path(__file__).resolve().parents[1]
+W = ROOT / "perception" / "weights"
+MAINS = {"perception": perception_main, "scenegen": scenegen_main, "grasp-eval": grasp_eval_main}
+MAINS["reconstruct"] = reconstruct_main
+
+
+# --- helpers ---------------------------------------------------------------------------------------
+def tree(folder: Path) -> dict[str, str]:
+    """Every path under ``folder`` -> a hash of its bytes ('dir' for folders)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = str(p.relative_to(folder))
+        if p.is_dir() and not p.is_symlink():
+            out[rel] = "dir"
+        elif p.is_file():
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def children(pid: int) -> set[int]:
+    """Live (not zombie) processes whose parent is ``pid``."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.add(int(stat.parent.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def can_mount() -> bool:
+    if os.geteuid() != 0 or not shutil.which("mount"):
+        return False
+    probe = Path(f"/tmp/graspkit-mount-probe-{os.getpid()}")
+    probe.mkdir(exist_ok=True)
+    mount = ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(probe)]
+    ok = subprocess.run(mount, capture_output=True, check=False).returncode
+    if ok == 0:
+        subprocess.run(["umount", str(probe)], check=False)
+    probe.rmdir()
+    return ok == 0
+
+
+MOUNTS = can_mount()
+needs_mount = pytest.mark.skipif(not MOUNTS, reason="tmpfs mounts need root")
+
+
+def mount_tmpfs(path: Path, options: str) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], check=True)
+
+
+@pytest.fixture
+def mounts():
+    made: list[Path] = []
+    yield made
+    for m in reversed(made):
+        subprocess.run(["umount", "-l", str(m)], check=False)
+
+
+# --- shared data -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def split(tmp_path_factory) -> Path:
+    """A two-scene dataset (analytic labels); its val split is the one the cases copy and damage."""
+    from scenegen.dataset import DatasetConfig, build_dataset
+
+    out = tmp_path_factory.mktemp("bad") / "ds"
+    cfg = DatasetConfig(
+        objects=("cola", "apple"), scenes=2, split=(0.5, 0.5, 0.0), grasp_trials=0, grasp_turned_trials=0
+    )
+    build_dataset(cfg, out)
+    return out / "val"
+
+
+@dataclass
+class Env:
+    """What a case's setup sees: its own folder, a copy of the split, and the mounts it may make."""
+
+    tmp: Path
+    split: Path
+    mounts: list
+
+    @property
+    def data(self) -> Path:
+        d = self.tmp / "split"
+        if not d.exists():
+            shutil.copytree(self.split, d)
+        return d
+
+    def file(self, name: str, content: bytes | str = b"") -> Path:
+        p = self.tmp / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(content if isinstance(content, bytes) else content.encode())
+        return p
+
+    def readonly(self) -> Path:
+        m = self.tmp / "ro"
+        mount_tmpfs(m, "ro,size=1m")
+        self.mounts.append(m)
+        return m
+
+    def full(self, size: str = "2m") -> Path:
+        m = self.tmp / "full"
+        mount_tmpfs(m, f"size={size}")
+        self.mounts.append(m)
+        return m
+
+
+def first(pattern: str):
+    """Setup helper: the first file of the copied split matching ``pattern``."""
+    return lambda e: sorted(e.data.glob(pattern))[0]
+
+
+def truncate(p: Path) -> None:
+    b = p.read_bytes()
+    p.write_bytes(b[: len(b) // 3])
+
+
+# Each case: (id, cli, arguments (a function of Env), expected exit code, text in the message, needs a mount).
+def _coco(e: Env, text: str) -> Path:
+    (e.data / "coco.json").write_text(text)
+    return e.data
+
+
+def _det_image(e: Env, how: str) -> Path:
+    img = sorted((e.data / "images").glob("*_rgb.png"))[0]
+    if how == "delete":
+        img.unlink()
+    elif how == "truncate":
+        truncate(img)
+    else:
+        img.write_text("not an image")
+    return e.data
+
+
+def _cpos(e: Env, text: str) -> Path:
+    sorted(e.data.glob("cornell/*/pcd*cpos.txt"))[0].write_text(text)
+    return e.data
+
+
+def _no_meta_weights(e: Env) -> Path:
+    from safetensors.numpy import save_file
+
+    p = e.tmp / "plain.safetensors"
+    save_file({"w": np.zeros(3, np.float32)}, str(p))
+    return p
+
+
+def _photos(e: Env, n: int = 3, corrupt: bool = False) -> Path:
+    import cv2
+
+    d = e.tmp / "photos"
+    d.mkdir(exist_ok=True)
+    for k in range(n):
+        cv2.imwrite(str(d / f"p{k:02d}.png"), np.full((48, 64, 3), (20 * k) % 256, np.uint8))
+    if corrupt:
+        (d / "p01.png").write_text("not a photo")
+    return d
+
+
+def _dataset_copy(e: Env) -> Path:
+    d = e.tmp / "ds"
+    shutil.copytree(e.split.parent, d)
+    return d
+
+
+def _asset(e: Env) -> Path:
+    d = e.tmp / "asset"
+    shutil.copytree(ROOT / "assets" / "pear", d)
+    return d
+
+
+# fmt: off
+CASES = [
+    # perception eval-detector
+    ("det-data-missing", "perception", lambda e: ["eval-detector", "--data", str(e.tmp / "nope")], 2, "no such split folder", False),
+    ("det-data-is-file", "perception", lambda e: ["eval-detector", "--data", str(e.file("f.txt", "x"))], 2, "is a file", False),
+    ("det-coco-truncated", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, '{"images": [{"id": 1'))], 2, "not valid JSON", False),
+    ("det-coco-empty-object", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, "{}"))], 2, "not COCO instances", False),
+    ("det-coco-no-images", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, '{"images": [], "annotations": [], "categories": []}'))], 2, "lists no images", False),
+    ("det-coco-binary", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, "\x00\x01"))], 2, "not valid JSON", False),
+    ("det-coco-unknown-class", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, json.dumps({**json.loads((e.data / "coco.json").read_text()), "categories": [{"id": 1, "name": "fork"}]})))], 2, "does not know: ['fork']", False),
+    ("det-image-deleted", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "delete"))], 2, "images that", False),
+    ("det-image-truncated", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "truncate"))], 2, "not a readable image", False),
+    ("det-image-not-image", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "text"))], 2, "not a readable image", False),
+    ("det-weights-text", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(e.file("w.safetensors", "hello"))], 2, "not a safetensors weights file", False),
+    ("det-weights-truncated", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(e.file("t.safetensors", (W / "solov2_improved.safetensors").read_bytes()[:5000]))], 2, "not a safetensors weights file", False),
+    ("det-weights-dir", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(e.tmp)], 2, "is a folder", False),
+    ("det-weights-missing", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(e.tmp / "no.safetensors")], 2, "no such weights file", False),
+    ("det-weights-of-grasp-net", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(W / "grasp_improved.safetensors")], 2, "pass them to --grasp-weights", False),
+    ("det-weights-no-metadata", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--weights", str(_no_meta_weights(e))], 2, "does not hold SOLOv2", False),
+    ("det-out-is-dir", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--out", str(e.tmp)], 2, "is a folder", False),
+    ("det-out-exists", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--out", str(e.file("m.json", "{}"))], 2, "already exists", False),
+    ("det-out-proc", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--out", "/proc/metrics.json"], 2, "cannot be written", False),
+    ("det-out-readonly", "perception", lambda e: ["eval-detector", "--data", str(e.data), "--out", str(e.readonly() / "m.json")], 1, "read-only file system", True),
+    # perception eval-grasp
+    ("grasp-cpos-corrupt", "perception", lambda e: ["eval-grasp", "--data", str(_cpos(e, "378.96 abc\n"))], 2, "not a Cornell rectangle file", False),
+    ("grasp-cpos-ragged", "perception", lambda e: ["eval-grasp", "--data", str(_cpos(e, "1 2\n3 4\n5 6\n"))], 2, "not a Cornell rectangle file", False),
+    ("grasp-no-cornell", "perception", lambda e: ["eval-grasp", "--data", str(e.tmp)], 2, "has no cornell", False),
+    ("grasp-split-json-missing", "perception", lambda e: ["eval-grasp", "--data", str((e.data / "split.json").unlink() or e.data)], 2, "split record", False),
+    ("grasp-split-json-truncated", "perception", lambda e: ["eval-grasp", "--data", str(truncate(e.data / "split.json") or e.data)], 2, "not valid JSON", False),
+    ("grasp-depth-truncated", "perception", lambda e: ["eval-grasp", "--data", str(truncate(sorted(e.data.glob("images/*_depth_noisy.tiff"))[0]) or e.data)], 2, "not a readable image", False),
+    ("grasp-rgb-deleted", "perception", lambda e: ["eval-grasp", "--data", str(sorted(e.data.glob("cornell/*/pcd*r.png"))[0].unlink() or e.data)], 2, "is missing", False),
+    ("grasp-weights-of-detector", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--weights", str(W / "solov2_improved.safetensors")], 2, "pass them to --detector-weights", False),
+    ("grasp-weights-truncated", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--weights", str(e.file("t.safetensors", (W / "grasp_improved.safetensors").read_bytes()[:-4000]))], 2, "not a safetensors weights file", False),
+    ("grasp-out-is-dir", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--out", str(e.tmp)], 2, "is a folder", False),
+    ("grasp-out-under-file", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--out", str(e.file("f", "x") / "m.json")], 2, "is a file, not a folder", False),
+    # perception training
+    ("train-grasp-data-missing", "perception", lambda e: ["train-grasp", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
+    ("train-grasp-out-is-file", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
+    ("train-grasp-epochs-0", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--epochs", "0"], 2, "--epochs and --batch", False),
+    ("train-det-data-missing", "perception", lambda e: ["train-detector", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
+    ("train-det-out-is-file", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
+    ("train-det-zoom", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--zoom", "2"], 2, "--zoom must be two numbers", False),
+    ("train-det-out-readonly", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.readonly() / "run")], 1, "read-only file system", True),
+    # scenegen build
+    ("build-unknown-object", "scenegen", lambda e: ["build", "--objects", "cola,fork", "--out", str(e.tmp / "s")], 2, "unknown object fork", False),
+    ("build-no-objects", "scenegen", lambda e: ["build", "--objects", ",", "--out", str(e.tmp / "s")], 2, "needs at least one name", False),
+    ("build-twice-named", "scenegen", lambda e: ["build", "--objects", "cola,cola", "--out", str(e.tmp / "s")], 2, "named twice", False),
+    ("build-clutter", "scenegen", lambda e: ["build", "--objects", "cola", "--clutter", "99", "--out", str(e.tmp / "s")], 2, "--clutter must be", False),
+    ("build-size", "scenegen", lambda e: ["build", "--objects", "cola", "--width", "8", "--out", str(e.tmp / "s")], 2, "image size", False),
+    ("build-seed", "scenegen", lambda e: ["build", "--objects", "cola", "--seed", "-1", "--out", str(e.tmp / "s")], 2, "--seed must be", False),
+    ("build-out-file-overwrite", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("mine.txt", "my notes")), "--overwrite"], 2, "is a file, not a folder", False),
+    ("build-out-foreign-overwrite", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("theirs/notes.txt", "x").parent), "--overwrite"], 2, "not written by graspkit", False),
+    ("build-out-exists", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("theirs/notes.txt", "x").parent)], 2, "already exists", False),
+    ("build-out-cwd", "scenegen", lambda e: (os.chdir(e.tmp), ["build", "--objects", "cola", "--out", ".", "--overwrite"])[1], 2, "the current folder", False),
+    ("build-out-parent-of-cwd", "scenegen", lambda e: (os.chdir(e.file("a/b/x", "").parent), ["build", "--objects", "cola", "--out", "..", "--overwrite"])[1], 2, "the current folder", False),
+    ("build-out-proc", "scenegen", lambda e: ["build", "--objects", "cola", "--out", "/proc/x"], 2, "cannot be written", False),
+    ("build-out-under-file", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("f", "x") / "s")], 2, "is a file, not a folder", False),
+    ("build-out-readonly", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.readonly() / "s")], 1, "read-only file system", True),
+    ("build-full-disk", "scenegen", lambda e: ["build", "--objects", "cola", "--grasp-trials", "0", "--turned-trials", "0", "--out", str(e.full() / "s")], 1, "", True),
+    # scenegen dataset
+    ("dataset-out-file", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--out", str(e.file("mine.txt", "x"))], 2, "is a file, not a folder", False),
+    ("dataset-out-cwd", "scenegen", lambda e: (os.chdir(e.tmp), ["dataset", "--objects", "cola", "--scenes", "2", "--out", "."])[1], 2, "the current folder", False),
+    ("dataset-out-foreign", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--out", str(e.file("theirs/a.txt", "x").parent)], 2, "not a scenegen dataset", False),
+    ("dataset-other-settings", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "3", "--out", str(_dataset_copy(e))], 2, "other settings", False),
+    ("dataset-record-corrupt", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--out", str(e.file("d/dataset.json", '{"config": ').parent)], 2, "not valid JSON", False),
+    ("dataset-split", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--split", "0.9,0.2,0", "--out", str(e.tmp / "d")], 2, "--split needs three fractions", False),
+    ("dataset-split-text", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--split", "a,b,c", "--out", str(e.tmp / "d")], 2, "--split must be three fractions", False),
+    ("dataset-scenes-0", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "0", "--out", str(e.tmp / "d")], 2, "--scenes must be >= 1", False),
+    ("dataset-workers-0", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--workers", "0", "--out", str(e.tmp / "d")], 2, "--workers must be >= 1", False),
+    ("dataset-clutter", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--clutter", "3-1", "--out", str(e.tmp / "d")], 2, "--clutter must be K or LO-HI", False),
+    ("dataset-unknown-object", "scenegen", lambda e: ["dataset", "--objects", "spoon", "--scenes", "2", "--out", str(e.tmp / "d")], 2, "unknown or no objects spoon", False),
+    ("dataset-ray-refused", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--executor", "ray", "--ray-address", "127.0.0.1:1", "--out", str(e.tmp / "d")], 1, "no Ray cluster answers at 127.0.0.1:1", False),
+    ("dataset-ray-bad-address", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--executor", "ray", "--ray-address", "nowhere", "--out", str(e.tmp / "d")], 2, "--ray-address must be", False),
+    ("dataset-out-readonly", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--out", str(e.readonly() / "d")], 1, "read-only file system", True),
+    # grasp-eval run
+    ("eval-planner-unknown", "grasp-eval", lambda e: ["run", "--planner", "magic", "--out", str(e.tmp / "r")], 2, "unknown planner 'magic'", False),
+    ("eval-planner-twice", "grasp-eval", lambda e: ["run", "--planner", "oracle,oracle", "--out", str(e.tmp / "r")], 2, "named twice", False),
+    ("eval-objects-unknown", "grasp-eval", lambda e: ["run", "--objects", "cola,fork", "--out", str(e.tmp / "r")], 2, "unknown or no objects fork", False),
+    ("eval-clutter-text", "grasp-eval", lambda e: ["run", "--clutter", "a,b", "--out", str(e.tmp / "r")], 2, "--clutter must be whole numbers", False),
+    ("eval-trials-0", "grasp-eval", lambda e: ["run", "--trials", "0", "--out", str(e.tmp / "r")], 2, "--trials must be >= 1", False),
+    ("eval-grasp-weights-text", "grasp-eval", lambda e: ["run", "--planner", "dgbcm-box", "--grasp-weights", str(e.file("g.safetensors", "x")), "--out", str(e.tmp / "r")], 2, "--grasp-weights", False),
+    ("eval-grasp-weights-of-detector", "grasp-eval", lambda e: ["run", "--planner", "dgbcm-box", "--grasp-weights", str(W / "solov2_improved.safetensors"), "--out", str(e.tmp / "r")], 2, "pass them to --detector-weights", False),
+    ("eval-detector-weights-of-grasp", "grasp-eval", lambda e: ["run", "--planner", "dgbcm-mask", "--detector-weights", str(W / "grasp_improved.safetensors"), "--out", str(e.tmp / "r")], 2, "pass them to --grasp-weights", False),
+    ("eval-detector-weights-dir", "grasp-eval", lambda e: ["run", "--planner", "dgbcm-mask", "--detector-weights", str(e.tmp), "--out", str(e.tmp / "r")], 2, "is a folder", False),
+    ("eval-out-proc", "grasp-eval", lambda e: ["run", "--out", "/proc/rep"], 2, "cannot be written", False),
+    ("eval-out-file", "grasp-eval", lambda e: ["run", "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
+    ("eval-out-foreign", "grasp-eval", lambda e: ["run", "--planner", "oracle,dgbcm-box", "--out", str(e.file("theirs/a.txt", "x").parent), "--overwrite"], 2, "not written by graspkit", False),
+    ("eval-history-corrupt", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--history", str(e.file("h.jsonl", '{"suite": 1}\n{oops\n')), "--out", str(e.tmp / "r")], 2, "line 2 is not JSON", False),
+    ("eval-history-dir", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--history", str(e.tmp), "--out", str(e.tmp / "r")], 2, "is a folder", False),
+    ("eval-out-readonly", "grasp-eval", lambda e: ["run", "--out", str(e.readonly() / "r")], 1, "read-only file system", True),
+    # reconstruct
+    ("rec-photos-missing", "reconstruct", lambda e: ["run", str(e.tmp / "nope"), "--name", "x", "--out", str(e.tmp / "a")], 2, "not a folder of photos", False),
+    ("rec-photos-none", "reconstruct", lambda e: ["run", str(e.file("empty/readme.txt", "x").parent), "--name", "x", "--out", str(e.tmp / "a")], 2, "no JPEG or PNG photos", False),
+    ("rec-photo-corrupt", "reconstruct", lambda e: ["run", str(_photos(e, corrupt=True)), "--name", "x", "--out", str(e.tmp / "a")], 2, "cannot read the photo", False),
+    ("rec-photos-too-few", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.tmp / "a")], 2, "only 3 photos", False),
+    ("rec-reference-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--reference", str(e.tmp / "nope.obj"), "--out", str(e.tmp / "a")], 2, "no such reference mesh file", False),
+    ("rec-poses-garbage", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--poses", str(e.file("p.json", "{garbage")), "--out", str(e.tmp / "a")], 2, "not valid JSON", False),
+    ("rec-poses-wrong-shape", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--poses", str(e.file("p.json", '{"views": 3}')), "--out", str(e.tmp / "a")], 2, "not a cameras.json", False),
+    ("rec-board-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.tmp / "b.json"), "--out", str(e.tmp / "a")], 2, "no such board description file", False),
+    ("rec-board-corrupt", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", "[1, 2")), "--out", str(e.tmp / "a")], 2, "board description", False),
+    ("rec-turned-over-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--turned-over", str(e.tmp / "nope"), "--out", str(e.tmp / "a")], 2, "no such photo folder", False),
+    ("rec-out-file", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
+    ("rec-out-readonly", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.readonly() / "a")], 1, "read-only file system", True),
+    ("rec-eval-asset-missing", "reconstruct", lambda e: ["evaluate", str(e.tmp / "nope"), "--reference", str(e.tmp / "r.obj")], 2, "no such asset folder", False),
+    ("rec-eval-not-asset", "reconstruct", lambda e: ["evaluate", str(e.tmp), "--reference", str(e.file("r.obj", "v 0 0 0\n"))], 2, "is not an asset folder", False),
+    ("rec-eval-reference-missing", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "r.obj")], 2, "no such reference mesh file", False),
+    ("rec-eval-reference-not-mesh", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.file("r.stl", "hello"))], 2, "r.stl", False),
+    ("rec-eval-out-dir", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "asset/meshes/pear_watertight.obj"), "--out", str(e.tmp)], 2, "is a folder", False),
+    ("rec-capture-mesh-missing", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--out", str(e.tmp / "p")], 2, "not found", False),
+    ("rec-capture-offset", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--offset", "1", "--out", str(e.tmp / "p")], 2, "--offset must be X,Y", False),
+    ("rec-capture-out-file", "reconstruct", lambda e: ["capture", "--mesh", str(ROOT / "assets/pear/meshes/pear.obj"), "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
+]
+# fmt: on
+
+
+@pytest.mark.parametrize(("cli", "argv", "code", "message", "mount"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_path, capsys, monkeypatch, mounts):
+    if mount and not MOUNTS:
+        pytest.skip("tmpfs mounts need root")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("GRASPKIT_DEBUG", "0")
+    env = Env(tmp_path / "case", split, mounts)
+    env.tmp.mkdir()
+    args = argv(env)
+    before = tree(tmp_path)
+    procs = children(os.getpid())
+    rc = MAINS[cli](args)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if ": error: " in line]
+    assert rc == code, err
+    assert "Traceback" not in err
+    assert len(lines) == 1, err  # one error line (a command that began its work may have said so first)
+    assert err.rstrip().endswith(lines[0]), err
+    assert lines[0].startswith(f"{cli}: error: "), err
+    assert message in lines[0]
+    assert tree(tmp_path) == before, "the failed command wrote or changed files"
+    assert children(os.getpid()) <= procs, "the failed command left a process behind"
+
+
+def test_the_suite_covers_enough_cases():
+    assert len(CASES) >= 60
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "perception.cli", "eval-grasp", "--data", str(tmp_path / "nope"), "--debug"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode != 0
+    assert "Traceback" in proc.stderr
+    assert "no such split folder" in proc.stderr
+
+
+def test_an_unexpected_error_is_one_line_and_points_to_debug():
+    code, message = describe(RuntimeError("boom\nsecond line"))
+    assert code == 1
+    assert (
+        message == "internal error (RuntimeError: boom second line); rerun with --debug for the traceback and report it"
+    )
+    assert describe(OSError(28, "No space left on device", "/x/y.png"))[0] == 1
+    assert "no space left" in describe(OSError(28, "No space left on device", "/x/y.png"))[1]
+
+
+def test_eval_detector_writes_metrics_and_picture_into_a_new_folder(split, tmp_path, capsys):
+    out = tmp_path / "new" / "deeper" / "metrics.json"
+    assert perception_main(["eval-detector", "--data", str(split), "--out", str(out)]) == 0
+    metrics = json.loads(out.read_text())
+    assert metrics["images"] == 1
+    assert out.with_suffix(".png").is_file()
+    assert "drawn in" in capsys.readouterr().err
+    # the same --out again: refused, unless --overwrite
+    assert perception_main(["eval-detector", "--data", str(split), "--out", str(out)]) == 2
+    assert perception_main(["eval-detector", "--data", str(split), "--out", str(out), "--overwrite"]) == 0
+
+
+def test_reconstruct_evaluate_out_in_a_new_folder(tmp_path):
+    out = tmp_path / "new" / "metrics.json"
+    mesh = ROOT / "assets/pear/meshes/pear_watertight.obj"
+    assert reconstruct_main(["evaluate", str(ROOT / "assets/pear"), "--reference", str(mesh), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["chamfer_mm"] < 0.01
+
+
+@needs_mount
+def test_full_disk_dataset_keeps_nothing_half_written(tmp_path, capsys, mounts):
+    env = Env(tmp_path, tmp_path, mounts)
+    disk = env.full("3m")
+    args = ["dataset", "--objects", "cola", "--scenes", "4", "--shard-size", "1", "--grasp-trials", "0"]
+    rc = scenegen_main([*args, "--turned-trials", "0", "--out", str(disk / "d")])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert "Traceback" not in err
+    left = list((disk / "d" / "shards").glob("*")) if (disk / "d" / "shards").exists() else []
+    assert all((p / "manifest.json").is_file() for p in left), left  # finished shards only, no temp folders
+
+
+def test_overwrite_replaces_a_graspkit_folder_and_keeps_it_on_failure(tmp_path):
+    """--overwrite replaces a folder graspkit wrote; when the new build fails the old one is intact."""
+    from graspkit.files import MARKER
+    from graspkit.provenance import atomic_output_dir
+
+    out = tmp_path / "r"
+    with atomic_output_dir(out) as tmp:
+        (tmp / "a.txt").write_text("old")
+    assert (out / MARKER).is_file()
+
+    def fail_inside() -> None:
+        with atomic_output_dir(out, overwrite=True) as tmp:
+            (tmp / "a.txt").write_text("new")
+            raise RuntimeError("the work failed")
+
+    with pytest.raises(RuntimeError, match="the work failed"):
+        fail_inside()
+    assert (out / "a.txt").read_text() == "old"
+    with atomic_output_dir(out, overwrite=True) as tmp:
+        (tmp / "a.txt").write_text("new")
+    assert (out / "a.txt").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no temp or trash folders left
+
+
+# --- signals and processes -----------------------------------------------------------------------
+DATASET = [sys.executable, "-m", "scenegen.cli", "dataset", "--objects", "cola,apple", "--scenes", "8"]
+DATASET += ["--shard-size", "1", "--workers", "2", "--grasp-trials", "0", "--turned-trials", "0"]
+
+
+def _start_dataset(out: Path) -> tuple[subprocess.Popen, set[int]]:
+    """Start a 2-worker dataset job; return it and its child processes once its first shard is done."""
+    proc = subprocess.Popen(
+        [*DATASET, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.time() + 120
+    while not (out / "shards" / "shard-00000" / "manifest.json").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline
+        time.sleep(0.05)
+    kids = children(proc.pid)
+    assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
+    return proc, kids
+
+
+def _all_gone(pids: set[int], seconds: float) -> bool:
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if not any(alive(p) for p in pids):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "word"), [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_signal_stops_the_workers_and_says_how_to_resume(tmp_path, sig, code, word):
+    out = tmp_path / "d"
+    proc, kids = _start_dataset(out)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # Ctrl-C in a terminal signals the whole process group
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"scenegen: {word}")
+    assert "run the same command again to resume" in last
+    assert _all_gone(kids, 5.0), [p for p in kids if alive(p)]
+
+
+def test_kill_9_of_the_job_takes_its_workers_with_it(tmp_path):
+    out = tmp_path / "d"
+    proc, kids = _start_dataset(out)
+    proc.kill()
+    proc.wait()
+    assert _all_gone(kids, 5.0), [p for p in kids if alive(p)]
+    done = subprocess.run([*DATASET, "--out", str(out)], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
