@@ -349,6 +349,29 @@ def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_pa
     assert children(os.getpid()) <= procs, "the failed command left a process behind"
 
 
+def test_ray_client_address_without_ray_client(tmp_path, capsys):
+    ray_utils = pytest.importorskip("ray._private.utils")
+    if ray_utils.get_ray_client_dependency_error() is None:
+        pytest.skip("Ray Client is installed here")
+    args = ["dataset", "--objects", "cola", "--scenes", "2", "--executor", "ray"]
+    rc = scenegen_main([*args, "--ray-address", "ray://127.0.0.1:1", "--out", str(tmp_path / "d")])
+    assert rc == 2
+    assert "needs Ray Client: pip install 'ray[client]'" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+@needs_mount
+def test_full_disk_grasp_eval_leaves_no_report(tmp_path, capsys, mounts):
+    """The report's pictures do not fit: one line, exit 1, no report.html linking missing pictures."""
+    disk = Env(tmp_path, tmp_path, mounts).full("300k")
+    args = ["run", "--objects", "cola", "--trials", "1", "--clutter", "0", "--out", str(disk / "r")]
+    rc = grasp_eval_main(args)
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert "could not write the image" in err.strip().splitlines()[-1] or "no space" in err
+    assert list(disk.iterdir()) == []
+
+
 def test_the_suite_covers_enough_cases():
     assert len(CASES) >= 60
 
