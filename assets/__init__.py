@@ -1,17 +1,27 @@
-"""The paper's five objects as MuJoCo assets (Menagerie layout), and a registry over them.
+"""The object catalogue: MuJoCo assets (Menagerie layout) found in catalogue roots, by name.
 
 >>> import assets
 >>> assets.names()
 ('cola', 'cup', 'handset', 'apple', 'pear')
 >>> assets.path("cola").name
 'cola.xml'
+>>> assets.path("reconstructed/cola").parent.name
+'cola'
+
+An object is a folder ``<name>/`` holding ``<name>.xml``, ``scene.xml``, ``meshes/``, ``asset.json``,
+``README.md`` and ``LICENSE``. Catalogue roots: the shipped ``assets/`` (the paper's five, and
+``reconstructed/``), then the folders of the ``GRASPKIT_ASSETS`` path list, then those added with
+:func:`add_roots` (the CLIs' ``--assets DIR``). An object's name is its folder's path below its root
+(``cola``, ``reconstructed/cola``, ``mug``); a name found in two roots is an error naming both folders,
+unless qualified by the root's folder name (``myobjects/mug``). An object's class (its COCO category) is
+``asset.json``'s ``class``, else its ``name``: ``reconstructed/cola`` is a cola.
 
 Each object's frame has z up and its origin at the centre of its footprint (the bottom is z = 0).
 """
 
 from __future__ import annotations
 
-import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,6 +34,9 @@ if TYPE_CHECKING:
     import trimesh
 
 ROOT = Path(__file__).resolve().parent
+ENV = "GRASPKIT_ASSETS"
+#: The paper's five: the default distractors, with stable category ids.
+DEFAULT = tuple(CATEGORY_IDS)
 
 
 @dataclass(frozen=True)
@@ -39,26 +52,131 @@ class AssetInfo:
     hull_volume_ratio: float
     hull_volume_ratio_max: float
     folder: Path
+    source: str = ""
+    license: str = ""
+    cls: str = ""  # the class (COCO category name); the name when asset.json gives none
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One object of the catalogue: its name below its root, the root, and its folder."""
+
+    name: str
+    root: Path
+    folder: Path
+
+    @property
+    def qualified(self) -> str:
+        return f"{self.root.name}/{self.name}"
+
+    @property
+    def body(self) -> str:
+        """The body name in its model file (the folder's name)."""
+        return self.folder.name
+
+
+def roots() -> tuple[Path, ...]:
+    """The catalogue roots, in search order: shipped, ``GRASPKIT_ASSETS``, then :func:`add_roots`'."""
+    extra = [Path(p) for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
+    out = [ROOT]
+    for p in extra:
+        folder = p.expanduser().resolve()
+        if folder not in out:
+            out.append(folder)
+    return tuple(out)
+
+
+def add_roots(folders) -> None:
+    """Add catalogue roots (``--assets DIR``); they go into ``GRASPKIT_ASSETS`` so that worker processes
+    (a process pool, Ray tasks) see the same catalogue. A root that is not a folder is a one-line error."""
+    folders = [Path(f).expanduser() for f in folders]
+    for f in folders:
+        if not f.is_dir():
+            raise UserError(f"--assets {f}: no such folder; give a folder of asset folders (as `assets import` writes)")
+    paths = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
+    paths += [str(f.resolve()) for f in folders if str(f.resolve()) not in paths]
+    os.environ[ENV] = os.pathsep.join(paths)
+
+
+def _is_asset(folder: Path) -> bool:
+    return (folder / f"{folder.name}.xml").is_file() and (folder / "asset.json").is_file()
+
+
+def _scan(roots_: tuple[Path, ...]) -> tuple[Entry, ...]:
+    out = []
+    for root in roots_:
+        if not root.is_dir():
+            continue
+        for d in sorted(p for p in root.iterdir() if p.is_dir()):
+            if _is_asset(d):
+                out.append(Entry(d.name, root, d))
+            else:  # one level of grouping: reconstructed/cola
+                out += [
+                    Entry(f"{d.name}/{s.name}", root, s) for s in sorted(d.iterdir()) if s.is_dir() and _is_asset(s)
+                ]
+    return tuple(out)
+
+
+def catalogue() -> tuple[Entry, ...]:
+    """Every object in the catalogue roots."""
+    return _scan(roots())
+
+
+def all_names() -> tuple[str, ...]:
+    """Every object's name (qualified where two roots share it)."""
+    entries = catalogue()
+    counts: dict[str, int] = {}
+    for e in entries:
+        counts[e.name] = counts.get(e.name, 0) + 1
+    return tuple(e.name if counts[e.name] == 1 else e.qualified for e in entries)
 
 
 def names() -> tuple[str, ...]:
-    """The object names, in category-id order."""
-    return tuple(CATEGORY_IDS)
+    """The paper's five, in category-id order (the default distractors)."""
+    return DEFAULT
 
 
-def _check(name: str) -> str:
-    if name not in CATEGORY_IDS:
-        raise UserError(f"unknown object '{name}'; known objects: {', '.join(names())}")
-    return name
+def entry(name: str) -> Entry:
+    """The catalogue object ``name`` (or ``root/name``); one-line errors for unknown and clashing names."""
+    entries = catalogue()
+    found = [e for e in entries if e.name == name] or [e for e in entries if e.qualified == name]
+    if not found:
+        known = ", ".join(all_names())
+        raise UserError(
+            f"unknown object {name!r}; known objects: {known} (add your own with --assets DIR or `assets import`)"
+        )
+    if len(found) > 1:
+        where = " and ".join(str(e.folder) for e in found)
+        raise UserError(f"object {name!r} is in two catalogue roots ({where}); qualify it: {found[0].qualified}")
+    return found[0]
+
+
+def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, ...]:
+    """``names_`` if every one resolves in the catalogue; else a one-line error naming the unknown ones."""
+    bad = []
+    for n in names_:
+        try:
+            entry(n)
+        except UserError as exc:
+            if "two catalogue roots" in str(exc):
+                raise
+            bad.append(n)
+    if bad:
+        raise UserError(
+            f"unknown object{'s' if len(bad) > 1 else ''} {', '.join(bad)} in {flag}; known objects: "
+            f"{', '.join(all_names())} (add your own with --assets DIR)"
+        )
+    return names_
 
 
 def path(name: str) -> Path:
-    """Path of the object's model file ``assets/<name>/<name>.xml``."""
-    return ROOT / _check(name) / f"{name}.xml"
+    """Path of the object's model file ``<folder>/<name>.xml``."""
+    e = entry(name)
+    return e.folder / f"{e.body}.xml"
 
 
 def spec(name: str) -> mujoco.MjSpec:
-    """A fresh, uncompiled MjSpec of the object (a free body named ``name``), for composing scenes."""
+    """A fresh, uncompiled MjSpec of the object (a free body named after its folder), for composing scenes."""
     import mujoco
 
     return mujoco.MjSpec.from_file(str(path(name)))
@@ -70,28 +188,82 @@ def load(name: str) -> mujoco.MjModel:
 
 
 def info(name: str) -> AssetInfo:
-    return read_info(ROOT / _check(name))
+    return read_info(entry(name).folder)
+
+
+def class_of(name: str) -> str:
+    """The object's class: its COCO category name."""
+    return info(name).cls
 
 
 def read_info(folder: Path) -> AssetInfo:
-    """The facts of any asset folder (``<folder>/asset.json``), e.g. a reconstructed one."""
+    """The facts of any asset folder (``<folder>/asset.json``)."""
+    from graspkit.files import read_json
+
     folder = Path(folder)
-    d = json.loads((folder / "asset.json").read_text())
-    return AssetInfo(
-        name=d["name"],
-        category_id=d["category_id"],
-        mass=d["mass_kg"],
-        extents=tuple(d["extents_m"]),
-        volume=d["volume_m3"],
-        hull_count=d["hull_count"],
-        hull_volume_ratio=d["hull_volume_ratio"],
-        hull_volume_ratio_max=d["hull_volume_ratio_max"],
-        folder=folder,
-    )
+    d = read_json(folder / "asset.json", "asset record")
+    try:
+        return AssetInfo(
+            name=d["name"],
+            category_id=d.get("category_id", 0),
+            mass=d["mass_kg"],
+            extents=tuple(d["extents_m"]),
+            volume=d["volume_m3"],
+            hull_count=d["hull_count"],
+            hull_volume_ratio=d["hull_volume_ratio"],
+            hull_volume_ratio_max=d["hull_volume_ratio_max"],
+            folder=folder,
+            source=d.get("source", ""),
+            license=d.get("license", ""),
+            cls=d.get("class", d["name"]),
+        )
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{folder / 'asset.json'} lacks {exc}; is {folder} an asset folder?") from None
 
 
 def watertight_mesh(name: str) -> trimesh.Trimesh:
     """The watertight reference mesh (object frame, metres) used for mass, grasps and reconstruction."""
     import trimesh
 
-    return trimesh.load_mesh(ROOT / _check(name) / "meshes" / f"{name}_watertight.obj", process=False)
+    e = entry(name)
+    return trimesh.load_mesh(e.folder / "meshes" / f"{e.body}_watertight.obj", process=False)
+
+
+def listing() -> list[dict]:
+    """One row per catalogue object: name, root, class, mass, extents, hull count, source, licence."""
+    rows = []
+    for n, e in zip(all_names(), catalogue(), strict=True):
+        i = read_info(e.folder)
+        rows.append(
+            {
+                "name": n,
+                "root": str(e.root),
+                "class": i.cls,
+                "mass_kg": round(i.mass, 4),
+                "extents_mm": [round(1000 * v, 1) for v in i.extents],
+                "hulls": i.hull_count,
+                "source": i.source,
+                "license": i.license or _licence(e.folder),
+            }
+        )
+    return rows
+
+
+def _licence(folder: Path) -> str:
+    f = folder / "LICENSE"
+    text = f.read_text(encoding="utf-8", errors="replace").strip() if f.is_file() else ""
+    return "CC0-1.0" if "CC0" in text else (text.splitlines()[0][:40] if text else "unknown")
+
+
+def record(names_) -> dict[str, dict]:
+    """Provenance of the objects ``names_`` from outside the shipped root: folder, class, asset.json sha256
+    (the shipped ones are fixed by the graspkit version)."""
+    import hashlib
+
+    out = {}
+    for n in dict.fromkeys(names_):
+        e = entry(n)
+        if e.root != ROOT:
+            sha = hashlib.sha256((e.folder / "asset.json").read_bytes()).hexdigest()
+            out[n] = {"folder": str(e.folder), "class": class_of(n), "asset_json_sha256": sha}
+    return out

@@ -119,7 +119,8 @@ def build_asset(name: str, root: Path = ASSET_ROOT) -> Path:
         "seed 0), each part replaced by its convex hull.",
         f"Command: `python -m assets.build --only {name}` (deterministic: same files every run).",
     ]
-    return write_asset(spec, geom.watertight, parts, mats, root / name, steps)
+    facts = {"source": "procedural: python -m assets.build", "license": "CC0-1.0"}
+    return write_asset(spec, geom.watertight, parts, mats, root / name, steps, extra_facts=facts)
 
 
 def main(argv: list[str] | None = None) -> int:

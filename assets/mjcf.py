@@ -85,8 +85,11 @@ def mass_properties(mesh: trimesh.Trimesh, density: float) -> dict:
     }
 
 
-def convex_hulls(mesh: trimesh.Trimesh, threshold: float, max_hulls: int, seed: int = 0) -> list[trimesh.Trimesh]:
-    """CoACD approximate convex decomposition; each part returned as its (closed) convex hull."""
+def convex_hulls(
+    mesh: trimesh.Trimesh, threshold: float, max_hulls: int, seed: int = 0, max_vertices: int = 256
+) -> list[trimesh.Trimesh]:
+    """CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
+    ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256)."""
     import coacd
 
     coacd.set_log_level("error")
@@ -96,7 +99,7 @@ def convex_hulls(mesh: trimesh.Trimesh, threshold: float, max_hulls: int, seed: 
         max_convex_hull=max_hulls,
         seed=seed,
         decimate=True,  # at most max_ch_vertex vertices a hull: cheaper collisions, same shape
-        max_ch_vertex=256,
+        max_ch_vertex=max_vertices,
     )
     # Hull of the coordinates as written to OBJ (6 decimals), so the stored hulls are exactly convex.
     hulls = [trimesh.Trimesh(np.round(trimesh.Trimesh(v, f).convex_hull.vertices, 6)).convex_hull for v, f in parts]
@@ -201,6 +204,7 @@ def write_asset(
     provenance_steps: list[str],
     extra_facts: dict | None = None,
     coacd_seed: int = 0,
+    license_text: str | None = None,
 ) -> Path:
     """Write the asset folder ``out_dir`` (replaced atomically). Returns the path of ``<name>.xml``.
 
@@ -230,7 +234,7 @@ def write_asset(
         parts = [(p[0], p[4]) for p in visual_parts]
         (tmp / f"{spec.name}.xml").write_text(model_xml(spec, parts, len(hulls), mp, textured, materials))
         (tmp / "scene.xml").write_text(SCENE_XML.format(name=spec.name))
-        (tmp / "LICENSE").write_text(LICENSE_TEXT)
+        (tmp / "LICENSE").write_text(LICENSE_TEXT if license_text is None else license_text.strip() + "\n")
         extents = watertight.bounds[1] - watertight.bounds[0]
         facts = {
             "name": spec.name,

@@ -9,11 +9,14 @@ results file holds only what the seed determines; wall times go to ``timing.json
 from __future__ import annotations
 
 import time
+import zlib
 from dataclasses import dataclass, field
 from math import sqrt
+from typing import ClassVar
 
 import numpy as np
 
+import assets
 from grasp_eval.execute import ExecConfig, Executor
 from grasp_eval.grasp_pose import NoDepthError, grasp_pose
 from grasp_eval.planners import Observation, Planner
@@ -23,6 +26,8 @@ from graspkit.formats.categories import CATEGORY_IDS
 
 @dataclass(frozen=True)
 class RunConfig:
+    RECORD_IF_SET: ClassVar[tuple[str, ...]] = ("distractors",)
+
     planner: str = "oracle"
     objects: tuple[str, ...] = tuple(CATEGORY_IDS)
     trials: int = 10  # per class and clutter level
@@ -36,13 +41,15 @@ class RunConfig:
     pictures: int = 6  # trials drawn in the report
     grasp_weights: str | None = None  # DG-BCM planners: grasp-network weights (default: the shipped ones)
     detector_weights: str | None = None  # DG-BCM planners: SOLOv2 weights (default: the shipped ones)
+    distractors: tuple[str, ...] = ()  # catalogue objects the clutter is drawn from (default: the paper's five)
 
     def __post_init__(self) -> None:
         from graspkit.errors import UserError
 
-        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
-        if not self.objects or unknown:
-            raise UserError(f"unknown or no objects {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        if not self.objects:
+            raise UserError("--objects needs at least one name")
+        assets.check_names(self.objects, "--objects")
+        assets.check_names(self.distractors, "--distractors")
         if self.trials < 1:
             raise UserError(f"--trials must be >= 1, got {self.trials}")
         if not self.clutter or any(not 0 <= k <= 12 for k in self.clutter):
@@ -56,7 +63,11 @@ class RunConfig:
         return [(c, k, t) for c in self.objects for k in self.clutter for t in range(self.trials)]
 
     def scene_seed(self, target: str, clutter: int, repeat: int) -> int:
-        ss = np.random.SeedSequence([self.seed, list(CATEGORY_IDS).index(target), clutter, repeat])
+        """The seed of a trial's scene: the five by their index (as always), any other class by a hash of
+        its name; an object of one of the five's classes (``reconstructed/cola``) shares its class's scenes."""
+        cls = assets.class_of(target)
+        key = list(CATEGORY_IDS).index(cls) if cls in CATEGORY_IDS else zlib.crc32(cls.encode()) + len(CATEGORY_IDS)
+        ss = np.random.SeedSequence([self.seed, key, clutter, repeat])
         return int(ss.generate_state(1)[0] & 0x7FFFFFFF)
 
 
@@ -77,7 +88,9 @@ def run_trial(
     seed = cfg.scene_seed(target, clutter, repeat)
     # Only the oracle reads the simulated grasp labels; the frames do not depend on them (same RGB and depth).
     trials = cfg.grasp_trials if getattr(planner, "needs_labels", False) else 0
-    scene = make_scene(SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=trials))
+    scene = make_scene(
+        SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=trials, distractors=cfg.distractors)
+    )
     t_scene = time.perf_counter() - t0
     record = {
         "target": target,

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, debug_flag, names, parse, run
+from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, parse, run, use_catalogue
 from graspkit.errors import UserError, gl_error
 
 
@@ -42,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--out", type=Path, required=True, help="report folder, e.g. reports/2026-12-13")
     r.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
+    catalogue_args(r)
     return p
 
 
@@ -49,7 +50,8 @@ def _config(args: argparse.Namespace, planner: str):
     from grasp_eval.benchmark import RunConfig
     from grasp_eval.report import nightly_config
 
-    if args.suite == "nightly":
+    distractors = use_catalogue(args)
+    if args.suite == "nightly":  # its objects and distractors are pinned with its version
         cfg = nightly_config(planner)
         return dataclasses.replace(cfg, grasp_weights=args.grasp_weights, detector_weights=args.detector_weights)
     try:
@@ -65,6 +67,7 @@ def _config(args: argparse.Namespace, planner: str):
         hand_eye=args.hand_eye,
         grasp_weights=args.grasp_weights,
         detector_weights=args.detector_weights,
+        distractors=distractors,
     )
 
 

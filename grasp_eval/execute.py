@@ -25,6 +25,7 @@ import numpy as np
 from assets.robots import GRIPPER_CLOSED, GRIPPER_OPEN
 from grasp_eval.kinematics import ArmKinematics, IKConfig
 from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xml, tcp_in_bracelet
+from scenegen.compose import body_name
 
 OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed", "unstable")
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -86,7 +87,7 @@ class Executor:
             iid: next(
                 b
                 for b in range(m.nbody)
-                if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "") == f"obj{iid}_{name}"
+                if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "") == body_name(iid, name)
             )
             for iid, name in instance_classes.items()
         }

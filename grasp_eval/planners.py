@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+import assets
 from graspkit.formats.grasp import GraspRect
 
 #: Failure causes a planner may give.
@@ -109,7 +110,12 @@ def ground_truth_detections(scene) -> list:
             continue
         ys, xs = np.nonzero(m)
         out.append(
-            Detection(inst.name, 1.0, (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)), m)
+            Detection(
+                assets.class_of(inst.name),
+                1.0,
+                (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
+                m,
+            )
         )
     return out
 
@@ -151,7 +157,7 @@ class DgbcmPlanner:
         t1 = time.perf_counter()
         grasps = self._dgbcm.grasps(obs.rgb, obs.depth)
         t2 = time.perf_counter()
-        m = match(detections, grasps, target, self.rule)
+        m = match(detections, grasps, assets.class_of(target), self.rule)  # the detector names classes
         info = {
             "detections": [(d.label, round(d.score, 3)) for d in detections],
             "detection_objects": detections,  # for the report's pictures; not written to results.jsonl

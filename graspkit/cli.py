@@ -119,3 +119,31 @@ def names(text: str, flag: str) -> tuple[str, ...]:
     if not out:
         raise UserError(f"{flag} needs at least one name, comma-separated; got {text!r}")
     return out
+
+
+def catalogue_args(p: argparse.ArgumentParser, distractors: bool = True) -> None:
+    """``--assets DIR`` (repeatable: more catalogue roots) and ``--distractors NAMES``."""
+    p.add_argument(
+        "--assets",
+        action="append",
+        type=str,
+        default=[],
+        metavar="DIR",
+        help="a folder of your asset folders (repeatable; also the GRASPKIT_ASSETS path list)",
+    )
+    if distractors:
+        p.add_argument(
+            "--distractors",
+            default=None,
+            help="objects the clutter is drawn from, comma-separated (default: cola,cup,handset,apple,pear)",
+        )
+
+
+def use_catalogue(args: argparse.Namespace) -> tuple[str, ...]:
+    """Add ``--assets`` roots to the catalogue; returns the ``--distractors`` names (empty: the default)."""
+    import assets
+
+    assets.add_roots(args.assets)
+    if getattr(args, "distractors", None) is None:
+        return ()
+    return names(args.distractors, "--distractors")

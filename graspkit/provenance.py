@@ -31,7 +31,7 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
 def to_jsonable(obj: Any) -> Any:
     """Dataclasses, tuples, paths and numpy scalars/arrays to plain JSON types."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if not _omitted(obj, f)}
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -41,6 +41,12 @@ def to_jsonable(obj: Any) -> Any:
     if hasattr(obj, "tolist"):  # numpy arrays and scalars
         return obj.tolist()
     return obj
+
+
+def _omitted(obj: Any, f: dataclasses.Field) -> bool:
+    """A field named in the class's ``RECORD_IF_SET`` (added after its file format froze) is left out of
+    the record while at its default, so the outputs of configs that do not use it keep their bytes."""
+    return f.name in getattr(obj, "RECORD_IF_SET", ()) and getattr(obj, f.name) == f.default
 
 
 def dumps(obj: Any) -> str:

@@ -371,6 +371,8 @@ def reconstruct_asset(
         hull_volume_ratio_max=1.2,
     )
     facts = {
+        "source": f"reconstructed from {len(names)} photos by reconstruct run",
+        "license": "CC0-1.0",
         "reconstruction": {
             "photos": len(names),
             "registered": registered,
@@ -391,7 +393,7 @@ def reconstruct_asset(
             "colour_rgb": [round(c, 4) for c in colour],
             "texture_px": cfg.texture.size,
             "texture_seen_fraction": round(textured.seen_fraction, 4),
-        }
+        },
     }
     if registration is not None:
         second = sets[1]

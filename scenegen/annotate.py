@@ -4,16 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+import assets
 from graspkit import __version__
-from graspkit.formats.categories import CATEGORY_IDS, coco_categories
+from graspkit.formats.categories import category_ids, coco_categories
 from graspkit.formats.coco import encode_mask, mask_area, mask_bbox
 from scenegen.layout import Layout
 from scenegen.render import Frame
 
 
-def coco_for_scene(frame: Frame, layout: Layout, image_id: int = 1, file_name: str = "rgb.png") -> dict:
+def coco_for_scene(
+    frame: Frame, layout: Layout, image_id: int = 1, file_name: str = "rgb.png", ids: dict[str, int] | None = None
+) -> dict:
     """A COCO dataset dict with one image. Annotation ids equal instance ids; fully hidden instances
-    (no visible pixel) get no annotation (COCO cannot score empty masks)."""
+    (no visible pixel) get no annotation (COCO cannot score empty masks). ``ids``: class -> category id
+    (default: the five's)."""
+    ids = category_ids() if ids is None else ids
     h, w = frame.instance_mask.shape
     anns = []
     for inst in layout.instances:
@@ -27,7 +32,7 @@ def coco_for_scene(frame: Frame, layout: Layout, image_id: int = 1, file_name: s
             {
                 "id": inst.instance_id,
                 "image_id": image_id,
-                "category_id": CATEGORY_IDS[inst.name],
+                "category_id": ids[assets.class_of(inst.name)],
                 "segmentation": rle,
                 "area": area,
                 "bbox": mask_bbox(rle),
@@ -45,7 +50,7 @@ def coco_for_scene(frame: Frame, layout: Layout, image_id: int = 1, file_name: s
         "licenses": [],
         "images": [{"id": image_id, "file_name": file_name, "width": w, "height": h, "depth_file": "depth.tiff"}],
         "annotations": anns,
-        "categories": coco_categories(),
+        "categories": coco_categories(ids),
     }
 
 

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, debug_flag, names, parse, run
+from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, parse, run, use_catalogue
 from graspkit.errors import UserError, gl_error
 
 
@@ -20,13 +20,16 @@ def _parser() -> argparse.ArgumentParser:
     debug_flag(p)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     b = sub.add_parser("build", help="one settled, rendered and labelled scene")
-    b.add_argument("--objects", required=True, help="comma-separated names: cola,cup,handset,apple,pear")
+    b.add_argument(
+        "--objects", required=True, help="comma-separated catalogue names, e.g. cola,cup (see `assets list`)"
+    )
     b.add_argument("--seed", type=int, default=0, help="drives all randomness (default 0)")
     b.add_argument("--clutter", type=int, default=0, help="extra random distractor objects (default 0)")
     b.add_argument("--out", type=Path, default=None, help="output folder (default out/scene-seed<N>)")
     b.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
     b.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
     b.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    catalogue_args(b)
     _trial_args(b)
     d = sub.add_parser("dataset", help="many scenes: sharded, resumable (rerun the same command), split by scene")
     d.add_argument("--objects", required=True, help="comma-separated names drawn into each scene")
@@ -39,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     d.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or Ray")
     d.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: start one)")
+    catalogue_args(d)
     _trial_args(d)
     return p
 
@@ -77,8 +81,10 @@ def _dataset(args: argparse.Namespace) -> int:
         split = tuple(float(v) for v in args.split.split(","))
     except ValueError:
         raise UserError(f"--split must be three fractions like 0.8,0.1,0.1, got {args.split!r}") from None
+    distractors = use_catalogue(args)
     cfg = DatasetConfig(
         objects=names(args.objects, "--objects"),
+        distractors=distractors,
         scenes=args.scenes,
         seed=args.seed,
         clutter=_range(args.clutter, "--clutter"),
@@ -107,9 +113,11 @@ def _build(args: argparse.Namespace) -> int:
     except (ImportError, AttributeError, OSError) as exc:
         raise gl_error(exc) from None
 
+    distractors = use_catalogue(args)
     objects = names(args.objects, "--objects")
     cfg = SceneConfig(
         objects=objects,
+        distractors=distractors,
         seed=args.seed,
         clutter=args.clutter,
         width=args.width,

@@ -21,7 +21,8 @@ TABLE_THICKNESS = 0.04
 
 
 def body_name(instance_id: int, name: str) -> str:
-    return f"obj{instance_id}_{name}"
+    """The body of instance ``instance_id`` of catalogue object ``name`` in a composed scene."""
+    return f"obj{instance_id}_{assets.entry(name).body}"
 
 
 def _absolute_asset_files(spec: mujoco.MjSpec, folder: Path) -> None:

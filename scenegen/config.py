@@ -7,7 +7,9 @@ A range is a ``(low, high)`` tuple, sampled uniformly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
+import assets
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
 
@@ -28,6 +30,8 @@ class SceneConfig:
     ``camera_distance`` metres at ``camera_elevation_deg`` above the table plane (90 = straight down),
     like a robot's head or wrist camera.
     """
+
+    RECORD_IF_SET: ClassVar[tuple[str, ...]] = ("distractors",)
 
     objects: tuple[str, ...]
     seed: int = 0
@@ -83,13 +87,22 @@ class SceneConfig:
     trial_time: float = 0.4  # seconds for the approach and for the close (the lift takes 1.5x)
     trial_lift: float = 0.10  # metres lifted; success needs half of it after the shake
     trial_shake: float = 0.02  # metres of sideways shake at 2 Hz
+    distractors: tuple[str, ...] = ()  # catalogue objects the clutter is drawn from (default: the paper's five)
+
+    @property
+    def distractor_names(self) -> tuple[str, ...]:
+        return self.distractors or assets.names()
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """The classes (COCO categories) this scene may show: its objects' and its distractors'."""
+        return tuple(dict.fromkeys(assets.class_of(n) for n in (*self.objects, *self.distractor_names)))
 
     def __post_init__(self) -> None:
         if not self.objects:
             raise UserError("no objects given; pass --objects with names from: " + ",".join(CATEGORY_IDS))
-        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
-        if unknown:
-            raise UserError(f"unknown object {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        assets.check_names(self.objects, "--objects")
+        assets.check_names(self.distractors, "--distractors")
         if len(set(self.objects)) != len(self.objects):
             raise UserError("an object is named twice in --objects; name each once (use --clutter for more)")
         if not isinstance(self.clutter, int) or not 0 <= self.clutter <= MAX_CLUTTER:

@@ -21,7 +21,6 @@ Splits are by scene: a seeded permutation of the scene ids cut at the split frac
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -31,12 +30,14 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
+import assets
 from graspkit.errors import EnvironmentFaultError, UserError
 from graspkit.files import check_output_dir, imwrite, read_json
-from graspkit.formats.categories import CATEGORY_IDS, coco_categories
+from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
 from graspkit.provenance import dumps, versions, write_json
 
 SPLITS = ("train", "val", "test")
@@ -49,6 +50,8 @@ class DatasetConfig:
     """What a dataset holds. Execution settings (workers, executor) are not part of it: they do not
     change a single byte of the result."""
 
+    RECORD_IF_SET: ClassVar[tuple[str, ...]] = ("distractors",)
+
     objects: tuple[str, ...]
     scenes: int
     seed: int = 0
@@ -59,11 +62,13 @@ class DatasetConfig:
     height: int = 480
     grasp_trials: int = 3  # analytic grasps per instance tried in simulation (SceneConfig.grasp_trials)
     grasp_turned_trials: int = 1
+    distractors: tuple[str, ...] = ()  # catalogue objects the clutter is drawn from (default: the paper's five)
 
     def __post_init__(self) -> None:
-        unknown = [o for o in self.objects if o not in CATEGORY_IDS]
-        if not self.objects or unknown:
-            raise UserError(f"unknown or no objects {', '.join(unknown)}; known objects: {','.join(CATEGORY_IDS)}")
+        if not self.objects:
+            raise UserError(f"no objects given; pass --objects with names from: {','.join(assets.all_names())}")
+        assets.check_names(self.objects, "--objects")
+        assets.check_names(self.distractors, "--distractors")
         if self.scenes < 1:
             raise UserError(f"--scenes must be >= 1, got {self.scenes}")
         if self.seed < 0:
@@ -75,6 +80,12 @@ class DatasetConfig:
             raise UserError(f"--clutter must be K or LO-HI with 0 <= LO <= HI <= 12, got {lo}-{hi}")
         if self.shard_size < 1:
             raise UserError("--shard-size must be >= 1")
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """The classes its scenes may show: its objects' and its distractors' (COCO categories)."""
+        names = (*self.objects, *(self.distractors or assets.names()))
+        return tuple(dict.fromkeys(assets.class_of(n) for n in names))
 
     @property
     def n_shards(self) -> int:
@@ -107,6 +118,7 @@ def scene_config(cfg: DatasetConfig, i: int, retry: int = 0):
         height=cfg.height,
         grasp_trials=cfg.grasp_trials,
         grasp_turned_trials=cfg.grasp_turned_trials,
+        distractors=cfg.distractors,
     )
 
 
@@ -171,7 +183,7 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
                     "scene": i,
                     "id": sid,
                     "retry": retry,
-                    "config": dataclasses.asdict(scfg),
+                    "config": scfg,  # recorded as write_json records dataclasses
                     "instances": [(m["name"], m["named"], m["visible_pixels"], m["grasps"]) for m in meta["instances"]],
                     "rejected": [r["reason"] for r in meta["rejected_attempts"]],
                     "grasp_trials": meta["grasp_trials"],
@@ -211,7 +223,7 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
             "licenses": [],
             "images": [],
             "annotations": [],
-            "categories": coco_categories(),
+            "categories": coco_categories(category_ids(cfg.classes)),
         }
         cornell_map = {}
         ann_id = 0
@@ -493,6 +505,7 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
             "env_vars": {
                 "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
                 "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE"),
+                assets.ENV: os.environ.get(assets.ENV, ""),  # the catalogue roots (--assets)
             }
         }
         _ray_init(ray, ray_address, workers, env)
@@ -537,10 +550,14 @@ def build_dataset(
     for stale in list((out / "shards").glob(".shard-*.tmp-*")) + list(out.glob(".*.tmp-*")):
         shutil.rmtree(stale, ignore_errors=True)  # left by an interrupted run
     splits = split_assignment(cfg)
-    write_json(
-        out / "dataset.json",
-        {"format_version": DATASET_FORMAT_VERSION, "config": cfg, "splits": splits, "versions": versions()},
-    )
+    record = {"format_version": DATASET_FORMAT_VERSION, "config": cfg, "splits": splits, "versions": versions()}
+    ids = category_ids(cfg.classes)
+    if ids != CATEGORY_IDS:  # recorded when a dataset holds other classes than the five (their bytes stay)
+        record["categories"] = ids
+    outside = assets.record((*cfg.objects, *cfg.distractors))
+    if outside:
+        record["assets"] = outside
+    write_json(out / "dataset.json", record)
     todo = [j for j in range(cfg.n_shards) if not shard_complete(out, j)]
     t0 = time.perf_counter()
     run_shards(cfg, out, todo, workers, executor, ray_address)

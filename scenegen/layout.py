@@ -115,8 +115,8 @@ def bounding_sphere(inst: Instance) -> Sphere:
 
 
 def sample_drops(cfg: SceneConfig, rng: np.random.Generator) -> list[DropPlan]:
-    """Named objects then ``cfg.clutter`` distractors (uniform over the five), each with its draws."""
-    names = list(cfg.objects) + [str(n) for n in rng.choice(assets.names(), size=cfg.clutter)]
+    """Named objects then ``cfg.clutter`` distractors (uniform over ``cfg.distractor_names``), each with its draws."""
+    names = list(cfg.objects) + [str(n) for n in rng.choice(cfg.distractor_names, size=cfg.clutter)]
     plans = []
     for k, name in enumerate(names):
         quat = random_quat(rng, cfg.upright_probability)

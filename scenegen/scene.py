@@ -13,7 +13,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+import assets
 from graspkit.errors import UserError
+from graspkit.formats.categories import category_ids
 from graspkit.provenance import atomic_output_dir, versions, write_json
 from scenegen.annotate import coco_for_scene, visible_pixels
 from scenegen.compose import compose
@@ -104,7 +106,7 @@ def make_scene(cfg: SceneConfig) -> Scene:
     spec = compose(cfg, layout)  # fresh spec at the settled poses: what scene.xml holds
     model = spec.compile()
     frame = render(model, layout, cfg.width, cfg.height)
-    coco = coco_for_scene(frame, layout)
+    coco = coco_for_scene(frame, layout, ids=category_ids(cfg.classes))
     grasp_rng = np.random.default_rng([cfg.seed, len(rejected), 1])
     grasps = sample_grasps(cfg, layout, frame.depth, frame.instance_mask, grasp_rng)
     grasps, trials = verify_grasps(cfg, layout, spec, grasps, np.random.default_rng([cfg.seed, len(rejected), 3]))
@@ -192,6 +194,9 @@ def write_scene(
             "overlay.png": "masks, boxes and grasps drawn on the RGB",
         },
     }
+    outside = assets.record(i.name for i in scene.layout.instances)
+    if outside:  # objects from a user's catalogue root: which folder, and which version of it
+        meta["assets"] = outside
     write_json(folder / "meta.json", meta)
     return meta
 

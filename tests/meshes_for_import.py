@@ -1,0 +1,99 @@
+"""Mesh files in the formats users bring, made here (no downloads): for the import tests and benchmarks.
+
+Each maker writes into a folder and returns the file to pass to ``assets import``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import trimesh
+
+
+def textured_box_obj(folder: Path, extents_mm=(80.0, 50.0, 30.0)) -> Path:
+    """A soap-bar box in millimetres: ``obj/soap.obj`` whose MTL points at ``textures/soap.png`` (another
+    folder), UVs per face corner."""
+    box = trimesh.creation.box(extents=extents_mm)
+    v = box.vertices[box.faces.ravel()]
+    faces = np.arange(len(v)).reshape(-1, 3)
+    half = np.asarray(extents_mm) / 2
+    uv = np.c_[(v[:, 0] + half[0]) / (2 * half[0]), 0.5 * (v[:, 1] + half[1]) / (2 * half[1]) + 0.5 * (v[:, 2] > 0)]
+    (folder / "obj").mkdir(parents=True, exist_ok=True)
+    (folder / "textures").mkdir(parents=True, exist_ok=True)
+    img = np.zeros((128, 128, 3), np.uint8)
+    img[:, :64] = (60, 60, 220)
+    img[:, 64:] = (230, 200, 40)
+    cv2.putText(img, "SOAP", (8, 72), cv2.FONT_HERSHEY_SIMPLEX, 1.1, (255, 255, 255), 2)
+    cv2.imwrite(str(folder / "textures" / "soap.png"), img)
+    lines = ["mtllib soap.mtl", "usemtl soap"]
+    lines += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v]
+    lines += [f"vt {a:.5f} {b:.5f}" for a, b in uv]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces + 1]
+    (folder / "obj" / "soap.obj").write_text("\n".join(lines) + "\n")
+    (folder / "obj" / "soap.mtl").write_text("newmtl soap\nKd 1 1 1\nmap_Kd ../textures/soap.png\n")
+    return folder / "obj" / "soap.obj"
+
+
+def bottle_stl(folder: Path) -> Path:
+    """A 56 mm x 150 mm bottle with a neck (revolved profile), metres, offset from the origin: STL."""
+    profile = np.array([[0, 0], [0.028, 0], [0.028, 0.10], [0.012, 0.125], [0.012, 0.15], [0, 0.15]])
+    mesh = trimesh.creation.revolve(profile, sections=48)
+    mesh.apply_translation([0.2, -0.1, 0.05])
+    folder.mkdir(parents=True, exist_ok=True)
+    mesh.export(folder / "bottle.stl")
+    return folder / "bottle.stl"
+
+
+def toy_glb(folder: Path) -> Path:
+    """A green capsule lying along glTF's y-up convention (a 50 mm x 110 mm toy): GLB with vertex colours."""
+    mesh = trimesh.creation.capsule(radius=0.025, height=0.06, count=[24, 24])
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))  # z -> y
+    mesh.visual.face_colors = [40, 170, 70, 255]
+    folder.mkdir(parents=True, exist_ok=True)
+    mesh.export(folder / "toy.glb")
+    return folder / "toy.glb"
+
+
+def mjcf_object(folder: Path) -> Path:
+    """An MJCF object made for another simulator: a body with a mesh geom and a box geom, material rgba."""
+    folder.mkdir(parents=True, exist_ok=True)
+    trimesh.creation.cylinder(radius=0.018, height=0.10, sections=32).export(folder / "handle.stl")
+    (folder / "mallet.xml").write_text(
+        """<mujoco model="mallet">
+  <asset><mesh name="handle" file="handle.stl"/><material name="wood" rgba="0.8 0.6 0.3 1"/></asset>
+  <worldbody>
+    <body name="mallet" pos="0.3 0 0.5">
+      <freejoint/>
+      <geom type="mesh" mesh="handle" material="wood"/>
+      <geom type="box" size="0.035 0.03 0.012" pos="0 0 -0.062" rgba="0.2 0.2 0.7 1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+    )
+    return folder / "mallet.xml"
+
+
+def bad_meshes(folder: Path) -> dict[str, Path]:
+    """Meshes ``assets import`` must refuse: name -> file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+    out["empty"] = folder / "empty.obj"
+    out["empty"].write_text("")
+    out["not-a-mesh"] = folder / "notes.stl"
+    out["not-a-mesh"].write_text("these are my notes, not a mesh\n")
+    sphere = trimesh.creation.icosphere(3, radius=0.04)
+    keep = sphere.triangles_center[:, 2] > -0.01
+    out["open"] = folder / "bowl_shell.stl"
+    trimesh.Trimesh(sphere.vertices, sphere.faces[keep]).export(out["open"])
+    out["zero-volume"] = folder / "flat.obj"
+    square = "v 0 0 0\nv 0.05 0 0\nv 0.05 0.05 0\nv 0 0.05 0\n"
+    out["zero-volume"].write_text(square + "f 1 2 3\nf 1 3 4\nf 3 2 1\nf 4 3 1\n")
+    box = trimesh.creation.box(extents=(0.05, 0.04, 0.03))
+    out["inverted"] = folder / "inside_out.stl"
+    trimesh.Trimesh(box.vertices, box.faces[:, ::-1]).export(out["inverted"])
+    out["50m"] = folder / "hangar.stl"
+    trimesh.creation.box(extents=(50.0, 40.0, 12.0)).export(out["50m"])
+    return out

@@ -1,0 +1,169 @@
+"""The open catalogue: import meshes in the formats users bring, find them by name across roots, put them
+in scenes, draw distractors from them, and keep the five objects' bytes (tests/test_golden.py)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import meshes_for_import as makers
+import pytest
+import test_assets
+
+import assets
+from assets.cli import main as assets_main
+from scenegen.cli import main as scenegen_main
+
+IMPORTS = {
+    "soap": (makers.textured_box_obj, []),
+    "bottle": (makers.bottle_stl, []),
+    "toy": (makers.toy_glb, ["--up", "y"]),
+    "mallet": (makers.mjcf_object, []),
+}
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> Path:
+    """A user's catalogue root holding the four imported objects."""
+    src, lib = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("lib")
+    for name, (make, extra) in IMPORTS.items():
+        mesh = make(src / name)
+        rc = assets_main(
+            ["import", str(mesh), "--name", name, "--out", str(lib / name), "--license", "CC0-1.0", *extra]
+        )
+        assert rc == 0, name
+    return lib
+
+
+@pytest.mark.parametrize("name", list(IMPORTS))
+def test_imported_asset_passes_the_asset_tests(library, name):
+    folder = library / name
+    test_assets.test_layout(folder)
+    test_assets.test_default_classes(folder)
+    test_assets.test_rests_upright_without_warnings(folder)
+    test_assets.test_hulls_and_mesh(folder)
+    facts = json.loads((folder / "asset.json").read_text())
+    assert facts["license"] == "CC0-1.0"
+    assert facts["source"].startswith("imported from ")
+    assert (folder / "LICENSE").read_text().strip() == "CC0-1.0"
+
+
+def test_units_up_axis_texture_and_footprint(library):
+    soap = assets.read_info(library / "soap")  # made in millimetres: scaled, with a notice in its README
+    assert sorted(round(1000 * e) for e in soap.extents) == [30, 50, 80]
+    assert "make sense only in millimetres" in (library / "soap" / "README.md").read_text()
+    assert (library / "soap" / "meshes" / "soap.png").is_file()  # the texture the MTL points at, elsewhere
+    toy = assets.read_info(library / "toy")  # y up in the file: long axis vertical before the rest pose
+    assert max(toy.extents) == pytest.approx(0.11, abs=2e-3)
+    bottle = assets.read_info(library / "bottle")  # offset in the file: origin at the footprint's centre
+    import trimesh
+
+    mesh = trimesh.load_mesh(library / "bottle" / "meshes" / "bottle_watertight.obj", process=False)
+    assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)
+    assert abs(mesh.bounds.mean(0)[0]) < 1e-6
+    assert abs(mesh.bounds.mean(0)[1]) < 1e-6
+    assert bottle.extents[2] == pytest.approx(0.15, abs=1e-3)  # stands on its base
+
+
+@pytest.mark.parametrize(
+    ("case", "extra", "message"),
+    [
+        ("empty", [], "holds no triangles"),
+        ("not-a-mesh", [], "holds no triangles"),
+        ("open", [], "the surface is open"),
+        ("zero-volume", [], "encloses no volume"),
+        ("inverted", [], "inverted"),
+        ("50m", ["--scale", "1"], "50 m across"),
+    ],
+)
+def test_bad_meshes_are_refused_and_leave_nothing(tmp_path, capsys, case, extra, message):
+    bad = makers.bad_meshes(tmp_path / "src")[case]
+    out = tmp_path / "lib" / "bad"
+    rc = assets_main(["import", str(bad), "--name", "bad", "--out", str(out), *extra])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert rc == 2
+    assert len(err) == 1
+    assert err[0].startswith("assets: error: ")
+    assert message in err[0]
+    assert not (tmp_path / "lib").exists()
+
+
+def test_a_50m_gltf_is_refused_glTF_is_in_metres(tmp_path, capsys):
+    import trimesh
+
+    trimesh.creation.box(extents=(50.0, 40.0, 12.0)).export(tmp_path / "hangar.glb")
+    assert (
+        assets_main(["import", str(tmp_path / "hangar.glb"), "--name", "hangar", "--out", str(tmp_path / "lib")]) == 2
+    )
+    assert "50 m across" in capsys.readouterr().err
+    assert not (tmp_path / "lib").exists()
+
+
+def test_new_objects_in_a_scene_as_objects_and_distractors(library, tmp_path, capsys):
+    out = tmp_path / "scene"
+    args = ["build", "--assets", str(library), "--objects", "soap,mallet,cola", "--clutter", "3"]
+    rc = scenegen_main([*args, "--distractors", "bottle,toy", "--grasp-trials", "1", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    coco = json.loads((out / "coco.json").read_text())
+    ids = {c["name"]: c["id"] for c in coco["categories"]}
+    assert ids["cola"] == 1  # the five keep their ids; new classes follow, by name
+    assert [ids[n] for n in ("bottle", "mallet", "soap", "toy")] == [6, 7, 8, 9]
+    meta = json.loads((out / "meta.json").read_text())
+    names = [i["name"] for i in meta["instances"]]
+    assert names[:3] == ["soap", "mallet", "cola"]
+    assert set(names[3:]) <= {"bottle", "toy"}
+    assert meta["config"]["distractors"] == ["bottle", "toy"]
+    assert set(meta["assets"]) == {"soap", "mallet", *names[3:]}  # where each came from
+    by_id = {a["instance_id"]: a["category_id"] for a in coco["annotations"]}
+    for inst in meta["instances"]:
+        if inst["instance_id"] in by_id:
+            assert by_id[inst["instance_id"]] == ids[inst["name"]]
+
+
+def test_reconstructed_assets_enter_scenes_as_their_class(tmp_path):
+    out = tmp_path / "scene"
+    rc = scenegen_main(["build", "--objects", "reconstructed/cola,cup", "--grasp-trials", "0", "--out", str(out)])
+    assert rc == 0
+    coco = json.loads((out / "coco.json").read_text())
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["instances"][0]["name"] == "reconstructed/cola"
+    first = next(a for a in coco["annotations"] if a["instance_id"] == 1)
+    assert first["category_id"] == 1  # a cola
+
+
+def test_name_clash_across_roots_needs_a_qualified_name(library, tmp_path, monkeypatch, capsys):
+    other = tmp_path / "mine"
+    shutil.copytree(library / "soap", other / "soap")
+    monkeypatch.setenv(assets.ENV, f"{library}:{other}")
+    with pytest.raises(assets.UserError, match=r"object 'soap' is in two catalogue roots .*qualify it"):
+        assets.path("soap")
+    assert assets.path("mine/soap") == other / "soap" / "soap.xml"
+    assert assets.path(f"{library.name}/soap") == library / "soap" / "soap.xml"
+    rc = scenegen_main(["build", "--objects", "soap", "--out", str(tmp_path / "s")])
+    assert rc == 2
+    assert "two catalogue roots" in capsys.readouterr().err
+
+
+def test_assets_list_shows_every_root(library, capsys):
+    assert assets_main(["list", "--assets", str(library), "--json"]) == 0
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    assert {"cola", "reconstructed/cola", "soap", "bottle", "toy", "mallet"} <= set(rows)
+    assert rows["soap"]["root"] == str(library.resolve())
+    assert rows["soap"]["hulls"] >= 1
+    assert rows["cola"]["license"] == "CC0-1.0"
+    assert rows["cola"]["source"].startswith("procedural")
+    assert rows["reconstructed/cola"]["class"] == "cola"
+
+
+def test_unknown_objects_and_roots_are_one_line_errors(tmp_path, capsys):
+    assert scenegen_main(["build", "--objects", "spoon", "--out", str(tmp_path / "s")]) == 2
+    assert "unknown object spoon in --objects" in capsys.readouterr().err
+    assert scenegen_main(["build", "--objects", "cola", "--distractors", "fork", "--out", str(tmp_path / "s")]) == 2
+    assert "unknown object fork in --distractors" in capsys.readouterr().err
+    assert (
+        scenegen_main(["build", "--objects", "cola", "--assets", str(tmp_path / "none"), "--out", str(tmp_path / "s")])
+        == 2
+    )
+    assert "--assets" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
