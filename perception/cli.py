@@ -56,6 +56,12 @@ def _parser() -> argparse.ArgumentParser:
         help="SOLOv2's binary mask targets (default: each mask cell's pixel coverage, for sharper masks)",
     )
     d.add_argument("--seed", type=int, default=0)
+    d.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from trained weights (e.g. the shipped ones): known classes keep their rows, new ones grow",
+    )
     v = sub.add_parser("eval-detector", help="COCO mAP (pycocotools) of SOLOv2 on a split")
     v.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     v.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
@@ -174,8 +180,13 @@ def _train_detector(args: argparse.Namespace) -> int:
         lr=args.lr,
         zoom=_pair(args.zoom, "--zoom"),
         seed=args.seed,
+        init=None if args.init is None else str(args.init),
     )
     _check_train(args)
+    if args.init is not None:
+        from perception.inference import check_weights
+
+        check_weights(args.init, "detector", "--init")
     t0 = time.perf_counter()
     result = train_detector(cfg, args.out)
     print(f"perception: trained in {time.perf_counter() - t0:.0f} s; last validation {json.dumps(result)}")

@@ -26,7 +26,7 @@ SHIPPED = {
 }
 SHIPPED_GRASP = SHIPPED["grasp"]
 SHIPPED_DETECTOR = SHIPPED["detector"]
-CLASSES = tuple(CATEGORY_IDS)  # label k <-> category id CATEGORY_IDS[CLASSES[k]]
+CLASSES = tuple(CATEGORY_IDS)  # the labels of weights that name no classes (all shipped before classes were named)
 
 #: kind -> (metadata key, what it is, the other kind's key)
 _KINDS = {"detector": ("model", "SOLOv2 detector weights"), "grasp": ("net", "grasp-network weights")}
@@ -106,6 +106,7 @@ def load_detector(path: Path, flag: str = "--weights"):
     state, m = _load(path, "detector", flag)
     m["grids"] = tuple(m["grids"])
     m["scale_ranges"] = tuple(tuple(r) for r in m["scale_ranges"])
+    m["classes"] = tuple(m.get("classes", ()))
     model = _build(SOLOv2(SOLOv2Config(**m)), state, path, flag)
     return model.eval().to(memory_format=torch.channels_last)
 
@@ -143,6 +144,7 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
     x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         instances = predict(model, x.contiguous(), valid=(sh, sw), out_size=(h, w))
+    names = model.cfg.class_names
     out = []
     for inst in instances:
         m = inst.mask.numpy()
@@ -150,7 +152,7 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
         if len(cols) == 0:
             continue
         box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))  # exclusive x1, y1
-        out.append((CLASSES[inst.label], inst.score, box, m))
+        out.append((names[inst.label], inst.score, box, m))
     return out
 
 

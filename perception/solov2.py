@@ -67,8 +67,18 @@ class SOLOv2Config:
     nms_pre: int = 200
     update_threshold: float = 0.05
     max_detections: int = 50
+    classes: tuple[str, ...] = ()  # the class of each label, from the training data (empty: the paper's five)
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        """The class name of each output label."""
+        from graspkit.formats.categories import CATEGORY_IDS
+
+        return self.classes or tuple(CATEGORY_IDS)[: self.num_classes]
 
     def __post_init__(self) -> None:
+        if self.classes and len(self.classes) != self.num_classes:
+            raise ValueError(f"classes names {len(self.classes)} labels but num_classes is {self.num_classes}")
         if self.head not in HEADS:
             raise ValueError(f"head must be one of {sorted(HEADS)}, not {self.head!r}")
         if len(self.grids) != 5 or len(self.scale_ranges) != 5:

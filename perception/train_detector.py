@@ -14,6 +14,7 @@ split at full resolution and reports the paper's Table 1 columns, per-class AP a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import time
@@ -25,7 +26,6 @@ import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.files import check_input_dir, imread, imwrite, read_json
-from graspkit.formats.categories import CATEGORY_IDS
 from perception.inference import CLASSES, _pad, detect
 from perception.runs import Checkpoint, RunLog, open_run, plot_curves, save_fp16
 from perception.solov2 import SOLOv2Config
@@ -53,6 +53,7 @@ class TrainDetectorConfig:
     eval_every: int = 2  # epochs
     log_every: int = 20
     checkpoint_every: int = 200
+    init: str | None = None  # start from these trained weights (new classes grow the category branch)
 
     def __post_init__(self) -> None:
         if not 0 < self.zoom[0] <= self.zoom[1] <= 4:
@@ -62,7 +63,9 @@ class TrainDetectorConfig:
 class CocoSplit:
     """Images and instance masks of one split (pycocotools)."""
 
-    def __init__(self, split_dir: Path):
+    def __init__(self, split_dir: Path, classes: tuple[str, ...] | None = None):
+        """``classes``: the label of each class name (default: the split's own categories in id order);
+        annotations of other classes are left out."""
         from pycocotools.coco import COCO
 
         self.dir = check_input_dir(Path(split_dir), "--data", "split")
@@ -77,9 +80,6 @@ class CocoSplit:
         missing = [im.get("file_name") for im in data["images"] if not (self.dir / str(im.get("file_name"))).is_file()]
         if missing:
             raise UserError(f"{len(missing)} images that {ann} lists are missing, e.g. {self.dir / str(missing[0])}")
-        unknown = sorted({c.get("name") for c in data["categories"]} - set(CATEGORY_IDS), key=str)
-        if unknown:
-            raise UserError(f"{ann} has classes the detector does not know: {unknown}")
         with contextlib.redirect_stdout(io.StringIO()):
             self.coco = COCO()
             self.coco.dataset = data
@@ -88,7 +88,10 @@ class CocoSplit:
             except (KeyError, TypeError) as exc:
                 raise UserError(f"{ann} is not valid COCO instances (an entry lacks {exc})") from None
         self.ids = sorted(self.coco.getImgIds())
-        self.label_of = {CATEGORY_IDS[c]: k for k, c in enumerate(CLASSES)}
+        #: class name -> category id in this split, in id order
+        self.category_ids = {c["name"]: c["id"] for c in sorted(data["categories"], key=lambda c: c["id"])}
+        self.classes = tuple(self.category_ids) if classes is None else tuple(classes)
+        self.label_of = {self.category_ids[c]: k for k, c in enumerate(self.classes) if c in self.category_ids}
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -101,7 +104,11 @@ class CocoSplit:
         instance with none of those is left out."""
         info = self.coco.loadImgs(self.ids[k])[0]
         rgb = cv2.cvtColor(imread(self.dir / info["file_name"]), cv2.COLOR_BGR2RGB)
-        anns = self.coco.loadAnns(self.coco.getAnnIds(imgIds=self.ids[k], iscrowd=False))
+        anns = [
+            a
+            for a in self.coco.loadAnns(self.coco.getAnnIds(imgIds=self.ids[k], iscrowd=False))
+            if a["category_id"] in self.label_of
+        ]
         size = (round(rgb.shape[1] * scale), round(rgb.shape[0] * scale))
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
         masks = [cv2.resize(self.coco.annToMask(a) * np.uint8(255), size, interpolation=cv2.INTER_AREA) for a in anns]
@@ -164,6 +171,8 @@ def evaluate_detector(
 
     split = CocoSplit(split_dir)
     ids = split.ids[:limit] if limit else split.ids
+    names = model.cfg.class_names
+    shared = [c for c in split.category_ids if c in names]
     results, times, shown = [], [], []
     for img_id in ids:
         info = split.coco.loadImgs(img_id)[0]
@@ -177,11 +186,13 @@ def evaluate_detector(
             img = draw_detections(rgb, dets)
             shown.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA))
         for label, score, box, m in dets:
+            if label not in split.category_ids:  # a class the split does not hold: not scored
+                continue
             x0, y0, x1, y1 = box
             results.append(
                 {
                     "image_id": img_id,
-                    "category_id": CATEGORY_IDS[label],
+                    "category_id": split.category_ids[label],
                     "segmentation": encode_mask(m),
                     "score": score,
                     "bbox": [x0, y0, x1 - x0, y1 - y0],
@@ -192,12 +203,24 @@ def evaluate_detector(
 
         picture.parent.mkdir(parents=True, exist_ok=True)
         imwrite(picture, cv2.cvtColor(tile(shown, 3), cv2.COLOR_RGB2BGR))
-    out = {"images": len(ids), "latency_ms": round(1000 * float(np.median(times)), 1) if times else None}
-    return {**out, **coco_metrics(split.coco, ids, results)}
+    out = {
+        "images": len(ids),
+        "latency_ms": round(1000 * float(np.median(times)), 1) if times else None,
+        "classes_scored": shared,
+        "classes_the_model_lacks": [c for c in split.category_ids if c not in names],
+        "classes_the_split_lacks": [c for c in names if c not in split.category_ids],
+    }
+    if not shared:
+        raise UserError(
+            f"the detector's classes ({', '.join(names)}) and the split's ({', '.join(split.category_ids)}) share none"
+        )
+    cat_ids = [split.category_ids[c] for c in shared]
+    return {**out, **coco_metrics(split.coco, ids, results, cat_ids)}
 
 
-def coco_metrics(coco, ids: list[int], results: list[dict]) -> dict:
-    """COCOeval segm and bbox of ``results`` (COCO result dicts) on images ``ids`` of ``coco``."""
+def coco_metrics(coco, ids: list[int], results: list[dict], cat_ids: list[int] | None = None) -> dict:
+    """COCOeval segm and bbox of ``results`` (COCO result dicts) on images ``ids`` of ``coco``, over the
+    categories ``cat_ids`` (default: all of them)."""
     from pycocotools.cocoeval import COCOeval
 
     out: dict = {}
@@ -209,6 +232,8 @@ def coco_metrics(coco, ids: list[int], results: list[dict]) -> dict:
             dt = coco.loadRes(results)
             ev = COCOeval(coco, dt, kind)
             ev.params.imgIds = ids
+            if cat_ids is not None:
+                ev.params.catIds = sorted(cat_ids)
             ev.evaluate()
             ev.accumulate()
             ev.summarize()
@@ -222,6 +247,45 @@ def coco_metrics(coco, ids: list[int], results: list[dict]) -> dict:
     return out
 
 
+def with_data_classes(cfg: TrainDetectorConfig) -> TrainDetectorConfig:
+    """``cfg`` with the model's classes (and their number) taken from the training split's categories."""
+    if cfg.model.classes:
+        return cfg
+    names = CocoSplit(Path(cfg.data) / "train").classes
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, num_classes=len(names), classes=names))
+
+
+def init_from(model, path: Path) -> dict[str, list[str]]:
+    """Start ``model`` from trained weights: backbone, FPN, kernel and mask branches and the category
+    convolutions are copied (their shapes must match); of the category output layer, the rows of the
+    classes both name are copied and a new class's row keeps its fresh initialisation (prior 0.01).
+    Returns the classes kept and the new ones."""
+    from perception.inference import _load
+
+    state, m = _load(path, "detector", "--init")
+    old = tuple(m.get("classes") or CLASSES[: m["num_classes"]])
+    own = model.state_dict()
+    extra = sorted(set(state) - set(own))
+    for k, v in own.items():
+        if k.startswith("cate_out."):
+            continue
+        if extra or k not in state or tuple(state[k].shape) != tuple(v.shape):
+            bad = extra[0] if extra else k
+            how = "differs in shape" if bad in state and bad in own else "is in one network only"
+            raise UserError(
+                f"--init {path} is another network ({bad} {how}); "
+                "give weights of the same --depth, --head, --width, --fpn-channels and CBAM choice (--original)"
+            )
+        own[k] = state[k]
+    names = model.cfg.class_names
+    for j, c in enumerate(names):
+        if c in old:
+            own["cate_out.weight"][j] = state["cate_out.weight"][old.index(c)]
+            own["cate_out.bias"][j] = state["cate_out.bias"][old.index(c)]
+    model.load_state_dict(own)
+    return {"kept": [c for c in names if c in old], "new": [c for c in names if c not in old]}
+
+
 def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
     import torch
     from tqdm import tqdm
@@ -229,14 +293,19 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     from perception.solov2 import SOLOv2, solo_loss
 
     torch.set_num_threads(cfg.threads)
+    cfg = with_data_classes(cfg)
     out = open_run(out, cfg)
-    train = CocoSplit(Path(cfg.data) / "train")
+    train = CocoSplit(Path(cfg.data) / "train", cfg.model.classes)
     val_dir = Path(cfg.data) / "val"
     torch.manual_seed(cfg.seed)
     model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
     opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
     ckpt = Checkpoint(out, model, opt)
     epoch, start_batch, step, best = ckpt.load()
+    if cfg.init is not None and step == 0:  # a fresh run from trained weights (a resumed one has its own)
+        grown = init_from(model, Path(cfg.init))
+        if progress:
+            print(f"perception: from {cfg.init}: kept {grown['kept'] or 'none'}, new {grown['new'] or 'none'}")
     n_batches = len(train) // cfg.batch
     total = cfg.epochs * n_batches
     fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]

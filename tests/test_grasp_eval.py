@@ -230,3 +230,11 @@ def test_dgbcm_planners_return_a_grasp_on_the_named_object(two_objects, tmp_path
     assert plan.rect is None
     assert plan.cause == "no detection"
     assert plan.info["detections"] == []
+
+
+def test_a_catalogue_object_shares_its_class_scenes_and_new_classes_get_their_own():
+    from grasp_eval.benchmark import RunConfig
+
+    cfg = RunConfig(objects=("cola", "reconstructed/cola"))
+    assert cfg.scene_seed("reconstructed/cola", 3, 1) == cfg.scene_seed("cola", 3, 1)
+    assert cfg.scene_seed("cola", 3, 1) != cfg.scene_seed("cup", 3, 1)

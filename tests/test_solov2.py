@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from graspkit.errors import UserError
 from perception.attention import ChannelAttention, SpatialAttention
 from perception.backbone import ResNet, load_torchvision_weights
 from perception.solov2 import SOLOv2, SOLOv2Config, matrix_nms, predict, solo_loss, targets_for_level
@@ -326,3 +327,60 @@ def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
     assert ((c[0] > 0) & (c[0] < 255)).any()
     with pytest.raises(Exception, match="--zoom"):
         TrainDetectorConfig(data="d", zoom=(1.5, 1.2))
+
+
+def test_classes_come_from_the_data_and_init_grows_the_category_branch(tiny_dataset, tmp_path):
+    """A model trained on a split takes its classes from it; --init keeps every tensor of the trained
+    model and the rows of the classes both know, and gives a new class a fresh row."""
+    import dataclasses
+
+    import torch
+
+    from perception.inference import load_detector
+    from perception.train_detector import TrainDetectorConfig, init_from, save_detector, with_data_classes
+
+    cfg = with_data_classes(TrainDetectorConfig(data=str(tiny_dataset)))
+    assert cfg.model.classes == ("cola", "cup", "handset", "apple", "pear")  # the split's categories, id order
+    torch.manual_seed(1)
+    old = SOLOv2(dataclasses.replace(cfg.model, num_classes=2, classes=("apple", "cola")))
+    save_detector(old, tmp_path / "old.safetensors", {})
+    old = load_detector(tmp_path / "old.safetensors")  # through fp16, as --init reads it
+    torch.manual_seed(2)
+    new = SOLOv2(dataclasses.replace(cfg.model, num_classes=3, classes=("cola", "soap", "apple")))
+    fresh = new.state_dict()["cate_out.weight"][1].clone()
+    grown = init_from(new, tmp_path / "old.safetensors")
+    assert grown == {"kept": ["cola", "apple"], "new": ["soap"]}
+    a, b = old.state_dict(), new.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a if not k.startswith("cate_out."))
+    assert torch.equal(b["cate_out.weight"][0], a["cate_out.weight"][1])  # cola
+    assert torch.equal(b["cate_out.weight"][2], a["cate_out.weight"][0])  # apple
+    assert torch.equal(b["cate_out.weight"][1], fresh)  # soap: its fresh initialisation
+    assert float(b["cate_out.bias"][1]) == pytest.approx(-4.595)
+    other = SOLOv2(dataclasses.replace(cfg.model, cbam=False, num_classes=2, classes=("cola", "soap")))
+    with pytest.raises(UserError, match="is another network"):
+        init_from(other, tmp_path / "old.safetensors")
+
+
+def test_detectors_evaluate_on_a_split_by_class_name(tiny_dataset, tmp_path):
+    """An eight-class detector and the shipped five-class one both evaluate on a five-class split: the
+    classes they share are scored, the ones either lacks are named."""
+    import dataclasses
+
+    from perception.inference import SHIPPED_DETECTOR, load_detector
+    from perception.train_detector import evaluate_detector, save_detector
+
+    eight = ("cola", "cup", "handset", "apple", "pear", "sponge", "bottle", "block")
+    model = SOLOv2(dataclasses.replace(SOLOv2Config(), num_classes=8, classes=eight))
+    save_detector(model, tmp_path / "eight.safetensors", {})
+    split = tiny_dataset / "val"
+    m8 = evaluate_detector(load_detector(tmp_path / "eight.safetensors"), split, limit=1)
+    assert m8["classes_scored"] == ["cola", "cup", "handset", "apple", "pear"]
+    assert m8["classes_the_split_lacks"] == ["sponge", "bottle", "block"]
+    assert m8["classes_the_model_lacks"] == []
+    m5 = evaluate_detector(load_detector(SHIPPED_DETECTOR), split, limit=1)
+    assert m5["classes_scored"] == ["cola", "cup", "handset", "apple", "pear"]
+    assert m5["segm_mAP50"] > 0.5  # the shipped detector finds the cola and the apple
+    two = SOLOv2(dataclasses.replace(SOLOv2Config(), num_classes=2, classes=("sponge", "block")))
+    save_detector(two, tmp_path / "two.safetensors", {})
+    with pytest.raises(UserError, match="share none"):
+        evaluate_detector(load_detector(tmp_path / "two.safetensors"), split, limit=1)
