@@ -360,17 +360,22 @@ def run_shards(
         if executor == "ray":
             _run_ray(cfg, out, todo, workers, ray_address, bar)
         elif workers == 1:
-            import queue
-
-            q = queue.SimpleQueue()
             for j in todo:
-                build_shard(cfg, j, out, q)
-                while not q.empty():
-                    bar.update(q.get())
+                build_shard(cfg, j, out, _BarProgress(bar))  # the bar moves scene by scene
         else:
             _run_pool(cfg, out, todo, workers, bar)
     finally:
         bar.close()
+
+
+class _BarProgress:
+    """What build_shard reports progress to, in this process: the bar itself."""
+
+    def __init__(self, bar):
+        self.bar = bar
+
+    def put(self, n: int) -> None:
+        self.bar.update(n)
 
 
 def _worker_init(parent_pid: int, q) -> None:
