@@ -24,6 +24,8 @@ import numpy as np
 import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' mesh writers
+from meshes_for_import import write_obj_mtl
 
 
 def sponge(folder: Path) -> Path:
@@ -43,13 +45,7 @@ def sponge(folder: Path) -> Path:
     (folder / "mesh").mkdir(parents=True, exist_ok=True)
     (folder / "maps").mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(folder / "maps" / "sponge_diffuse.png"), tex)
-    lines = ["mtllib sponge.mtl", "usemtl foam"]
-    lines += [f"v {a:.3f} {b:.3f} {c:.3f}" for a, b, c in v]
-    lines += [f"vt {a:.5f} {b:.5f}" for a, b in uv]
-    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces + 1]
-    (folder / "mesh" / "sponge.obj").write_text("\n".join(lines) + "\n")
-    (folder / "mesh" / "sponge.mtl").write_text("newmtl foam\nKd 1 1 1\nmap_Kd ../maps/sponge_diffuse.png\n")
-    return folder / "mesh" / "sponge.obj"
+    return write_obj_mtl(folder / "mesh" / "sponge.obj", "foam", v, uv, faces, "../maps/sponge_diffuse.png", 3)
 
 
 def bottle(folder: Path) -> Path:

@@ -189,21 +189,21 @@ def read_json(path: Path, what: str = "file") -> Any:
         raise UserError(f"the {what} {path} is not JSON text; is it the file you meant?") from None
 
 
+def _check_input(path: Path, flag: str, what: str, folder: bool) -> Path:
+    path = Path(path)
+    kind, other = ("folder", "file") if folder else ("file", "folder")
+    if path.exists() and path.is_dir() != folder:
+        raise UserError(f"{flag} {path} is a {other}; give the {what} {kind}")
+    if not path.exists():
+        raise UserError(f"{flag} {path}: no such {what} {kind}")
+    return path
+
+
 def check_input_file(path: Path, flag: str, what: str) -> Path:
     """Raise a one-line error unless ``path`` is an existing file."""
-    path = Path(path)
-    if path.is_dir():
-        raise UserError(f"{flag} {path} is a folder; give the {what} file")
-    if not path.is_file():
-        raise UserError(f"{flag} {path}: no such {what} file")
-    return path
+    return _check_input(path, flag, what, folder=False)
 
 
 def check_input_dir(path: Path, flag: str, what: str) -> Path:
     """Raise a one-line error unless ``path`` is an existing folder."""
-    path = Path(path)
-    if path.is_file():
-        raise UserError(f"{flag} {path} is a file; give the {what} folder")
-    if not path.is_dir():
-        raise UserError(f"{flag} {path}: no such {what} folder")
-    return path
+    return _check_input(path, flag, what, folder=True)

@@ -12,6 +12,18 @@ import numpy as np
 import trimesh
 
 
+def write_obj_mtl(obj: Path, material: str, vertices, uv, faces, texture: str, decimals: int = 4) -> Path:
+    """An OBJ with one material whose MTL (beside it) names ``texture`` (relative to the MTL)."""
+    obj.parent.mkdir(parents=True, exist_ok=True)
+    lines = [f"mtllib {obj.stem}.mtl", f"usemtl {material}"]
+    lines += [f"v {a:.{decimals}f} {b:.{decimals}f} {c:.{decimals}f}" for a, b, c in vertices]
+    lines += [f"vt {a:.5f} {b:.5f}" for a, b in uv]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in np.asarray(faces) + 1]
+    obj.write_text("\n".join(lines) + "\n")
+    obj.with_suffix(".mtl").write_text(f"newmtl {material}\nKd 1 1 1\nmap_Kd {texture}\n")
+    return obj
+
+
 def textured_box_obj(folder: Path, extents_mm=(80.0, 50.0, 30.0)) -> Path:
     """A soap-bar box in millimetres: ``obj/soap.obj`` whose MTL points at ``textures/soap.png`` (another
     folder), UVs per face corner."""
@@ -27,13 +39,7 @@ def textured_box_obj(folder: Path, extents_mm=(80.0, 50.0, 30.0)) -> Path:
     img[:, 64:] = (230, 200, 40)
     cv2.putText(img, "SOAP", (8, 72), cv2.FONT_HERSHEY_SIMPLEX, 1.1, (255, 255, 255), 2)
     cv2.imwrite(str(folder / "textures" / "soap.png"), img)
-    lines = ["mtllib soap.mtl", "usemtl soap"]
-    lines += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v]
-    lines += [f"vt {a:.5f} {b:.5f}" for a, b in uv]
-    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces + 1]
-    (folder / "obj" / "soap.obj").write_text("\n".join(lines) + "\n")
-    (folder / "obj" / "soap.mtl").write_text("newmtl soap\nKd 1 1 1\nmap_Kd ../textures/soap.png\n")
-    return folder / "obj" / "soap.obj"
+    return write_obj_mtl(folder / "obj" / "soap.obj", "soap", v, uv, faces, "../textures/soap.png")
 
 
 def bottle_stl(folder: Path) -> Path:
