@@ -3,7 +3,7 @@
     python benchmarks/dataset_throughput.py [--scenes 12] [--shard-size 3]
 
 Each run builds a fresh dataset of the five objects (clutter 0-4) in a temporary folder; the time
-includes merging the splits. Simulation-verified grasp labels are not implemented yet (issue 3).
+includes merging the splits. Scenes carry the default labels: analytic grasps and their simulated 2F-85 trials.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def main() -> None:
         "scenes": args.scenes,
         "shard_size": args.shard_size,
         "clutter": list(cfg.clutter),
-        "sim_verified_grasps": False,
+        "grasp_trials": cfg.grasp_trials,
+        "turned_trials": cfg.grasp_turned_trials,
         "cpu_count": os.cpu_count(),
     }
     for workers in (1, 2):

@@ -1,3 +1,3 @@
-"""Grasp benchmark on a simulated Kinova Gen3 with a Robotiq 2F-85 (issue 4): calibration, IK with
-Pinocchio, execution, success scoring and nightly reports. Not built yet.
+"""Grasp benchmark on a simulated Kinova Gen3 with a Robotiq 2F-85: hand-eye calibration, IK with
+Pinocchio, execution, success scoring, planners (the oracle and DG-BCM) and the nightly reports.
 """

@@ -1,7 +1,8 @@
-"""Photos -> pycolmap SfM -> dense surface -> watertight mesh -> CoACD hulls -> MJCF asset (issue 7).
+"""Photos -> pycolmap SfM -> dense surface -> watertight mesh -> CoACD hulls -> MJCF asset.
 
-Built so far: ``board`` (the ChArUco board: its frame, detection, pose from one photo) and ``capture``
-(a realistic photo set of a reference mesh on the board, with the true camera poses, for end-to-end
-tests). The SfM, dense, cleaning and asset stages are not built yet; they will write assets with
-``assets.mjcf.write_asset``.
+``capture`` renders a photo set of a reference mesh on the ChArUco board (``graspkit.charuco``) with the
+true camera poses; ``sfm`` (pycolmap, the board's scale and frame), ``dense`` (stereo depth, fusion),
+``hull`` (silhouettes carved by the stereo free space), ``sides`` (a second, upside-down photo set),
+``clean`` and ``texture`` make the surface; ``pipeline`` chains them and writes the asset with
+``assets.mjcf.write_asset``; ``evaluate`` scores an asset against a reference mesh.
 """
