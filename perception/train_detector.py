@@ -238,12 +238,15 @@ def coco_metrics(coco, ids: list[int], results: list[dict], cat_ids: list[int] |
             ev.accumulate()
             ev.summarize()
         out[f"{kind}_mAP"], out[f"{kind}_mAP50"], out[f"{kind}_mAP75"] = (round(float(v), 4) for v in ev.stats[:3])
-        prec = ev.eval["precision"]  # (T, R, K, A, M)
-        per = {}
+        prec = ev.eval["precision"]  # (T, R, K, A, M); T = IoU 0.50:0.95, index 0 = IoU 0.5
+        per, per50 = {}, {}
         for k, cat in enumerate(ev.params.catIds):
-            p = prec[:, :, k, 0, -1]
-            per[coco.cats[int(cat)]["name"]] = round(float(p[p > -1].mean()), 4) if (p > -1).any() else None
+            name = coco.cats[int(cat)]["name"]
+            p, p50 = prec[:, :, k, 0, -1], prec[0, :, k, 0, -1]
+            per[name] = round(float(p[p > -1].mean()), 4) if (p > -1).any() else None
+            per50[name] = round(float(p50[p50 > -1].mean()), 4) if (p50 > -1).any() else None
         out[f"{kind}_AP_per_class"] = per
+        out[f"{kind}_AP50_per_class"] = per50
     return out
 
 
