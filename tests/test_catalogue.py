@@ -23,6 +23,12 @@ IMPORTS = {
 }
 
 
+@pytest.fixture(autouse=True)
+def _own_catalogue_roots(monkeypatch):
+    """--assets adds roots to GRASPKIT_ASSETS for the process (and its workers): undo it after each test."""
+    monkeypatch.delenv(assets.ENV, raising=False)
+
+
 @pytest.fixture(scope="module")
 def library(tmp_path_factory) -> Path:
     """A user's catalogue root holding the four imported objects."""

@@ -165,7 +165,7 @@ def test_same_seed_same_results_and_the_report(tmp_path):
     [
         (["--planner", "psychic"], "unknown planner"),
         (["--clutter", "0,x"], "--clutter"),
-        (["--objects", "spoon"], "unknown or no objects"),
+        (["--objects", "spoon"], "unknown object spoon in --objects"),
         (["--trials", "0"], "--trials"),
         (["--planner", "dgbcm-box", "--detector-weights", "nowhere.safetensors"], "nowhere.safetensors"),
     ],
