@@ -107,8 +107,9 @@ def test_a_50m_gltf_is_refused_glTF_is_in_metres(tmp_path, capsys):
 
 
 def test_new_objects_in_a_scene_as_objects_and_distractors(library, tmp_path, capsys):
+    """All four imports (OBJ, STL, GLB, MJCF) in one scene by name, two of them also the distractors."""
     out = tmp_path / "scene"
-    args = ["build", "--assets", str(library), "--objects", "soap,mallet,cola", "--clutter", "3"]
+    args = ["build", "--assets", str(library), "--objects", "soap,bottle,toy,mallet,cola", "--clutter", "2"]
     rc = scenegen_main([*args, "--distractors", "bottle,toy", "--grasp-trials", "1", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     coco = json.loads((out / "coco.json").read_text())
@@ -117,11 +118,13 @@ def test_new_objects_in_a_scene_as_objects_and_distractors(library, tmp_path, ca
     assert [ids[n] for n in ("bottle", "mallet", "soap", "toy")] == [6, 7, 8, 9]
     meta = json.loads((out / "meta.json").read_text())
     names = [i["name"] for i in meta["instances"]]
-    assert names[:3] == ["soap", "mallet", "cola"]
-    assert set(names[3:]) <= {"bottle", "toy"}
+    assert names[:5] == ["soap", "bottle", "toy", "mallet", "cola"]
+    assert set(names[5:]) <= {"bottle", "toy"}
+    assert len(names) == 7
     assert meta["config"]["distractors"] == ["bottle", "toy"]
-    assert set(meta["assets"]) == {"soap", "mallet", *names[3:]}  # where each came from
+    assert set(meta["assets"]) == {"soap", "bottle", "toy", "mallet"}  # where each came from
     by_id = {a["instance_id"]: a["category_id"] for a in coco["annotations"]}
+    assert len(by_id) >= 5  # the objects are seen
     for inst in meta["instances"]:
         if inst["instance_id"] in by_id:
             assert by_id[inst["instance_id"]] == ids[inst["name"]]
