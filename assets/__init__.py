@@ -122,13 +122,17 @@ def catalogue() -> tuple[Entry, ...]:
     return _scan(roots())
 
 
-def all_names() -> tuple[str, ...]:
-    """Every object's name (qualified where two roots share it)."""
-    entries = catalogue()
+def _named(entries: tuple[Entry, ...]) -> list[tuple[str, Entry]]:
+    """(name to use, entry) of each entry: its name, qualified where two roots share it."""
     counts: dict[str, int] = {}
     for e in entries:
         counts[e.name] = counts.get(e.name, 0) + 1
-    return tuple(e.name if counts[e.name] == 1 else e.qualified for e in entries)
+    return [(e.name if counts[e.name] == 1 else e.qualified, e) for e in entries]
+
+
+def all_names() -> tuple[str, ...]:
+    """Every object's name (qualified where two roots share it)."""
+    return tuple(n for n, _ in _named(catalogue()))
 
 
 def names() -> tuple[str, ...]:
@@ -136,10 +140,15 @@ def names() -> tuple[str, ...]:
     return DEFAULT
 
 
+def _matches(name: str) -> list[Entry]:
+    """The entries called ``name``, or else ``root/name``."""
+    entries = catalogue()
+    return [e for e in entries if e.name == name] or [e for e in entries if e.qualified == name]
+
+
 def entry(name: str) -> Entry:
     """The catalogue object ``name`` (or ``root/name``); one-line errors for unknown and clashing names."""
-    entries = catalogue()
-    found = [e for e in entries if e.name == name] or [e for e in entries if e.qualified == name]
+    found = _matches(name)
     if not found:
         known = ", ".join(all_names())
         raise UserError(
@@ -153,19 +162,14 @@ def entry(name: str) -> Entry:
 
 def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, ...]:
     """``names_`` if every one resolves in the catalogue; else a one-line error naming the unknown ones."""
-    bad = []
-    for n in names_:
-        try:
-            entry(n)
-        except UserError as exc:
-            if "two catalogue roots" in str(exc):
-                raise
-            bad.append(n)
+    bad = [n for n in names_ if not _matches(n)]
     if bad:
         raise UserError(
             f"unknown object{'s' if len(bad) > 1 else ''} {', '.join(bad)} in {flag}; known objects: "
             f"{', '.join(all_names())} (add your own with --assets DIR)"
         )
+    for n in names_:
+        entry(n)  # a name in two roots: the error that names both folders
     return names_
 
 
@@ -232,7 +236,7 @@ def watertight_mesh(name: str) -> trimesh.Trimesh:
 def listing() -> list[dict]:
     """One row per catalogue object: name, root, class, mass, extents, hull count, source, licence."""
     rows = []
-    for n, e in zip(all_names(), catalogue(), strict=True):
+    for n, e in _named(catalogue()):
         i = read_info(e.folder)
         rows.append(
             {

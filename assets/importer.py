@@ -375,14 +375,15 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         p.vertices = p.vertices * factor
     solid = solid_of(parts, notes)
 
-    # Origin at the centre of the footprint, bottom at z = 0.
-    def recentre(shift: np.ndarray) -> None:
+    def recentre() -> None:
+        """Origin at the centre of the footprint, bottom at z = 0 (the solid and the visual parts)."""
+        b = solid.bounds
+        shift = np.array([(b[0, 0] + b[1, 0]) / 2, (b[0, 1] + b[1, 1]) / 2, b[0, 2]])
         solid.apply_translation(-shift)
         for p in parts:
             p.vertices = p.vertices - shift
 
-    b = solid.bounds
-    recentre(np.array([(b[0, 0] + b[1, 0]) / 2, (b[0, 1] + b[1, 1]) / 2, b[0, 2]]))
+    recentre()
     spec = AssetSpec(
         cfg.name,
         0,
@@ -397,15 +398,13 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
     mp = mass_properties(solid, cfg.density)
     rest = _untwisted(rest_pose(hulls, mp, cfg.friction, cfg.settle_s))
     tilt = float(np.degrees(np.arccos(np.clip(rest[2, 2], -1, 1))))
-    if tilt > 1.0:  # and the footprint's long axis along x, as a person would lay it out
-        rest = _footprint_yaw(solid.vertices @ rest.T) @ rest
     if tilt > 1.0:  # it rests on another face: that pose becomes the asset's frame
+        rest = _footprint_yaw(solid.vertices @ rest.T) @ rest  # its long axis along x, as a person lays it out
         notes.append(f"turned {tilt:.1f} deg to the pose it rests in when dropped on a plane (MuJoCo)")
         solid.apply_transform(np.block([[rest, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
         for p in parts:
             p.vertices = p.vertices @ rest.T
-        b = solid.bounds
-        recentre(np.array([(b[0, 0] + b[1, 0]) / 2, (b[0, 1] + b[1, 1]) / 2, b[0, 2]]))
+        recentre()
         hulls = convex_hulls(solid, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
     ratio = sum(h.volume for h in hulls) / solid.volume
     if not 0.98 <= ratio <= spec.hull_volume_ratio_max:

@@ -80,7 +80,7 @@ def _run(args: argparse.Namespace) -> int:
         raise gl_error(exc) from None
     from grasp_eval.planners import make_planner
     from grasp_eval.report import NIGHTLY, read_history
-    from graspkit.files import _check_can_create_in, check_output_dir
+    from graspkit.files import check_creatable, check_output_dir
     from graspkit.provenance import atomic_output_dir
 
     default = ",".join(NIGHTLY["planners"]) if args.suite == "nightly" else "oracle"
@@ -92,7 +92,7 @@ def _run(args: argparse.Namespace) -> int:
     history = args.history or (Path("reports/history.jsonl") if args.suite else None)
     if history is not None:
         read_history(history)
-        _check_can_create_in(history, "--history")
+        check_creatable(history, "--history")
     for cfg in configs:  # a bad --planner or bad weights fail before any work
         make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights)
     if len(configs) == 1:

@@ -32,7 +32,7 @@ def _nearest_existing(path: Path) -> Path:
     return p
 
 
-def _check_can_create_in(path: Path, flag: str) -> None:
+def check_creatable(path: Path, flag: str) -> None:
     """Raise unless ``path`` (which need not exist) could be created: its nearest existing ancestor is a
     folder in which a file can be made (tried for real: root ignores permission bits)."""
     base = _nearest_existing(path.parent if path.exists() else path)
@@ -59,7 +59,7 @@ def check_output_file(out: Path, flag: str = "--out", overwrite: bool = False) -
         raise UserError(f"{flag} {out} is a folder; give a file path, e.g. {out / 'metrics.json'}")
     if out.exists() and not overwrite:
         raise UserError(f"{flag} {out} already exists; pass --overwrite or choose another {flag}")
-    _check_can_create_in(out, flag)
+    check_creatable(out, flag)
     return out
 
 
@@ -85,7 +85,7 @@ def check_output_dir(out: Path, flag: str = "--out", overwrite: bool = False) ->
                 f"{flag} {out} was not written by graspkit (no {MARKER}); --overwrite replaces only graspkit's "
                 f"output folders: remove it yourself or choose another {flag}"
             )
-    _check_can_create_in(out, flag)
+    check_creatable(out, flag)
     return out
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from graspkit.cli import OneLineParser, debug_flag, parse, run
 from graspkit.errors import UserError
-from graspkit.files import check_input_dir, check_output_file, write_text
+from graspkit.files import check_creatable, check_input_dir, check_output_file, write_text
 from perception.inference import weights_or_shipped
 
 
@@ -99,9 +99,7 @@ def _check_train(args: argparse.Namespace) -> None:
     check_input_dir(Path(args.data), "--data", "dataset")
     if args.out.exists() and not args.out.is_dir():
         raise UserError(f"--out {args.out} is a file; give a run folder, e.g. runs/NAME")
-    from graspkit.files import _check_can_create_in
-
-    _check_can_create_in(args.out, "--out")
+    check_creatable(args.out, "--out")
 
 
 def _train(args: argparse.Namespace) -> int:

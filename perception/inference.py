@@ -28,7 +28,7 @@ SHIPPED_GRASP = SHIPPED["grasp"]
 SHIPPED_DETECTOR = SHIPPED["detector"]
 CLASSES = tuple(CATEGORY_IDS)  # the labels of weights that name no classes (all shipped before classes were named)
 
-#: kind -> (metadata key, what it is, the other kind's key)
+#: kind -> (the metadata key naming its network, what the weights are)
 _KINDS = {"detector": ("model", "SOLOv2 detector weights"), "grasp": ("net", "grasp-network weights")}
 _FLAGS = {"detector": "--detector-weights", "grasp": "--grasp-weights"}
 
