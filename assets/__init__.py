@@ -102,8 +102,9 @@ def _is_asset(folder: Path) -> bool:
     return (folder / f"{folder.name}.xml").is_file() and (folder / "asset.json").is_file()
 
 
-def _scan(roots_: tuple[Path, ...]) -> tuple[Entry, ...]:
-    out = []
+def _scan(roots_: tuple[Path, ...]) -> tuple[tuple[Entry, ...], list[Path]]:
+    """(the entries, every folder looked into: the roots and their group folders)."""
+    out, looked = [], list(roots_)
     for root in roots_:
         if not root.is_dir():
             continue
@@ -111,15 +112,37 @@ def _scan(roots_: tuple[Path, ...]) -> tuple[Entry, ...]:
             if _is_asset(d):
                 out.append(Entry(d.name, root, d))
             else:  # one level of grouping: reconstructed/cola
+                looked.append(d)
                 out += [
                     Entry(f"{d.name}/{s.name}", root, s) for s in sorted(d.iterdir()) if s.is_dir() and _is_asset(s)
                 ]
+    return tuple(out), looked
+
+
+_SCANNED: dict[tuple[Path, ...], tuple[tuple[tuple[Path, int], ...], tuple[Entry, ...]]] = {}
+
+
+def _stamp(folders) -> tuple[tuple[Path, int], ...]:
+    """(folder, mtime) of each folder: adding, renaming or removing an entry in one changes its mtime."""
+    out = []
+    for f in folders:
+        try:
+            out.append((f, f.stat().st_mtime_ns))
+        except OSError:
+            out.append((f, -1))
     return tuple(out)
 
 
 def catalogue() -> tuple[Entry, ...]:
-    """Every object in the catalogue roots."""
-    return _scan(roots())
+    """Every object in the catalogue roots. The scan is kept while no root or group folder changes (a
+    scene looks objects up ~80 times), so an asset imported or removed meanwhile is seen at once."""
+    roots_ = roots()
+    kept = _SCANNED.get(roots_)
+    if kept is not None and _stamp(f for f, _ in kept[0]) == kept[0]:
+        return kept[1]
+    entries, looked = _scan(roots_)
+    _SCANNED[roots_] = (_stamp(looked), entries)
+    return entries
 
 
 def _named(entries: tuple[Entry, ...]) -> list[tuple[str, Entry]]:
@@ -195,16 +218,34 @@ def info(name: str) -> AssetInfo:
     return read_info(entry(name).folder)
 
 
+_INFO: dict[Path, tuple[tuple[int, int], AssetInfo]] = {}
+
+
 def class_of(name: str) -> str:
     """The object's class: its COCO category name."""
     return info(name).cls
 
 
 def read_info(folder: Path) -> AssetInfo:
-    """The facts of any asset folder (``<folder>/asset.json``)."""
+    """The facts of any asset folder (``<folder>/asset.json``), read again only when the file changes."""
+    folder = Path(folder)
+    record = folder / "asset.json"
+    try:
+        st = record.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None
+    if stamp is not None and (kept := _INFO.get(record)) is not None and kept[0] == stamp:
+        return kept[1]
+    found = _read_info(folder)
+    if stamp is not None:
+        _INFO[record] = (stamp, found)
+    return found
+
+
+def _read_info(folder: Path) -> AssetInfo:
     from graspkit.files import read_json
 
-    folder = Path(folder)
     d = read_json(folder / "asset.json", "asset record")
     try:
         return AssetInfo(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import platform
 import shutil
@@ -19,6 +20,12 @@ TRACKED_PACKAGES = ("graspkit", "mujoco", "numpy", "opencv-python-headless", "tr
 
 def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
     """Installed versions of the tracked packages (and ``extra``), plus Python's; 'missing' if absent."""
+    return dict(_versions(tuple(extra)))
+
+
+@functools.lru_cache(maxsize=16)
+def _versions(extra: tuple[str, ...]) -> dict[str, str]:
+    """Read once a process: the installed packages do not change under a running job."""
     out = {"python": platform.python_version()}
     for name in (*TRACKED_PACKAGES, *extra):
         try:

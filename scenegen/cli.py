@@ -42,6 +42,13 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     d.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or Ray")
     d.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (default: start one)")
+    d.add_argument(
+        "--cornell-items",
+        choices=("per-image", "per-instance"),
+        default="per-image",
+        help="Cornell items: one a frame (default), or one per object instance with the rectangles in a 224 px "
+        "window around it (for readers that crop around the rectangles' mean, as GR-ConvNet's)",
+    )
     catalogue_args(d)
     _trial_args(d)
     return p
@@ -92,6 +99,7 @@ def _dataset(args: argparse.Namespace) -> int:
         shard_size=args.shard_size,
         grasp_trials=args.grasp_trials,
         grasp_turned_trials=args.turned_trials,
+        cornell_items=args.cornell_items,
     )
     t0 = time.perf_counter()
     summary = build_dataset(cfg, args.out, workers=args.workers, executor=args.executor, ray_address=args.ray_address)

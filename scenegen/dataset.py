@@ -38,11 +38,14 @@ import assets
 from graspkit.errors import EnvironmentFaultError, UserError
 from graspkit.files import check_output_dir, imwrite, read_json
 from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
+from graspkit.formats.grasp import GraspRect, cornell_text
 from graspkit.provenance import dumps, versions, write_json
 
 SPLITS = ("train", "val", "test")
 MAX_RETRIES = 3  # derived seeds tried for a scene whose build fails (physics blow-up, render failure)
 DATASET_FORMAT_VERSION = 2
+CORNELL_ITEMS = ("per-image", "per-instance")
+CORNELL_WINDOW = 224  # px: GR-ConvNet's Cornell crop
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ class DatasetConfig:
     """What a dataset holds. Execution settings (workers, executor) are not part of it: they do not
     change a single byte of the result."""
 
-    RECORD_IF_SET: ClassVar[tuple[str, ...]] = ("distractors",)
+    RECORD_IF_SET: ClassVar[tuple[str, ...]] = ("distractors", "cornell_items")
 
     objects: tuple[str, ...]
     scenes: int
@@ -63,8 +66,14 @@ class DatasetConfig:
     grasp_trials: int = 3  # analytic grasps per instance tried in simulation (SceneConfig.grasp_trials)
     grasp_turned_trials: int = 1
     distractors: tuple[str, ...] = ()  # catalogue objects the clutter is drawn from (default: the paper's five)
+    # Cornell items of a split: "per-image" (one item a frame, every rectangle in it) or "per-instance"
+    # (one item per object instance with grasps: the frame, and the rectangles inside a CORNELL_WINDOW px
+    # window centred on the instance; for readers that crop around the mean rectangle, as GR-ConvNet's).
+    cornell_items: str = "per-image"
 
     def __post_init__(self) -> None:
+        if self.cornell_items not in CORNELL_ITEMS:
+            raise UserError(f"--cornell-items must be one of {', '.join(CORNELL_ITEMS)}, got {self.cornell_items!r}")
         if not self.objects:
             raise UserError(f"no objects given; pass --objects with names from: {','.join(assets.all_names())}")
         assets.check_names(self.objects, "--objects")
@@ -156,7 +165,7 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
     A scene whose build raises (no settled drop in its attempts, a physics blow-up, a render failure) is
     retried with a derived seed, up to MAX_RETRIES times, and every retry is logged in the manifest.
     """
-    from scenegen.scene import make_scene, write_scene
+    from scenegen.scene import SCENE_FORMAT_VERSION, make_scene, write_scene
 
     final = shard_dir(out, j)
     if shard_complete(out, j):
@@ -194,7 +203,15 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
         files = {str(p.relative_to(tmp)): _sha256(p) for p in sorted(tmp.rglob("*")) if p.is_file()}
         write_json(
             tmp / "manifest.json",
-            {"shard": j, "scenes": scenes, "retries": retries, "files": files, "config": cfg, "versions": versions()},
+            {
+                "shard": j,
+                "scene_format_version": SCENE_FORMAT_VERSION,
+                "scenes": scenes,
+                "retries": retries,
+                "files": files,
+                "config": cfg,
+                "versions": versions(),
+            },
         )
         os.chmod(tmp, 0o755)
         os.replace(tmp, final)
@@ -225,9 +242,10 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
             "annotations": [],
             "categories": coco_categories(category_ids(cfg.classes)),
         }
-        cornell_map = {}
+        cornell_map: dict[str, str] = {}  # Cornell stem -> scene id
+        cornell_instances: dict[str, int] = {}  # per-instance items: stem -> instance id
         ann_id = 0
-        for k, i in enumerate(ids):
+        for i in ids:
             sid = scene_id(i)
             src = scene_dir(cfg, out, i)
             for name, new in (
@@ -254,22 +272,19 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
             for ann in scene_coco["annotations"]:
                 ann_id += 1
                 coco["annotations"].append({**ann, "id": ann_id, "image_id": i + 1})
-            index = 100 + k
-            if index > 9999:
-                raise UserError("the Cornell layout numbers at most 9900 images a split; use a smaller split")
-            sub = tmp / "cornell" / f"{index // 100:02d}"
-            sub.mkdir(parents=True, exist_ok=True)
-            for suffix in ("r.png", "d.tiff", "cpos.txt", "cneg.txt"):
-                _link(src / "cornell" / "01" / f"pcd0100{suffix}", sub / f"pcd{index:04d}{suffix}")
-            cornell_map[f"pcd{index:04d}"] = sid
+            for stem, iid in _cornell_items(cfg, src, tmp / "cornell", 100 + len(cornell_map)):
+                cornell_map[stem] = sid
+                if iid is not None:
+                    cornell_instances[stem] = iid
             jq = tmp / "jacquard" / sid
             jq.mkdir(parents=True)
             for f in sorted((src / "jacquard" / sid).iterdir()):
                 _link(f, jq / f.name)
         write_json(tmp / "coco.json", coco)
-        write_json(
-            tmp / "split.json", {"split": split, "scene_ids": [scene_id(i) for i in ids], "cornell": cornell_map}
-        )
+        record = {"split": split, "scene_ids": [scene_id(i) for i in ids], "cornell": cornell_map}
+        if cfg.cornell_items != "per-image":
+            record |= {"cornell_items": cfg.cornell_items, "cornell_instances": cornell_instances}
+        write_json(tmp / "split.json", record)
         os.chmod(tmp, 0o755)
         final = out / split
         if final.exists():
@@ -279,6 +294,80 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {"scenes": len(ids), "annotations": ann_id}
+
+
+def _cornell_items(cfg: DatasetConfig, src: Path, folder: Path, first: int) -> list[tuple[str, int | None]]:
+    """Write the Cornell items of scene folder ``src`` into ``folder``, numbered from ``first``.
+    Returns (stem, instance id or None for a whole-frame item) of each item written."""
+    frame = src / "cornell" / "01"
+    if cfg.cornell_items == "per-image":
+        items: list[tuple[int | None, str, str]] = [
+            (None, (frame / "pcd0100cpos.txt").read_text(), (frame / "pcd0100cneg.txt").read_text())
+        ]
+    else:
+        items = _instance_items(cfg, src)
+    out = []
+    for n, (iid, pos, neg) in enumerate(items):
+        index = first + n
+        if index > 9999:
+            raise UserError("the Cornell layout numbers at most 9900 items a split; use a smaller split")
+        sub = folder / f"{index // 100:02d}"
+        sub.mkdir(parents=True, exist_ok=True)
+        stem = f"pcd{index:04d}"
+        _link(frame / "pcd0100r.png", sub / f"{stem}r.png")
+        _link(frame / "pcd0100d.tiff", sub / f"{stem}d.tiff")
+        (sub / f"{stem}cpos.txt").write_text(pos)
+        (sub / f"{stem}cneg.txt").write_text(neg)
+        out.append((stem, iid))
+    return out
+
+
+def _instance_items(cfg: DatasetConfig, src: Path) -> list[tuple[int | None, str, str]]:
+    """(instance id, cpos text, cneg text) for each instance of scene folder ``src`` that gets positives.
+
+    An item starts from the CORNELL_WINDOW px window centred on the instance's visible box and keeps the
+    rectangles wholly inside it; the window then moves to where a reader that crops around the mean
+    corner of the positives (GR-ConvNet's Cornell loader) would put it, until the two agree, so that
+    every rectangle of the item lies inside that reader's crop."""
+    labels = read_json(src / "grasps.json", "grasp labels")["grasps"]
+    boxes = {a["instance_id"]: a["bbox"] for a in read_json(src / "coco.json", "scene COCO file")["annotations"]}
+    rects = [(GraspRect(**g["rect"]), g["label"]) for g in labels if g["label"] is not None]
+    corners = np.array([r.corners() for r, _ in rects]).reshape(-1, 4, 2)
+    positive = np.array([label == 1 for _, label in rects], bool)
+    items = []
+    for iid in sorted(boxes):
+        x, y, w, h = boxes[iid]
+        left, top = _window(x + w / 2, y + h / 2, cfg)
+        chosen = None
+        for _ in range(10):
+            inside = _inside(corners, left, top)
+            if not (inside & positive).any():
+                break  # the window lost every positive: no item (rare)
+            if chosen is not None and (inside == chosen).all():  # the reader's crop holds them all
+                pos = [r for (r, _), c, p in zip(rects, chosen, positive, strict=True) if c and p]
+                neg = [r for (r, _), c, p in zip(rects, chosen, positive, strict=True) if c and not p]
+                items.append((iid, cornell_text(pos), cornell_text(neg)))
+                break
+            chosen = inside
+            # GR-ConvNet: corners rounded to whole pixels as read, their mean truncated to an int.
+            mean = np.round(np.round(corners[inside & positive], 2)).reshape(-1, 2).mean(axis=0)
+            left, top = _window(mean[0], mean[1], cfg, centred=False)
+    return items
+
+
+def _window(cx: float, cy: float, cfg: DatasetConfig, centred: bool = True) -> tuple[int, int]:
+    """(left, top) of the CORNELL_WINDOW window around (cx, cy), kept inside the frame, as GR-ConvNet
+    computes its crop from an integer centre."""
+    half = CORNELL_WINDOW // 2
+    cx, cy = (round(cx), round(cy)) if centred else (int(cx), int(cy))
+    return max(0, min(cx - half, cfg.width - CORNELL_WINDOW)), max(0, min(cy - half, cfg.height - CORNELL_WINDOW))
+
+
+def _inside(corners: np.ndarray, left: int, top: int) -> np.ndarray:
+    """(N,) whether each rectangle's corners (N, 4, 2) lie in the window, 1 px in from its edges."""
+    x, y = corners[..., 0], corners[..., 1]
+    lo_x, lo_y = left + 1, top + 1
+    return ((x >= lo_x) & (x <= left + CORNELL_WINDOW - 2) & (y >= lo_y) & (y <= top + CORNELL_WINDOW - 2)).all(axis=1)
 
 
 def summarise(cfg: DatasetConfig, out: Path, splits: dict[str, list[int]]) -> dict:
@@ -332,6 +421,19 @@ def contact_sheet(out: Path, ids: list[int], cfg: DatasetConfig, cols: int = 4, 
     imwrite(out / "contact_sheet.png", tile(tiles, cols))
 
 
+def _check_shard_formats(out: Path) -> None:
+    """Finished shards must have been made by this scene format: a resumed dataset is all of one kind."""
+    from scenegen.scene import SCENE_FORMAT_VERSION
+
+    for manifest in sorted((out / "shards").glob("shard-*/manifest.json")):
+        made = read_json(manifest, "shard manifest").get("scene_format_version")
+        if made != SCENE_FORMAT_VERSION:
+            raise UserError(
+                f"{manifest.parent} was made by scene format {made or 'before 7'} and this graspkit writes "
+                f"{SCENE_FORMAT_VERSION}; finish {out} with the graspkit that began it, or choose another --out"
+            )
+
+
 def _check_existing(cfg: DatasetConfig, out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was changed)")
@@ -342,6 +444,7 @@ def _check_existing(cfg: DatasetConfig, out: Path) -> None:
             raise UserError(
                 f"{out} holds a dataset made with other settings; rerun with those, or choose another --out"
             )
+        _check_shard_formats(out)
     elif out.exists() and any(p.name != "logs" for p in out.iterdir()):
         raise UserError(f"{out} exists and is not a scenegen dataset; choose another --out")
     else:
@@ -500,6 +603,23 @@ def _ray_init(ray, address: str | None, workers: int, env: dict) -> None:
         raise EnvironmentFaultError(f"Ray could not connect to {address} ({type(errors[0]).__name__}: {text})")
 
 
+RAY_TASK_RETRIES = 3  # a shard whose worker or node dies is run again, from scratch, this many times
+
+
+def _ray_shard(cfg: DatasetConfig, j: int, out: Path) -> Path:
+    """A Ray task: one shard. Each attempt is logged to ``out/logs/ray_tasks.jsonl`` (shard, pid, node),
+    so a retry after a worker died shows there; the shard's own files do not depend on which attempt
+    made them."""
+    import ray
+
+    line = {"shard": j, "pid": os.getpid(), "node": ray.get_runtime_context().get_node_id(), "time": time.time()}
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    with (logs / "ray_tasks.jsonl").open("a") as f:  # one short appended line: atomic on local file systems
+        f.write(json.dumps(line) + "\n")
+    return build_shard(cfg, j, out)
+
+
 def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
     import ray
 
@@ -515,7 +635,7 @@ def _run_ray(cfg, out, todo, workers, ray_address, bar) -> None:
         }
         _ray_init(ray, ray_address, workers, env)
     try:
-        task = ray.remote(num_cpus=1)(build_shard)
+        task = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(_ray_shard)
         refs = {task.remote(cfg, j, Path(out).resolve()): j for j in todo}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
@@ -566,6 +686,8 @@ def build_dataset(
     todo = [j for j in range(cfg.n_shards) if not shard_complete(out, j)]
     t0 = time.perf_counter()
     run_shards(cfg, out, todo, workers, executor, ray_address)
+    for stale in (out / "shards").glob(".shard-*.tmp-*"):
+        shutil.rmtree(stale, ignore_errors=True)  # left by a worker that died mid-shard (its shard was rerun)
     elapsed = time.perf_counter() - t0
     stats = {split: merge_split(cfg, out, split, ids) for split, ids in splits.items() if ids}
     summary = summarise(cfg, out, splits)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import trimesh
+from trimesh.ray.ray_pyembree import RayMeshIntersector  # Embree (embreex): 20x trimesh's own
 
 import assets
 from graspkit.camera import Camera
@@ -64,9 +65,10 @@ class Grasp:
 
 
 @functools.lru_cache(maxsize=8)
-def _object_mesh(name: str) -> trimesh.Trimesh:
-    """The watertight mesh in its object frame, with its ray-casting tree built once per process."""
-    return assets.watertight_mesh(name)
+def _object_mesh(name: str) -> tuple[trimesh.Trimesh, RayMeshIntersector]:
+    """The watertight mesh in its object frame and its Embree ray caster, built once per process."""
+    mesh = assets.watertight_mesh(name)
+    return mesh, RayMeshIntersector(mesh)
 
 
 def _cone_directions(normals: np.ndarray, half_angle: float, rng: np.random.Generator) -> np.ndarray:
@@ -89,9 +91,8 @@ def _rectangle(centre: np.ndarray, half_u: np.ndarray, half_v: np.ndarray) -> np
     )
 
 
-def _footprint_clear(camera: Camera, depth: np.ndarray, corners_world: np.ndarray, tip_depth: float) -> bool:
-    """Is every pixel of the projected finger footprint at least ``tip_depth`` deep (nothing in the way)?"""
-    px, _ = camera.project(corners_world)
+def _footprint_clear(depth: np.ndarray, px: np.ndarray, tip_depth: float) -> bool:
+    """Is every pixel of the footprint with projected corners ``px`` (4, 2) at least ``tip_depth`` deep?"""
     h, w = depth.shape
     if np.any(px < 0) or np.any(px[:, 0] > w - 1) or np.any(px[:, 1] > h - 1):
         return False
@@ -103,6 +104,30 @@ def _footprint_clear(camera: Camera, depth: np.ndarray, corners_world: np.ndarra
     return bool(region.size) and float(region.min()) >= tip_depth
 
 
+def _antipodal(cfg: SceneConfig, mesh: trimesh.Trimesh, caster, rng: np.random.Generator):
+    """Antipodal pairs on ``mesh`` (object frame): (p1 (N, 3), p2 (N, 3), a (N, 3) closing direction,
+    ang1 (N,), ang2 (N,)), the angles between a and each contact's friction-cone axis (radians)."""
+    half = float(np.arctan(cfg.friction_coef))
+    pts, faces = trimesh.sample.sample_surface(mesh, cfg.grasp_candidates, seed=int(rng.integers(2**31)))
+    normals = mesh.face_normals[faces]
+    dirs = _cone_directions(normals, 0.8 * half, rng)
+    hits, ray_idx, tri_idx = caster.intersects_location(pts + 1e-5 * dirs, dirs, multiple_hits=True)
+    # Where the ray leaves the material: its 1st, 3rd, 5th... hit. Hollow objects (the cup) then get
+    # grasps across the whole body (through the cavity), not only across their wall.
+    dist = np.einsum("ij,ij->i", hits - pts[ray_idx], dirs[ray_idx])
+    order = np.lexsort((dist, ray_idx))
+    ray_idx, tri_idx, hits = ray_idx[order], tri_idx[order], hits[order]
+    rank = np.arange(len(ray_idx)) - np.searchsorted(ray_idx, ray_idx)
+    keep = rank % 2 == 0
+    k, hit, tri = ray_idx[keep], hits[keep], tri_idx[keep]
+    p1, a = pts[k], dirs[k]
+    width = np.linalg.norm(hit - p1, axis=1)
+    ang1 = np.arccos(np.clip(np.einsum("ij,ij->i", -normals[k], a), -1, 1))
+    ang2 = np.arccos(np.clip(np.einsum("ij,ij->i", mesh.face_normals[tri], a), -1, 1))
+    ok = (width >= 0.004) & (width + 2 * CLEARANCE <= cfg.gripper_max_opening) & (ang2 <= half)
+    return p1[ok], hit[ok], a[ok], ang1[ok], ang2[ok]
+
+
 def sample_grasps(
     cfg: SceneConfig, layout: Layout, depth: np.ndarray, instance_mask: np.ndarray, rng: np.random.Generator
 ) -> list[Grasp]:
@@ -112,92 +137,87 @@ def sample_grasps(
     half = float(np.arctan(cfg.friction_coef))
     out: list[Grasp] = []
     for inst in layout.instances:
-        mesh = _object_mesh(inst.name)
+        mesh, caster = _object_mesh(inst.name)
         rot, pos = quat_to_matrix(inst.quat), np.asarray(inst.pos)
-        seed = int(rng.integers(2**31))
-        pts, faces = trimesh.sample.sample_surface(mesh, cfg.grasp_candidates, seed=seed)
-        normals = mesh.face_normals[faces]
-        dirs = _cone_directions(normals, 0.8 * half, rng)
-        hits, ray_idx, tri_idx = mesh.ray.intersects_location(pts + 1e-5 * dirs, dirs, multiple_hits=True)
-        # Where the ray leaves the material: its 1st, 3rd, 5th... hit. Hollow objects (the cup) then get
-        # grasps across the whole body (through the cavity), not only across their wall.
-        dist = np.einsum("ij,ij->i", hits - pts[ray_idx], dirs[ray_idx])
-        order = np.lexsort((dist, ray_idx))
-        ray_idx, tri_idx, hits = ray_idx[order], tri_idx[order], hits[order]
-        rank = np.arange(len(ray_idx)) - np.searchsorted(ray_idx, ray_idx)
-        exits = rank % 2 == 0
-        candidates = []
-        for hit, k, tri in zip(hits[exits], ray_idx[exits], tri_idx[exits], strict=True):
-            p1_o, a_o = pts[k], dirs[k]
-            width = float(np.linalg.norm(hit - p1_o))
-            opening = width + 2 * CLEARANCE
-            if width < 0.004 or opening > cfg.gripper_max_opening:
-                continue
-            ang1 = np.arccos(np.clip(np.dot(-normals[k], a_o), -1, 1))
-            ang2 = np.arccos(np.clip(np.dot(mesh.face_normals[tri], a_o), -1, 1))
-            if ang2 > half:
-                continue
-            p1, p2 = rot @ p1_o + pos, rot @ hit + pos
-            a = rot @ a_o
-            tilt = np.arcsin(np.clip(abs(np.dot(a, forward)), 0, 1))
-            if tilt > MAX_TILT:
-                continue
-            quality = float((1 - max(ang1, ang2) / half) * np.cos(tilt))
-            candidates.append((quality, p1, p2, width, opening))
-        candidates.sort(key=lambda c: -c[0])
-        kept: list[Grasp] = []
-        for quality, p1, p2, width, opening in candidates:
-            g = _to_image_grasp(cfg, cam, depth, instance_mask, inst.instance_id, quality, p1, p2, width, opening)
-            if g is None or any(_near(g.rect, k.rect) for k in kept):
-                continue
-            kept.append(g)
-            if len(kept) >= cfg.grasps_max:
-                break
-        out += kept
+        p1_o, p2_o, a_o, ang1, ang2 = _antipodal(cfg, mesh, caster, rng)
+        a = a_o @ rot.T
+        tilt = np.arcsin(np.clip(np.abs(a @ forward), 0, 1))
+        planar = tilt <= MAX_TILT
+        quality = (1 - np.maximum(ang1, ang2)[planar] / half) * np.cos(tilt[planar])
+        p1, p2 = p1_o[planar] @ rot.T + pos, p2_o[planar] @ rot.T + pos
+        order = np.argsort(-quality, kind="stable")
+        out += _image_grasps(cfg, cam, depth, instance_mask, inst.instance_id, quality[order], p1[order], p2[order])
     return out
 
 
-def _near(a: GraspRect, b: GraspRect) -> bool:
-    return np.hypot(a.x - b.x, a.y - b.y) < 4.0 and abs(wrap_angle(a.angle - b.angle)) < np.deg2rad(15)
-
-
-def _to_image_grasp(cfg, cam: Camera, depth, instance_mask, iid, quality, p1, p2, width, opening) -> Grasp | None:
+def _image_grasps(cfg: SceneConfig, cam: Camera, depth, instance_mask, iid: int, quality, p1, p2) -> list[Grasp]:
+    """The kept image grasps of one instance from its candidates (N,), (N, 3), (N, 3) in quality order:
+    centre on the instance's visible mask, fingers and palm clear in the depth image, no near-duplicate."""
+    n = len(quality)
+    if n == 0:
+        return []
     forward = cam.world_from_camera[:3, 2]
+    width = np.linalg.norm(p2 - p1, axis=1)
+    opening = width + 2 * CLEARANCE
     centre = (p1 + p2) / 2
     axis = p2 - p1
-    axis -= np.dot(axis, forward) * forward  # closing axis in the plane facing the camera
-    axis /= np.linalg.norm(axis)
-    jaw_dir = np.cross(forward, axis)
-    px, dep = cam.project(centre[None])
-    (cx, cy), dc = px[0], float(dep[0])
-    h, w = instance_mask.shape
-    xi, yi = round(cx), round(cy)
-    if not (0 <= xi < w and 0 <= yi < h) or instance_mask[yi, xi] != iid:
-        return None
-    tip = dc + cfg.finger_depth / 2
+    axis -= (axis @ forward)[:, None] * forward  # closing axis in the plane facing the camera
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    jaw = np.cross(forward, axis)
+    # Every point projected at once: centre, the two jaw ends, and the corners of both fingers and the palm.
+    t, fw = cfg.finger_thickness, cfg.finger_width
+    half_o = (opening / 2)[:, None] * axis
+    pts = [centre, centre - half_o, centre + half_o]
     for side in (-1, 1):
-        fc = centre + side * axis * (opening / 2 + cfg.finger_thickness / 2)
-        corners = _rectangle(fc, axis * cfg.finger_thickness / 2, jaw_dir * cfg.finger_width / 2)
-        if not _footprint_clear(cam, depth, corners, tip):
-            return None
-    # The palm side: between the jaws nothing may stand higher than finger_reach above the contacts,
-    # or the gripper's linkage hits it before the pads reach the contacts.
-    palm = _rectangle(centre, axis * opening / 2, jaw_dir * cfg.finger_width / 2)
-    if not _footprint_clear(cam, depth, palm, dc - cfg.finger_reach):
-        return None
-    ends, _ = cam.project(np.stack([centre - axis * opening / 2, centre + axis * opening / 2]))
-    d = ends[1] - ends[0]
+        pts += list(_rectangle(centre + side * (half_o + axis * t / 2), axis * t / 2, jaw * fw / 2))
+    pts += list(_rectangle(centre, half_o, jaw * fw / 2))
+    px, dep = cam.project(np.concatenate(pts))
+    px, dep = px.reshape(len(pts), n, 2), dep.reshape(len(pts), n)
+    h, w = instance_mask.shape
+    xi, yi = np.round(px[0, :, 0]).astype(int), np.round(px[0, :, 1]).astype(int)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    visible = np.zeros(n, bool)
+    visible[inside] = instance_mask[yi[inside], xi[inside]] == iid
+    d = px[2] - px[1]
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    length = np.hypot(d[:, 0], d[:, 1])
     f = cam.K[0, 0]
-    rect = GraspRect(
-        float(cx), float(cy), wrap_angle(np.arctan2(d[1], d[0])), float(np.hypot(*d)), float(f * cfg.finger_width / dc)
-    )
-    return Grasp(
-        iid,
-        rect,
-        quality,
-        (tuple(map(float, p1)), tuple(map(float, p2))),
-        tuple(map(float, centre)),
-        width,
-        opening,
-        float(dc),
-    )
+    kept: list[int] = []
+    kx, ky, ka = np.empty(cfg.grasps_max), np.empty(cfg.grasps_max), np.empty(cfg.grasps_max)
+    for k in np.flatnonzero(visible):
+        cx, cy, ang = px[0, k, 0], px[0, k, 1], wrap_angle(float(angle[k]))
+        m = len(kept)
+        if m and np.any((np.hypot(kx[:m] - cx, ky[:m] - cy) < 4.0) & (np.abs(_wrap(ka[:m] - ang)) < np.deg2rad(15))):
+            continue  # a near-duplicate of a better grasp
+        dc = float(dep[0, k])
+        tip = dc + cfg.finger_depth / 2
+        if not (_footprint_clear(depth, px[3:7, k], tip) and _footprint_clear(depth, px[7:11, k], tip)):
+            continue
+        # The palm side: between the jaws nothing may stand higher than finger_reach above the contacts,
+        # or the gripper's linkage hits it before the pads reach the contacts.
+        if not _footprint_clear(depth, px[11:15, k], dc - cfg.finger_reach):
+            continue
+        kx[m], ky[m], ka[m] = cx, cy, ang
+        kept.append(k)
+        if len(kept) >= cfg.grasps_max:
+            break
+    return [
+        Grasp(
+            iid,
+            GraspRect(
+                float(px[0, k, 0]), float(px[0, k, 1]), float(ka[j]), float(length[k]), float(f * fw / dep[0, k])
+            ),
+            float(quality[k]),
+            (tuple(map(float, p1[k])), tuple(map(float, p2[k]))),
+            tuple(map(float, centre[k])),
+            float(width[k]),
+            float(opening[k]),
+            float(dep[0, k]),
+        )
+        for j, k in enumerate(kept)
+    ]
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles (radians) wrapped to [-pi/2, pi/2), as wrap_angle does one: a rectangle's direction."""
+    return (angle + np.pi / 2) % np.pi - np.pi / 2

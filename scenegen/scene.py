@@ -7,7 +7,8 @@ randomness from ``numpy.random.default_rng([seed, k])``, so the seed alone fixes
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -38,7 +39,7 @@ from scenegen.write import (
 )
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 6
+SCENE_FORMAT_VERSION = 7  # 7: uncompressed TIFFs; approach checked kinematically until first touch
 
 
 class SceneFailedError(UserError):
@@ -57,6 +58,7 @@ class Scene:
     attempts: list[dict]  # one per rejected attempt: {"attempt": k, "reason": ...}
     sim_time: float
     noisy_depth: np.ndarray  # (H, W) float32 metres, the sensor model's depth (0 = dropout)
+    timings: dict[str, float] = field(default_factory=dict, compare=False)  # wall seconds a stage, not written
 
     def positives(self) -> list[Grasp]:
         """Grasps that succeeded in simulation, and analytic ones that were not tried."""
@@ -102,16 +104,36 @@ def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
 
 
 def make_scene(cfg: SceneConfig) -> Scene:
+    clock = _Clock()
     layout, rejected, sim_time = settle_layout(cfg)
+    clock.lap("settle")
     spec = compose(cfg, layout)  # fresh spec at the settled poses: what scene.xml holds
     model = spec.compile()
     frame = render(model, layout, cfg.width, cfg.height)
+    clock.lap("render")
     coco = coco_for_scene(frame, layout, ids=category_ids(cfg.classes))
+    clock.lap("coco")
     grasp_rng = np.random.default_rng([cfg.seed, len(rejected), 1])
     grasps = sample_grasps(cfg, layout, frame.depth, frame.instance_mask, grasp_rng)
+    clock.lap("grasps")
     grasps, trials = verify_grasps(cfg, layout, spec, grasps, np.random.default_rng([cfg.seed, len(rejected), 3]))
+    clock.lap("trials")
     sensed = noisy_depth(frame.depth, cfg, np.random.default_rng([cfg.seed, len(rejected), 2]))
-    return Scene(cfg, layout, spec, frame, coco, grasps, trials, rejected, sim_time, sensed)
+    clock.lap("sensor")
+    return Scene(cfg, layout, spec, frame, coco, grasps, trials, rejected, sim_time, sensed, clock.laps)
+
+
+class _Clock:
+    """Wall time between laps, by stage name."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self._t
+        self._t = now
 
 
 def write_scene(

@@ -119,30 +119,79 @@ class GripperTrials:
         """Command the pose the base reaches at the end of the next step."""
         self._cmd_pos, self._cmd_quat = pinch - rot[:, 2] * PINCH_OFFSET, _quat(rot)
 
-    def _servo(self) -> None:
-        """Set the free joint's velocity so that the base lands on the commanded pose in one step
-        (a kinematic hand: contacts cannot push it off its path, as they cannot push a stiff arm)."""
-        d, a, v = self.data, self._free, self._dof
-        d.qvel[v : v + 3] = (self._cmd_pos - d.qpos[a : a + 3]) / self._dt
-        w = np.zeros(3)
-        mujoco.mju_subQuat(w, self._cmd_quat, d.qpos[a + 3 : a + 7])  # local frame, as free joints use
-        d.qvel[v + 3 : v + 6] = w / self._dt
+    def _run(
+        self, seconds: float, path=None, ctrl: float = GRIPPER_OPEN, watch=None, first: int = 0, start=None
+    ) -> bool:
+        """Step for ``seconds``; ``path`` (3,) -> (3,) maps the eased progress s in [0, 1] to the base's
+        position offset from its commanded position at the start, or None to hold the pose. ``watch()``
+        is called after every step and stops the run when it returns True. ``first``, ``start``: resume
+        a path at its step ``first``, ``start`` being the commanded position where the path began.
 
-    def _run(self, seconds: float, path=None, ctrl: float = GRIPPER_OPEN, watch=None) -> bool:
-        """Step for ``seconds``; ``path(s)`` (s in [0, 1]) gives the pinch position. ``watch()`` is
-        called after every step and stops the run when it returns True."""
+        Every step sets the free joint's velocity so that the base lands on the commanded pose in one step
+        (a kinematic hand: contacts cannot push it off its path, as they cannot push a stiff arm)."""
         m, d = self.model, self.data
         n = max(1, round(seconds / self._dt))
-        for k in range(n):
+        a, v, inv_dt = self._free, self._dof, 1.0 / self._dt
+        start = self._cmd_pos.copy() if start is None else start
+        quat, pos, w = self._cmd_quat, start, np.zeros(3)
+        qpos, qvel = d.qpos, d.qvel
+        d.ctrl[0] = ctrl
+        for k in range(first, n):
             if path is not None:
                 s = (k + 1) / n
-                path(s * s * (3 - 2 * s))
-            d.ctrl[0] = ctrl
-            self._servo()
+                pos = start + path(s * s * (3 - 2 * s))
+            qvel[v : v + 3] = (pos - qpos[a : a + 3]) * inv_dt
+            mujoco.mju_subQuat(w, quat, qpos[a + 3 : a + 7])  # local frame, as free joints use
+            qvel[v + 3 : v + 6] = w * inv_dt
             mujoco.mj_step(m, d)
             if watch is not None and watch():
+                self._cmd_pos = pos
                 return True
+        self._cmd_pos = pos
         return False
+
+    def _approach(self, offset: np.ndarray, seconds: float, target: int) -> str | None:
+        """The straight approach: the base moved by ``offset`` (3,) over ``seconds`` on the eased path.
+        Returns the first contact's outcome (:meth:`_approach_contact`), or None.
+
+        Until the hand first touches anything, nothing else moves (the scene is settled, the fingers are
+        held open), so those steps only pose the hand and look for contacts, at a third of a step's cost;
+        from the first touch on the dynamics run, as they must (a pad may nudge the target aside). Each
+        pose is checked where ``mj_step`` would check it, so the outcomes are those of stepping throughout
+        (56 of 56 on the label reference)."""
+        m, d, a = self.model, self.data, self._free
+        n = max(1, round(seconds / self._dt))
+        start = self._cmd_pos.copy()
+        for k in range(n):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            if self._touching():
+                return self._dynamic_approach(offset, seconds, target, k, start)
+            s = (k + 1) / n
+            d.qpos[a : a + 3] = start + s * s * (3 - 2 * s) * offset
+        self._cmd_pos = start + offset
+        mujoco.mj_forward(m, d)
+        return None
+
+    def _dynamic_approach(self, offset: np.ndarray, seconds: float, target: int, k: int, start) -> str | None:
+        """The rest of the approach from its step ``k`` on, stepped as :meth:`_run` steps it."""
+        hit: list[str] = []
+
+        def watch() -> bool:
+            if (c := self._approach_contact(target)) is not None:
+                hit.append(c)
+            return c is not None
+
+        self._run(seconds, lambda s: s * offset, watch=watch, first=k, start=start)
+        return hit[0] if hit else None
+
+    def _touching(self) -> bool:
+        """Does the gripper touch anything (after a collision pass)?"""
+        d = self.data
+        if d.ncon == 0:
+            return False
+        mine = self._is_gripper[self.model.geom_bodyid[d.contact.geom[: d.ncon]]]
+        return bool(np.any(mine[:, 0] != mine[:, 1]))
 
     def _approach_contact(self, target_body: int) -> str | None:
         """'collision' if the gripper touches anything but the target, 'blocked' if anything but a pad
@@ -187,30 +236,20 @@ class GripperTrials:
         z0 = self._heights()
         if (first := self._approach_contact(target)) is not None:
             return Trial(first, 0.0)
-        seen: list[str] = []
-
-        def watch() -> bool:
-            hit = self._approach_contact(target)
-            if hit is not None:
-                seen.append(hit)
-            return hit is not None
-
-        self._run(cfg.trial_time, lambda s: self._set_pose(start + s * (pinch - start), rot), watch=watch)
-        if seen:
-            return Trial(seen[0], 0.0)
+        if (hit := self._approach(pinch - start, cfg.trial_time, target)) is not None:
+            return Trial(hit, 0.0)
         self._run(cfg.trial_time, ctrl=GRIPPER_CLOSED)
         up = np.array([0.0, 0.0, cfg.trial_lift])
-        self._run(cfg.trial_time * 1.5, lambda s: self._set_pose(pinch + s * up, rot), ctrl=GRIPPER_CLOSED)
+        self._run(cfg.trial_time * 1.5, lambda s: s * up, ctrl=GRIPPER_CLOSED)
         self._run(0.2, ctrl=GRIPPER_CLOSED)
         lifted = self._heights()[grasp.instance_id] - z0[grasp.instance_id]
         if lifted < cfg.trial_lift / 2:
             return Trial("missed" if lifted < 0.01 else "slip", lifted)
-        top = pinch + up
         amp, hz, t_shake = cfg.trial_shake, 2.0, 0.5
 
-        def shake(s: float) -> None:  # a circle in the horizontal plane, eased in and out
+        def shake(s: float) -> np.ndarray:  # a circle in the horizontal plane, eased in and out
             ph, env = 2 * np.pi * hz * t_shake * s, np.sin(np.pi * s) ** 2
-            self._set_pose(top + amp * env * np.array([np.sin(ph), 1.0 - np.cos(ph), 0.0]), rot)
+            return amp * env * np.array([np.sin(ph), 1.0 - np.cos(ph), 0.0])
 
         self._run(t_shake, shake, ctrl=GRIPPER_CLOSED)
         self._run(0.2, ctrl=GRIPPER_CLOSED)

@@ -24,12 +24,14 @@ CORNELL_SIZE = (640, 480)
 JACQUARD_SIZE = 1024
 
 
-TIFF_LZW = [cv2.IMWRITE_TIFF_COMPRESSION, 5]  # lossless; standard readers (tifffile, PIL, imageio) read it
+# Uncompressed, as the Cornell and Jacquard tools write depth: tifffile and imageio read it without the
+# optional imagecodecs package (GR-ConvNet's pinned loaders failed on every LZW-compressed file).
+TIFF_UNCOMPRESSED = [cv2.IMWRITE_TIFF_COMPRESSION, 1]
 
 
 def write_tiff(path: Path, image: np.ndarray) -> None:
-    """float32 TIFF, LZW-compressed."""
-    imwrite(path, image.astype(np.float32), TIFF_LZW)
+    """Single-channel float32 TIFF, uncompressed."""
+    imwrite(path, image.astype(np.float32), TIFF_UNCOMPRESSED)
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:

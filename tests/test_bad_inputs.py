@@ -460,14 +460,20 @@ def test_overwrite_replaces_a_graspkit_folder_and_keeps_it_on_failure(tmp_path):
 
 
 # --- signals and processes -----------------------------------------------------------------------
-DATASET = [sys.executable, "-m", "scenegen.cli", "dataset", "--objects", "cola,apple", "--scenes", "8"]
+DATASET = [sys.executable, "-m", "scenegen.cli", "dataset", "--objects", "cola,apple", "--scenes", "24"]  # long enough to be caught mid-job
 DATASET += ["--shard-size", "1", "--workers", "2", "--grasp-trials", "0", "--turned-trials", "0"]
 
 
 def _start_dataset(out: Path) -> tuple[subprocess.Popen, set[int]]:
     """Start a 2-worker dataset job; return it and its child processes once its first shard is done."""
     proc = subprocess.Popen(
-        [*DATASET, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        [*DATASET, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        # Ctrl-C as in a terminal, even where pytest itself runs in the background (which ignores SIGINT)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509 (no threads run here)
     )
     deadline = time.time() + 120
     while not (out / "shards" / "shard-00000" / "manifest.json").exists():

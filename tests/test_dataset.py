@@ -1,5 +1,6 @@
 """scenegen dataset: deterministic shards, resume after SIGKILL, clean splits, COCO sanity."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -8,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
@@ -148,3 +150,57 @@ def test_ray_executor_gives_the_same_bytes(dataset, tmp_path):
     out = tmp_path / "ray"
     build_dataset(CFG, out, workers=2, executor="ray")
     assert _files(out) == _files(dataset)
+
+
+def test_every_exported_image_opens_in_tifffile_and_imageio_without_imagecodecs(dataset):
+    """GR-ConvNet's loaders read depth through imageio -> tifffile; LZW TIFFs needed imagecodecs."""
+    helper = Path(__file__).with_name("plain_readers.py")
+    done = subprocess.run([sys.executable, str(helper), str(dataset)], capture_output=True, text=True, check=True)
+    report = json.loads(done.stdout)
+    assert report["failed"] == []
+    tiffs = list(dataset.rglob("*.tiff"))
+    assert len(tiffs) >= 6 * 4  # a scene: depth, noisy depth, Cornell and Jacquard depth (and their split copies)
+    assert report["read"] == len(tiffs) + len(list(dataset.rglob("*.png")))
+
+
+def _grconvnet_crop_keeps(cpos: Path) -> tuple[int, int]:
+    """(rectangles wholly inside GR-ConvNet's 224 px Cornell crop, rectangles): its loader centres the crop
+    on the mean of every corner in the file (utils/data/cornell_data.py, _get_crop_attrs)."""
+    lines = [[float(v) for v in line.split()] for line in cpos.read_text().splitlines() if line.strip()]
+    if not lines:
+        return 0, 0
+    corners = np.round(np.array(lines)).reshape(-1, 4, 2)  # as it reads them: whole pixels, (x, y) here
+    cx, cy = corners.reshape(-1, 2).mean(axis=0).astype(int)
+    left, top = max(0, min(cx - 112, 640 - 224)), max(0, min(cy - 112, 480 - 224))
+    x, y = corners[..., 0], corners[..., 1]
+    kept = ((x >= left) & (x < left + 224) & (y >= top) & (y < top + 224)).all(axis=1)
+    return int(kept.sum()), len(corners)
+
+
+def test_cornell_items_per_instance_fit_the_crop_of_readers_that_centre_on_the_rectangles(tmp_path):
+    cfg = DatasetConfig(
+        objects=OBJECTS, scenes=3, seed=2, clutter=(3, 4), split=(1.0, 0.0, 0.0), grasp_trials=0, grasp_turned_trials=0
+    )
+    per_image = tmp_path / "image"
+    build_dataset(cfg, per_image)
+    per_instance = tmp_path / "instance"
+    build_dataset(dataclasses.replace(cfg, cornell_items="per-instance"), per_instance)
+    assert _files(per_image / "shards").keys() == _files(per_instance / "shards").keys()  # scenes alike
+    split = json.loads((per_instance / "train" / "split.json").read_text())
+    assert split["cornell_items"] == "per-instance"
+    stems = split["cornell_instances"]
+    assert len(stems) > 3  # several instances a frame
+    assert set(split["cornell"]) == set(stems)
+    files = sorted((per_instance / "train" / "cornell").glob("*/pcd*cpos.txt"))
+    assert [f.name[:7] for f in files] == sorted(stems)
+    for f in files:  # each item holds the frame itself
+        assert (f.parent / f.name.replace("cpos.txt", "r.png")).read_bytes() == (
+            per_instance / "train" / "images" / f"{split['cornell'][f.name[:7]]}_rgb.png"
+        ).read_bytes()
+
+    def kept(root: Path) -> float:
+        counts = np.array([_grconvnet_crop_keeps(f) for f in sorted(root.glob("train/cornell/*/pcd*cpos.txt"))])
+        return counts[:, 0].sum() / counts[:, 1].sum()
+
+    assert kept(per_instance) == 1.0  # every rectangle of an item lies in the window the reader crops
+    assert kept(per_image) < 0.9  # cluttered frames: the mean-centred crop misses many

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,3 +86,30 @@ def test_trial_indices_spread_from_best_to_worst():
     assert trial_indices(10, 3) == [0, 4, 9]  # linspace 0, 4.5, 9: 4.5 rounds to even
     assert trial_indices(2, 5) == [0, 1]
     assert trial_indices(7, 0) == []
+
+
+REFERENCE = Path(__file__).with_name("golden") / "labels_34112ee.json"
+
+
+def test_fast_labelling_gives_the_reference_labels():
+    """Embree ray casting, the vectorised image checks and the kinematic approach (scenegen 7) against the
+    labels the first implementation gave on fixed seeds (tests/golden/labels_34112ee.json): the same
+    grasps in the same order (within 0.01 px, 1e-3 rad, 1 um) and the same trial outcome for every trial."""
+    ref = json.loads(REFERENCE.read_text())["scenes"]
+    trials = differ = 0
+    for key, rows in ref.items():
+        names, rest = key.split("-seed")
+        seed, clutter = (int(v) for v in rest.split("-clutter"))
+        scene = make_scene(SceneConfig(objects=tuple(names.split("-")), seed=seed, clutter=clutter))
+        assert len(scene.grasps) == len(rows), key
+        for r, g, t in zip(rows, scene.grasps, scene.trials, strict=True):
+            iid, kind, x, y, angle, width, quality, outcome = r
+            assert (g.instance_id, g.kind) == (iid, kind), key
+            assert np.allclose([g.rect.x, g.rect.y], [x, y], rtol=0, atol=0.01), key
+            assert np.allclose([g.rect.angle, g.width, g.quality], [angle, width, quality], rtol=0, atol=[1e-3, 1e-6, 1e-4])
+            assert (t is None) == (outcome is None), key
+            if t is not None:
+                trials += 1
+                differ += t.outcome != outcome
+    assert trials == 56
+    assert differ == 0
