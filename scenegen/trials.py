@@ -122,8 +122,8 @@ class GripperTrials:
     def _run(
         self, seconds: float, path=None, ctrl: float = GRIPPER_OPEN, watch=None, first: int = 0, start=None
     ) -> bool:
-        """Step for ``seconds``; ``path`` (3,) -> (3,) maps the eased progress s in [0, 1] to the base's
-        position offset from its commanded position at the start, or None to hold the pose. ``watch()``
+        """Step for ``seconds``; ``path`` (n, 1) -> (n, 3) maps the eased progress s in [0, 1] of every step to
+        the base's position offset from its commanded position at the start, or None to hold the pose. ``watch()``
         is called after every step and stops the run when it returns True. ``first``, ``start``: resume
         a path at its step ``first``, ``start`` being the commanded position where the path began.
 
@@ -133,21 +133,25 @@ class GripperTrials:
         n = max(1, round(seconds / self._dt))
         a, v, inv_dt = self._free, self._dof, 1.0 / self._dt
         start = self._cmd_pos.copy() if start is None else start
-        quat, pos, w = self._cmd_quat, start, np.zeros(3)
-        qpos, qvel = d.qpos, d.qvel
+        if path is None:
+            poses = np.broadcast_to(start, (n, 3))
+        else:
+            s = (np.arange(n) + 1.0)[:, None] / n
+            poses = start + path(s * s * (3 - 2 * s))  # (n, 3): every step's commanded position at once
+        quat = self._cmd_quat
+        # Views into MjData (its arrays never move): the per-step work is three in-place numpy calls.
+        lin_q, ang_q, lin_v, ang_v = d.qpos[a : a + 3], d.qpos[a + 3 : a + 7], d.qvel[v : v + 3], d.qvel[v + 3 : v + 6]
         d.ctrl[0] = ctrl
         for k in range(first, n):
-            if path is not None:
-                s = (k + 1) / n
-                pos = start + path(s * s * (3 - 2 * s))
-            qvel[v : v + 3] = (pos - qpos[a : a + 3]) * inv_dt
-            mujoco.mju_subQuat(w, quat, qpos[a + 3 : a + 7])  # local frame, as free joints use
-            qvel[v + 3 : v + 6] = w * inv_dt
+            np.subtract(poses[k], lin_q, out=lin_v)
+            lin_v *= inv_dt
+            mujoco.mju_subQuat(ang_v, quat, ang_q)  # local frame, as free joints use
+            ang_v *= inv_dt
             mujoco.mj_step(m, d)
             if watch is not None and watch():
-                self._cmd_pos = pos
+                self._cmd_pos = poses[k].copy()
                 return True
-        self._cmd_pos = pos
+        self._cmd_pos = poses[n - 1].copy()
         return False
 
     def _approach(self, offset: np.ndarray, seconds: float, target: int) -> str | None:
@@ -247,9 +251,9 @@ class GripperTrials:
             return Trial("missed" if lifted < 0.01 else "slip", lifted)
         amp, hz, t_shake = cfg.trial_shake, 2.0, 0.5
 
-        def shake(s: float) -> np.ndarray:  # a circle in the horizontal plane, eased in and out
+        def shake(s: np.ndarray) -> np.ndarray:  # a circle in the horizontal plane, eased in and out
             ph, env = 2 * np.pi * hz * t_shake * s, np.sin(np.pi * s) ** 2
-            return amp * env * np.array([np.sin(ph), 1.0 - np.cos(ph), 0.0])
+            return amp * env * np.concatenate([np.sin(ph), 1.0 - np.cos(ph), np.zeros_like(ph)], axis=1)
 
         self._run(t_shake, shake, ctrl=GRIPPER_CLOSED)
         self._run(0.2, ctrl=GRIPPER_CLOSED)
