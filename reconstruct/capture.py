@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,12 +40,14 @@ class CaptureConfig:
     """Camera rings: ``views_per_ring`` views at each elevation (degrees above the board), at
     ``distance`` metres (a range, drawn per view) from a point ``target_height`` above the board."""
 
+    # The defaults are the capture `reconstruct run` is measured and tested on (benchmarks/reconstruct_accuracy.py):
+    # 48 photos, two rings of 24, neighbours 15 degrees apart, as its stereo needs on a plain object.
     seed: int = 0
-    width: int = 1024
-    height: int = 768
+    width: int = 640
+    height: int = 480
     fovy_deg: float = 50.0
-    elevations_deg: tuple[float, ...] = (20.0, 40.0, 60.0)
-    views_per_ring: int = 12
+    elevations_deg: tuple[float, ...] = (25.0, 50.0)
+    views_per_ring: int = 24
     distance: tuple[float, float] = (0.40, 0.50)
     target_height: float = 0.05
     jitter_deg: float = 4.0  # azimuth and elevation jitter per view
@@ -78,6 +81,18 @@ class CaptureConfig:
     @property
     def n_views(self) -> int:
         return len(self.elevations_deg) * self.views_per_ring
+
+
+def _own_texture(mesh: Path) -> Path | None:
+    """The mesh's own texture: the first ``map_Kd`` image of its MTL that exists, else ``<stem>.png``."""
+    from assets.importer import obj_textures
+
+    if mesh.suffix.lower() == ".obj":
+        for image in obj_textures(mesh).values():
+            if image.is_file():
+                return image
+    png = mesh.with_suffix(".png")
+    return png if png.is_file() else None
 
 
 def _uv(path: Path) -> np.ndarray | None:
@@ -149,8 +164,9 @@ def camera_poses(cfg: CaptureConfig, rng: np.random.Generator) -> list[Camera]:
 def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
     """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
 
-    ``texture``: the mesh's UV texture; by default ``<mesh stem>.png`` beside the mesh if it exists and
-    the mesh has UVs (the layout of this project's assets).
+    ``texture``: the mesh's UV texture; by default the image its MTL names (``map_Kd``), else ``<mesh
+    stem>.png`` beside it (the layout of this project's assets). A mesh with neither is photographed plain
+    grey, with a notice on stderr.
     """
     import mujoco
 
@@ -158,8 +174,14 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     if not mesh.is_file():
         raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
     uv = _uv(mesh)
-    if texture is None and uv is not None and mesh.with_suffix(".png").is_file():
-        texture = mesh.with_suffix(".png")
+    if texture is None:
+        texture = _own_texture(mesh) if uv is not None else None
+        if texture is None:
+            print(
+                f"reconstruct capture: notice: {mesh.name} has no texture (no UVs, no map_Kd in its MTL, no "
+                f"{mesh.with_suffix('.png').name} beside it): photographing it plain grey; pass --texture IMAGE",
+                file=sys.stderr,
+            )
     if texture is not None:
         texture = Path(texture).resolve()
         if uv is None:

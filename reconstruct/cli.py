@@ -1,10 +1,11 @@
 """``reconstruct``: thin command line over the reconstruction stages.
 
-reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 12] [--seed 0]
+reconstruct capture --mesh REF.obj --out PHOTOS_DIR [--texture T.png] [--views-per-ring 24] [--seed 0]
     [--turned-over [--yaw DEG] [--offset X,Y]]
 reconstruct run PHOTOS_DIR --name cola --out assets/cola [--board charuco.json] [--turned-over PHOTOS_2]
     [--board-weight 10]
 reconstruct evaluate ASSET_DIR --reference REF.obj [--out FILE.json]
+reconstruct board --out board.pdf [--squares 9x7] [--square-mm MM] [--paper a4|letter|a3]
 """
 
 from __future__ import annotations
@@ -26,10 +27,12 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("capture", help="render a photo set of a reference mesh on a ChArUco board, with true poses")
     c.add_argument("--mesh", type=Path, required=True, help="reference OBJ (metres, z up, origin at its footprint)")
     c.add_argument("--out", type=Path, required=True, help="photo folder to write")
-    c.add_argument("--texture", type=Path, default=None, help="UV texture (default: <mesh>.png beside the mesh)")
-    c.add_argument("--views-per-ring", type=int, default=12, help="views on each of the 3 rings (default 12)")
-    c.add_argument("--width", type=int, default=1024)
-    c.add_argument("--height", type=int, default=768)
+    c.add_argument(
+        "--texture", type=Path, default=None, help="UV texture (default: the MTL's map_Kd, else <mesh>.png beside it)"
+    )
+    c.add_argument("--views-per-ring", type=int, default=24, help="views on each of the 2 rings (default 24)")
+    c.add_argument("--width", type=int, default=640)
+    c.add_argument("--height", type=int, default=480)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--turned-over", action="store_true", help="the object upside down: the photos of its underside")
     c.add_argument("--yaw", type=float, default=0.0, help="the object's turn about the vertical, degrees")
@@ -68,6 +71,12 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="cameras.json of known poses (a capture's): skip SfM, to test dense + clean",
     )
+    b = sub.add_parser("board", help="the ChArUco board to print for real photos: a PDF at exact scale + board.json")
+    b.add_argument("--out", type=Path, required=True, help="the PDF to write (NAME.json, the board's description, beside it)")
+    b.add_argument("--squares", default="9x7", help="squares across x down (default 9x7)")
+    b.add_argument("--square-mm", type=float, default=None, help="square side in mm (default: the largest that fits)")
+    b.add_argument("--paper", default="a4", help="a4 (default), letter or a3")
+    b.add_argument("--overwrite", action="store_true", help="replace an existing PDF and its .json")
     e = sub.add_parser("evaluate", help="Chamfer, F-score and volume error of an asset against a reference mesh")
     e.add_argument("asset_dir", type=Path, help="asset folder (holds meshes/<name>_watertight.obj)")
     e.add_argument("--reference", type=Path, required=True, help="reference mesh (same frame, metres)")
@@ -103,6 +112,25 @@ def _main(args: argparse.Namespace) -> int:
         )
         out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
         print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
+        return 0
+    if args.command == "board":
+        from graspkit.errors import UserError
+        from reconstruct.board import PrintConfig, write_board_pdf
+
+        try:
+            squares = tuple(int(v) for v in args.squares.lower().split("x"))
+        except ValueError:
+            squares = ()
+        if len(squares) != 2:
+            raise UserError(f"--squares must be XxY, e.g. 9x7; got {args.squares!r}")
+        cfg = PrintConfig(squares=squares, square_mm=args.square_mm, paper=args.paper.lower())
+        pdf, record = write_board_pdf(cfg, args.out, overwrite=args.overwrite)
+        board = cfg.board()
+        print(
+            f"reconstruct: wrote {pdf} ({board.squares_x}x{board.squares_y} squares of "
+            f"{board.square_length * 1000:g} mm on {cfg.paper}) and {record}; print it at 100% and check the "
+            "ruler measures 100 mm"
+        )
         return 0
     if args.command == "run":
         import json

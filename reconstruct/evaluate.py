@@ -47,6 +47,18 @@ def asset_mesh_path(asset_dir: Path) -> Path:
     return path
 
 
+def _closed_volume(mesh) -> float | None:
+    """The volume (m^3) a mesh encloses, or None if it is not closed. Vertices split only at texture or
+    normal seams are merged first: a textured OBJ (as the shipped assets' visual meshes) is closed then."""
+    import trimesh
+
+    if mesh.is_watertight:
+        return float(mesh.volume)
+    geometry = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=True)
+    geometry.merge_vertices(merge_tex=True, merge_norm=True)
+    return float(geometry.volume) if geometry.is_watertight else None
+
+
 def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
     """Metrics of trimesh ``asset`` against trimesh ``reference`` (see the module docstring)."""
     import trimesh
@@ -62,11 +74,8 @@ def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
         out[f"fscore_{t:g}mm"] = f
         out[f"precision_{t:g}mm"], out[f"recall_{t:g}mm"] = precision, recall
     out["watertight"] = bool(asset.is_watertight)
-    out["volume_error"] = (
-        abs(asset.volume - reference.volume) / reference.volume
-        if asset.is_watertight and reference.is_watertight
-        else None
-    )
+    va, vr = _closed_volume(asset), _closed_volume(reference)
+    out["volume_error"] = abs(va - vr) / vr if va is not None and vr else None
     return {k: float(v) if isinstance(v, np.floating) else v for k, v in out.items()}
 
 

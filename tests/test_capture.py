@@ -118,3 +118,41 @@ def test_turned_over_capture_stands_the_object_upside_down_where_asked(tmp_path)
     cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
     assert changed.sum() > 200
     assert (changed & (mask > 0)).sum() > 0.95 * changed.sum()
+
+
+def _textured_box(folder: Path, with_mtl: bool) -> Path:
+    """A 6 cm box with UVs; with_mtl: its MTL names a pure red texture in another folder (not <stem>.png)."""
+    import trimesh
+
+    folder.mkdir(parents=True, exist_ok=True)
+    box = trimesh.creation.box((0.06, 0.06, 0.06))
+    box.apply_translation([0, 0, 0.03])
+    uv = (box.vertices[:, :2] - box.vertices[:, :2].min(0)) / 0.06
+    if with_mtl:
+        (folder / "paint").mkdir(exist_ok=True)
+        cv2.imwrite(str(folder / "paint" / "red.png"), np.full((16, 16, 3), (0, 0, 255), np.uint8))
+        (folder / "box.mtl").write_text("newmtl paint\nKd 1 1 1\nmap_Kd paint/red.png\n")
+    lines = ["mtllib box.mtl", "usemtl paint"] if with_mtl else []
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in box.vertices]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uv]
+    lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in box.faces]
+    (folder / "box.obj").write_text("\n".join(lines) + "\n")
+    return folder / "box.obj"
+
+
+def test_capture_paints_the_texture_the_mtl_names_and_says_when_there_is_none(tmp_path, capfd):
+    """Issue 19: the OBJ's own map_Kd is the default texture; a mesh without one is grey, with a notice."""
+    cfg = CaptureConfig(width=320, height=240, elevations_deg=(60.0,), views_per_ring=1)
+    red = capture(cfg, _textured_box(tmp_path / "red", with_mtl=True), tmp_path / "photos_red")
+    assert "notice" not in capfd.readouterr().err
+    grey = capture(cfg, _textured_box(tmp_path / "grey", with_mtl=False), tmp_path / "photos_grey")
+    assert "has no texture" in capfd.readouterr().err
+    meta = json.loads((red / "cameras.json").read_text())
+    view = meta["views"][0]
+    K, pose = np.array(view["K"]), np.array(view["world_from_camera"])
+    top = (np.array([[0.0, 0.0, 0.06]]) - pose[:3, 3]) @ pose[:3, :3]  # the box's top centre, in the camera
+    x, y = (top[0, :2] / top[0, 2] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]).round().astype(int)
+    b, g, r = cv2.imread(str(red / view["image"]))[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3).mean(0)
+    assert r > 2 * max(g, b)  # red paint on the box
+    b, g, r = cv2.imread(str(grey / view["image"]))[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3).mean(0)
+    assert max(b, g, r) - min(b, g, r) < 25  # grey

@@ -68,3 +68,14 @@ def test_cli_writes_json(tmp_path):
     )
     assert bad.returncode == 2
     assert "is not an asset folder" in bad.stderr
+
+
+def test_volume_error_against_a_textured_visual_mesh():
+    """Issue 19: the shipped cola.obj is closed but split at its UV seams; its volume counts."""
+    from graspkit.meshes import load_mesh
+
+    visual = load_mesh(assets.ROOT / "cola" / "meshes" / "cola.obj")
+    assert not visual.is_watertight  # as trimesh loads it: open along the texture seams
+    m = compare_meshes(assets.watertight_mesh("cola"), visual, CFG)
+    assert m["volume_error"] is not None
+    assert m["volume_error"] < 0.01

@@ -19,7 +19,8 @@ pytest.importorskip("pycolmap")
 
 @pytest.fixture(scope="module")
 def photos(tmp_path_factory):
-    cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=24, seed=2)
+    cfg = CaptureConfig(seed=2)  # the defaults `reconstruct capture` takes (issue 19: they must suit `run`)
+    assert (cfg.width, cfg.height, cfg.elevations_deg, cfg.views_per_ring) == (640, 480, (25.0, 50.0), 24)
     return capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path_factory.mktemp("cap") / "photos")
 
 
