@@ -52,6 +52,7 @@ def _parser() -> argparse.ArgumentParser:
         help="hull: silhouettes carved by the stereo free space (default); poisson: the stereo surface alone",
     )
     r.add_argument("--hull-voxel-mm", type=float, default=1.0, help="voxel of the hull grid, mm (default 1)")
+    r.add_argument("--verbose", action="store_true", help="show COLMAP's own log (hundreds of lines) on stderr")
     r.add_argument(
         "--board-weight",
         type=int,
@@ -154,7 +155,15 @@ def _main(args: argparse.Namespace) -> int:
             check_input_dir(args.turned_over, "--turned-over", "photo")
         board = BoardConfig.load(args.board) if args.board else None
         facts = reconstruct_asset(
-            cfg, args.photos, args.out, board, args.reference, args.overwrite, args.poses, turned_over=args.turned_over
+            cfg,
+            args.photos,
+            args.out,
+            board,
+            args.reference,
+            args.overwrite,
+            args.poses,
+            turned_over=args.turned_over,
+            verbose=args.verbose,
         )
         print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
         print("  " + json.dumps(facts["reconstruction"]))

@@ -15,6 +15,7 @@ own visual hull, is registered to the first (``reconstruct.sides``) and carves t
 from __future__ import annotations
 
 import dataclasses
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -62,6 +63,10 @@ class ReconstructConfig:
     # Each ChArUco corner sighting counts this often in the bundle adjustment with the board (0: no
     # adjustment, the similarity alone); see reconstruct.sfm.adjust_to_board for why 10.
     board_weight: int = 10
+    # Quality gates on the camera model, after the adjustment with the board. The tuned captures give
+    # 0.08 px and a 0.1% focal change; a cereal box that hid most of the board gave 6.0 px and 9%.
+    max_corner_error_px: float = 1.0
+    max_focal_change: float = 0.05
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
@@ -184,21 +189,64 @@ class _Photos:
             self.camera = self.sfm
 
 
+def check_board_fit(adjustment: BoardAdjustment, cfg: ReconstructConfig, images: Path) -> None:
+    """Refuse a camera model that does not fit the board: a confident wrong mesh is worse than an error."""
+    after = adjustment.corner_error_after_px
+    change = abs(adjustment.focal_after_px / adjustment.focal_before_px - 1.0)
+    if after > cfg.max_corner_error_px or change > cfg.max_focal_change:
+        raise UserError(
+            f"the camera model does not fit the board in {images}: its corners are {after:.2f} px off after the "
+            f"adjustment (at most {cfg.max_corner_error_px:g}) and the focal length moved "
+            f"{adjustment.focal_before_px:.0f} -> {adjustment.focal_after_px:.0f} px ({100 * change:.1f}%, at most "
+            f"{100 * cfg.max_focal_change:g}%); the object may hide most of the board, or the --board description "
+            "is not the printed one: use a larger board or keep more of it in view"
+        )
+
+
+BOARD_MIN_CORNERS = 6  # ChArUco corners a photo needs for a board pose
+BOARD_MIN_PHOTOS = 3  # photos with a board pose that scale and frame need
+
+
 def _register_photos(
-    photos: Path, board: BoardConfig, cfg: ReconstructConfig, known_poses: Path | None, times: dict, label: str
+    photos: Path,
+    board: BoardConfig,
+    cfg: ReconstructConfig,
+    known_poses: Path | None,
+    times: dict,
+    label: str,
+    scratch: Path,
 ) -> _Photos:
-    """Check the photos, then SfM and the board (or the known poses); ``times`` gets ``<label>sfm_s`` and
-    ``<label>board_s``."""
+    """Check and prepare the photos (``reconstruct.photos``: orientation, size, EXIF focal; copies in
+    ``scratch`` where needed), then SfM and the board (or the known poses); ``times`` gets
+    ``<label>sfm_s`` and ``<label>board_s``."""
+    from reconstruct.photos import prepare_photos
     from reconstruct.sfm import adjust_to_board, align_to_board, detect_board, run_sfm
 
     images = photo_folder(photos)
     names = check_photos(images, cfg.min_views)
     t = time.perf_counter()
+    prepared = prepare_photos(images, names, scratch / (label or "first"))
+    for note in prepared.notes:
+        print(f"reconstruct: notice: {photos}: {note}", file=sys.stderr)
+    images = prepared.folder
+    times[f"{label}prepare_s"] = time.perf_counter() - t
+    t = time.perf_counter()
     if known_poses is not None:
         sfm, alignment, poses = _known(Path(known_poses), names)
         return _Photos(Path(photos), images, names, sfm, alignment, poses, board)
+    # The board first, in every photo: seconds, where SfM takes minutes to find out it is missing.
+    detections = detect_board(images, names, board)
+    seen = sum(len(ids) >= BOARD_MIN_CORNERS for ids, _ in detections.values())
+    if seen < BOARD_MIN_PHOTOS:
+        raise UserError(
+            f"the ChArUco board ({board.squares_x}x{board.squares_y}, {board.dictionary}) shows in only {seen} of "
+            f"{len(names)} photos in {images} (need {BOARD_MIN_PHOTOS}); photograph the object standing on the "
+            "printed board (`reconstruct board`), whole board in view, and pass its description with --board"
+        )
+    times[f"{label}board_detect_s"] = time.perf_counter() - t
+    t = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="reconstruct-") as work:
-        sfm = run_sfm(images, Path(work) / "sfm")
+        sfm = run_sfm(images, Path(work) / "sfm", focal_px=prepared.focal_px)
     times[f"{label}sfm_s"] = time.perf_counter() - t
     registered = len(sfm.world_from_camera)
     if registered < cfg.min_registered_fraction * len(names):
@@ -207,7 +255,7 @@ def _register_photos(
             "the background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
         )
     t = time.perf_counter()
-    detections = detect_board(images, sfm.world_from_camera, board)
+    detections = {n: d for n, d in detections.items() if n in sfm.world_from_camera}
     alignment = align_to_board(sfm, images, board, detections=detections)
     if cfg.board_weight:
         camera, adjustment = adjust_to_board(sfm, alignment, detections, board, cfg.board_weight)
@@ -216,6 +264,8 @@ def _register_photos(
         camera, adjustment = sfm, None
         poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
     times[f"{label}board_s"] = time.perf_counter() - t
+    if adjustment is not None:
+        check_board_fit(adjustment, cfg, images)
     return _Photos(Path(photos), images, names, sfm, alignment, poses, board, camera, adjustment)
 
 
@@ -230,8 +280,42 @@ def reconstruct_asset(
     cameras_out: Path | None = None,
     turned_over: Path | None = None,
     turned_over_poses: Path | None = None,
+    verbose: bool = False,
 ) -> dict:
     """Run every stage; write the asset folder ``out`` (atomically). Returns the facts and timings.
+    ``verbose``: COLMAP's own log on stderr. See :func:`_reconstruct` for the rest."""
+    from reconstruct.sfm import colmap_log
+
+    with colmap_log(verbose), tempfile.TemporaryDirectory(prefix="reconstruct-photos-") as scratch:
+        return _reconstruct(
+            cfg,
+            photos,
+            out,
+            board,
+            reference,
+            overwrite,
+            known_poses,
+            cameras_out,
+            turned_over,
+            turned_over_poses,
+            Path(scratch),
+        )
+
+
+def _reconstruct(
+    cfg: ReconstructConfig,
+    photos: Path,
+    out: Path,
+    board: BoardConfig | None,
+    reference: Path | None,
+    overwrite: bool,
+    known_poses: Path | None,
+    cameras_out: Path | None,
+    turned_over: Path | None,
+    turned_over_poses: Path | None,
+    scratch: Path,
+) -> dict:
+    """Every stage, the photos prepared in ``scratch``.
 
     ``known_poses``: a ``cameras.json`` (as ``reconstruct capture`` writes: K and world_from_camera in
     metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
@@ -260,7 +344,7 @@ def reconstruct_asset(
         board_file = Path(photos) / "board.json"
         board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
     if turned_over is None:
-        sets = [_register_photos(photos, board, cfg, known_poses, times, "")]
+        sets = [_register_photos(photos, board, cfg, known_poses, times, "", scratch)]
     else:
         # The two sets' SfM side by side: each extracts and maps on one thread (for the same model from the
         # same photos), and pycolmap releases the GIL for much of it: two 48-photo SfMs took 57 s together
@@ -269,8 +353,10 @@ def reconstruct_asset(
 
         with ThreadPoolExecutor(2) as pool:
             jobs = [
-                pool.submit(_register_photos, photos, board, cfg, known_poses, times, ""),
-                pool.submit(_register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_"),
+                pool.submit(_register_photos, photos, board, cfg, known_poses, times, "", scratch),
+                pool.submit(
+                    _register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_", scratch
+                ),
             ]
             sets = [job.result() for job in jobs]
     first = sets[0]

@@ -15,6 +15,7 @@ principal points are shifted by 0.5 where they cross.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,8 +56,9 @@ class Similarity:
         return out
 
 
-def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
-    """SfM of every image in ``images`` (a folder); ``work`` receives COLMAP's database and model."""
+def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | None = None) -> SfmResult:
+    """SfM of every image in ``images`` (a folder, all photos one size); ``work`` receives COLMAP's database
+    and model. ``focal_px``: the focal length to start from (EXIF), else COLMAP's guess."""
     import pycolmap
 
     names = sorted(p.name for p in Path(images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
@@ -65,9 +67,31 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2) -> SfmResult:
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
-    database = work / "database.db"
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
+    if focal_px is not None:
+        h, w = cv2.imread(str(Path(images) / names[0]), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION).shape[:2]
+        reader.camera_params = f"{focal_px:.3f},{w / 2:.3f},{h / 2:.3f},0"
+    return _sfm(images, work, names, reader, num_threads)
+
+
+@contextlib.contextmanager
+def colmap_log(verbose: bool):
+    """COLMAP's log (hundreds of lines a run) on stderr only when ``verbose``; errors always."""
+    import pycolmap
+
+    level = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = level if verbose else max(level, 2)
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = level
+
+
+def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -> SfmResult:
+    import pycolmap
+
+    database = work / "database.db"
     extraction = pycolmap.FeatureExtractionOptions()
     # One extraction thread: with two, images enter the database in the order they finish, their ids
     # differ from run to run and so does the model (the scale of two runs on one capture by 0.05%).

@@ -521,3 +521,28 @@ def test_kill_9_of_the_job_takes_its_workers_with_it(tmp_path):
     assert _all_gone(kids, 5.0), [p for p in kids if alive(p)]
     done = subprocess.run([*DATASET, "--out", str(out)], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
+
+
+def test_photos_without_the_board_fail_in_seconds_before_sfm(tmp_path):
+    """Issue 19: 20 real photos without a board ran 68 s of SfM before saying so."""
+    import cv2
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(24):  # textured, so SfM would have work to do
+        img = cv2.resize(rng.integers(0, 256, (60, 80, 3), dtype=np.uint8), (640, 480), interpolation=cv2.INTER_CUBIC)
+        cv2.imwrite(str(photos / f"IMG_{k:04d}.jpg"), img)
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "reconstruct.cli", "run", str(photos), "--name", "x", "--out", str(tmp_path / "a")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    elapsed = time.perf_counter() - t0
+    assert done.returncode == 2, done.stderr
+    assert "shows in only 0 of 24 photos" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert elapsed < 10.0
+    assert not (tmp_path / "a").exists()

@@ -105,6 +105,7 @@ def test_scene_depends_only_on_seed_and_index(dataset, tmp_path):
         assert a == b
 
 
+@pytest.mark.slow
 def test_sigkill_then_rerun_gives_the_same_bytes(dataset, tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(
@@ -145,6 +146,7 @@ def test_cli_bad_dataset_args(tmp_path, args, message):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_ray_executor_gives_the_same_bytes(dataset, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"

@@ -48,6 +48,7 @@ def test_fused_surface_lies_on_the_reference(cola_stereo):
     assert c["volume_error"] < 0.10
 
 
+@pytest.mark.slow
 def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola_stereo):
     from reconstruct.hull import HullConfig, carve
 
@@ -82,6 +83,7 @@ def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola
     assert r["chamfer_mm"] > q["chamfer_mm"]
 
 
+@pytest.mark.slow
 def test_texture_baked_from_the_photos_renders_like_them(cola_stereo, tmp_path):
     """Bake a texture onto the reference can from its photos, photograph the result the same way (same
     poses, same light): it must look like the photos, far more than the can in one flat colour does."""

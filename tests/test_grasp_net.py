@@ -136,6 +136,7 @@ def test_augmentation_moves_the_rectangles_with_the_image(dataset_dir):
 
 
 # --- training --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     net = GraspNetConfig(channels=8, dropout=0.0)
     cfg = TrainGraspConfig(

@@ -24,6 +24,7 @@ def photos(tmp_path_factory):
     return capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path_factory.mktemp("cap") / "photos")
 
 
+@pytest.mark.slow
 def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_reference(photos, tmp_path):
     out = tmp_path / "cola_rec"
     ref = assets.ROOT / "cola" / "meshes" / "cola_watertight.obj"
@@ -104,10 +105,11 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     for k in range(14):  # no board, nothing SfM can tie together
         cv2.imwrite(str(noise / f"{k:03d}.png"), rng.integers(0, 255, (240, 320, 3), dtype=np.uint8))
     err = _run_error(["run", str(noise), "--name", "x", "--out", str(out)], capsys)
-    assert "structure from motion registered" in err or "board was found" in err
+    assert "the ChArUco board (9x7, DICT_5X5_100) shows in only 0 of 14 photos" in err  # before SfM
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_path):
     """Two photo sets (known poses, so no SfM here): the upright one alone cannot see under the bar;
     registered to it, the upside-down one carves it."""

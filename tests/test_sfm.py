@@ -1,5 +1,6 @@
 """SfM with pycolmap on a small synthetic capture, scaled to metres by the ChArUco board."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -78,3 +79,61 @@ def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
     assert rms(after - tru) < 0.6 * rms(est - tru)
     assert sfm.model.num_points3D() == len(sfm.points)  # the SfM model itself is left in SfM units
     np.testing.assert_allclose(sfm.model.points3D[next(iter(sfm.model.points3D))].xyz, sfm.points[0])
+
+
+def test_a_camera_model_that_does_not_fit_the_board_is_refused(tmp_path):
+    """Issue 19's cereal box: 6.0 px corner error and focal 825 -> 753 px, written without a word before."""
+    from graspkit.errors import UserError
+    from reconstruct.pipeline import ReconstructConfig, check_board_fit
+    from reconstruct.sfm import BoardAdjustment
+
+    cfg = ReconstructConfig(name="box")
+    tuned = BoardAdjustment(
+        corners=48,
+        observations=900,
+        corner_error_before_px=0.36,
+        corner_error_after_px=0.08,
+        focal_before_px=515.9,
+        focal_after_px=515.4,
+    )
+    check_board_fit(tuned, cfg, tmp_path)  # the cola's figures pass
+    box = dataclasses.replace(
+        tuned, corner_error_before_px=22.5, corner_error_after_px=6.0, focal_before_px=825.0, focal_after_px=753.0
+    )
+    with pytest.raises(UserError, match=r"6\.00 px off .* 825 -> 753 px \(8\.7%"):
+        check_board_fit(box, cfg, tmp_path)
+    focal_only = dataclasses.replace(tuned, focal_after_px=515.9 * 1.08)
+    with pytest.raises(UserError, match="focal length moved"):
+        check_board_fit(focal_only, cfg, tmp_path)
+
+
+def test_portrait_stored_and_tagged_photos_register_with_the_rest(tmp_path):
+    """Issue 19: COLMAP dropped photos of another orientation (CAMERA_SINGLE_DIM_ERROR) without a word;
+    OpenCV and COLMAP disagree on EXIF-tagged ones. Prepared, all 16 register and see the board."""
+    import cv2
+    from PIL import Image
+
+    from reconstruct.photos import prepare_photos
+
+    cfg = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 50.0), views_per_ring=8, seed=1)
+    photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    names = []
+    for k, src in enumerate(sorted((photos / "images").glob("*.png"))):
+        img = cv2.imread(str(src))
+        name = f"IMG_{k:04d}.jpg"
+        exif = Image.Exif()
+        if k % 4 == 1:  # stored portrait, as an editor saves a turned photo
+            img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
+        elif k % 4 == 2:  # stored landscape with a "turn to show" tag
+            exif[0x0112] = 8
+        Image.fromarray(img[..., ::-1]).save(mixed / name, quality=95, exif=exif.tobytes())
+        names.append(name)
+    prepared = prepare_photos(mixed, names, tmp_path / "scratch")
+    assert len(prepared.turned) == 4
+    sfm = run_sfm(prepared.folder, tmp_path / "sfm")
+    assert len(sfm.world_from_camera) == 16
+    board = BoardConfig.load(photos / "board.json")
+    al = align_to_board(sfm, prepared.folder, board, detections=detect_board(prepared.folder, names, board))
+    assert al.n_views == 16
