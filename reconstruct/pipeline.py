@@ -315,7 +315,8 @@ def _reconstruct(
     turned_over_poses: Path | None,
     scratch: Path,
 ) -> dict:
-    """Every stage, the photos prepared in ``scratch``.
+    """Every stage, the photos prepared in ``scratch``: check -> register (SfM + board) -> surface (stereo +
+    hull, retried with other pairs) -> texture -> asset folder with its facts and README.
 
     ``known_poses``: a ``cameras.json`` (as ``reconstruct capture`` writes: K and world_from_camera in
     metres, board frame) used instead of SfM and the board, to measure the dense and cleaning stages alone.
@@ -323,13 +324,35 @@ def _reconstruct(
     ``turned_over``: a second photo folder, of the object upside down on the same board (anywhere, turned
     any way about the vertical): it is registered to the first (``reconstruct.sides``) and carves the
     underside that the board hid; ``turned_over_poses``: its known poses, as ``known_poses``."""
-    from assets.mjcf import AssetSpec, Material, write_asset
-    from reconstruct.clean import clean_mesh, finish, object_part
-    from reconstruct.dense import fuse, stereo_depths
-    from reconstruct.hull import PhotoSet, carve_sets, seeds_from_others, set_silhouettes
-    from reconstruct.sides import refine_height, register_second_set, surface_points
-
     out = Path(out)
+    _check_inputs(cfg, out, overwrite, reference, known_poses, turned_over)
+    times: dict[str, float] = {}
+    if board is None:  # the first set's board.json (a capture writes one), else the default board; both sets use it
+        board_file = Path(photos) / "board.json"
+        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
+    sets = _register_sets(cfg, photos, board, known_poses, turned_over, turned_over_poses, times, scratch)
+    if cameras_out is not None:
+        from graspkit.provenance import write_json
+
+        write_json(Path(cameras_out), {n: np.round(p, 7).tolist() for n, p in sorted(sets[0].poses.items())})
+    t = time.perf_counter()
+    surface = _surface(cfg, sets)
+    times["dense_and_clean_s"] = time.perf_counter() - t
+    first = sets[0]
+    colour = _mean_colour(first.images, first.poses, first.camera.K, surface.solid)
+    t = time.perf_counter()
+    textured = _texture(cfg, sets, surface)
+    times["texture_s"] = time.perf_counter() - t
+    facts = _facts(cfg, sets, surface, textured, colour, times)
+    steps = _steps(cfg, photos, out, known_poses, board, sets, surface, textured)
+    if reference is not None:
+        steps.append(_compare_to_reference(surface.solid, Path(reference), facts))
+    _write(cfg, sets, surface, textured, facts, steps, out)
+    return facts
+
+
+def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turned_over) -> None:
+    """Every check that needs no photo processed, before any work."""
     check_output_dir(out, overwrite=overwrite)  # before any work, and the old asset stays until the new is written
     if reference is not None:
         check_input_file(reference, "--reference", "reference mesh")
@@ -339,129 +362,145 @@ def _reconstruct(
         raise UserError("--turned-over needs --surface hull (the photo sets are merged by carving)")
     if turned_over is not None:
         check_photos(photo_folder(turned_over), cfg.min_views)  # before the first set's SfM: fail fast
-    times: dict[str, float] = {}
-    if board is None:  # the first set's board.json (a capture writes one), else the default board; both sets use it
-        board_file = Path(photos) / "board.json"
-        board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
+
+
+def _register_sets(
+    cfg, photos, board, known_poses, turned_over, turned_over_poses, times: dict, scratch: Path
+) -> list[_Photos]:
+    """The photo set (and the upside-down one) registered: SfM and the board, or the known poses."""
     if turned_over is None:
-        sets = [_register_photos(photos, board, cfg, known_poses, times, "", scratch)]
-    else:
-        # The two sets' SfM side by side: each extracts and maps on one thread (for the same model from the
-        # same photos), and pycolmap releases the GIL for much of it: two 48-photo SfMs took 57 s together
-        # against 40 s each one after the other. Each set's result does not depend on the other's.
-        from concurrent.futures import ThreadPoolExecutor
+        return [_register_photos(photos, board, cfg, known_poses, times, "", scratch)]
+    # The two sets' SfM side by side: each extracts and maps on one thread (for the same model from the
+    # same photos), and pycolmap releases the GIL for much of it: two 48-photo SfMs took 57 s together
+    # against 40 s each one after the other. Each set's result does not depend on the other's.
+    from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(2) as pool:
-            jobs = [
-                pool.submit(_register_photos, photos, board, cfg, known_poses, times, "", scratch),
-                pool.submit(
-                    _register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_", scratch
-                ),
-            ]
-            sets = [job.result() for job in jobs]
-    first = sets[0]
-    sfm, alignment, poses, images, names = first.sfm, first.alignment, first.poses, first.images, first.names
-    camera = first.camera
-    registered = len(poses)
-    if cameras_out is not None:
-        from graspkit.provenance import write_json
+    with ThreadPoolExecutor(2) as pool:
+        jobs = [
+            pool.submit(_register_photos, photos, board, cfg, known_poses, times, "", scratch),
+            pool.submit(_register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_", scratch),
+        ]
+        return [job.result() for job in jobs]
 
-        write_json(Path(cameras_out), {n: np.round(p, 7).tolist() for n, p in sorted(poses.items())})
-    # Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
-    # neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable.
-    t = time.perf_counter()
-    solid, failure, registration, height = None, None, None, None
-    silhouettes, most_pairs = 0, [0] * len(sets)
+
+@dataclass
+class _Surface:
+    """The watertight surface and how it was made."""
+
+    solid: object  # trimesh.Trimesh, board frame, metres
+    dense: DenseConfig  # the stereo settings that closed it
+    pairs: int  # stereo pairs of the first set
+    silhouettes: int = 0
+    registration: object = None  # reconstruct.sides registration of the second set, if any
+    height: object = None  # reconstruct.sides height/turn refinement of the second set, if any
+
+
+def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
+    """Dense + clean; when the surface does not close, again with other stereo pairs (nearer, then wider
+    neighbours): which pairs a ring of views yields depends on the SfM poses, and SfM is not bit-stable."""
+    from reconstruct.clean import clean_mesh
+    from reconstruct.dense import fuse, stereo_depths
+
+    failure, most_pairs = None, [0] * len(sets)
     for baseline in (cfg.dense.baseline, (0.03, 0.15), (0.05, 0.30)):
         dense = dataclasses.replace(cfg.dense, baseline=baseline)
         try:
             stereo = [stereo_depths(ph.images, ph.camera.K, ph.camera.radial, ph.poses, dense) for ph in sets]
-            pairs = len(stereo[0])
             most_pairs = [max(m, len(s)) for m, s in zip(most_pairs, stereo, strict=True)]
-            if cfg.surface == "poisson":  # one set (checked above)
-                solid = clean_mesh(fuse(stereo[0], dense), cfg.clean)
-                break
-            photo_sets = [
-                PhotoSet(
-                    ph.images,
-                    ph.camera.K,
-                    ph.camera.radial,
-                    ph.poses,
-                    depths,
-                    np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices),
-                    ph.board,
-                )
-                for ph, depths in zip(sets, stereo, strict=True)
-            ]
-            if len(photo_sets) == 1:
-                masks = [set_silhouettes(photo_sets[0], cfg.hull)]
-            else:
-                # Each set's own hull, from every other photo's silhouette (enough to register them), ...
-                single, quick = [], dataclasses.replace(cfg.hull, stereo_keep=0.0)
-                for ps in photo_sets:
-                    half = dataclasses.replace(ps, poses={n: ps.poses[n] for n in sorted(ps.poses)[::2]})
-                    single.append(carve_sets([half], quick, silhouettes=[set_silhouettes(half, quick)])[0])
-                registration = register_second_set(surface_points(single[0]), surface_points(single[1]), cfg.register)
-                height = refine_height(
-                    (photo_sets[0].stereo, photo_sets[0].object_points),
-                    (photo_sets[1].stereo, photo_sets[1].object_points),
-                    registration.first_from_second,
-                    np.asarray(single[0].center_mass)[:2],
-                    cfg.register,
-                )
-                photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=height.first_from_second)
-                # ... then every photo's silhouette, seeded by both sets' stereo surfaces.
-                masks = [
-                    set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k))
-                    for k, ps in enumerate(photo_sets)
-                ]
-            hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
-            solid = finish(hull, cfg.clean)
-            break
+            if cfg.surface == "poisson":  # one set (checked before)
+                return _Surface(clean_mesh(fuse(stereo[0], dense), cfg.clean), dense, len(stereo[0]))
+            return _carve(cfg, sets, stereo, dense)
         except UserError as e:
             failure = e
-    if solid is None:
-        for ph, n in zip(sets, most_pairs, strict=True):
-            if n < len(ph.names) / 3:  # a capture of 48 photos in two rings of 24 makes 26-30 pairs
-                raise UserError(
-                    f"stereo matched only {n} neighbour pairs among the {len(ph.names)} photos of {ph.folder}, too "
-                    "few to make the object's surface; take 24 or more views a ring, so that neighbours stand "
-                    f"{100 * cfg.dense.baseline[0]:.0f}-{100 * cfg.dense.baseline[1]:.0f} cm apart and look within "
-                    f"{cfg.dense.max_axis_angle_deg:.0f} degrees of each other"
-                ) from None
-        raise failure
-    times["dense_and_clean_s"] = time.perf_counter() - t
-    colour = _mean_colour(images, poses, camera.K, solid)
-    t = time.perf_counter()
+    for ph, n in zip(sets, most_pairs, strict=True):
+        if n < len(ph.names) / 3:  # a capture of 48 photos in two rings of 24 makes 26-30 pairs
+            raise UserError(
+                f"stereo matched only {n} neighbour pairs among the {len(ph.names)} photos of {ph.folder}, too "
+                "few to make the object's surface; take 24 or more views a ring, so that neighbours stand "
+                f"{100 * cfg.dense.baseline[0]:.0f}-{100 * cfg.dense.baseline[1]:.0f} cm apart and look within "
+                f"{cfg.dense.max_axis_angle_deg:.0f} degrees of each other"
+            ) from None
+    raise failure
+
+
+def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: DenseConfig) -> _Surface:
+    """The visual hull of every photo's silhouette, carved by the stereo free space, closed on the board."""
+    from reconstruct.clean import finish, object_part
+    from reconstruct.dense import fuse
+    from reconstruct.hull import PhotoSet, carve_sets, seeds_from_others, set_silhouettes
+
+    photo_sets = [
+        PhotoSet(
+            ph.images,
+            ph.camera.K,
+            ph.camera.radial,
+            ph.poses,
+            depths,
+            np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices),
+            ph.board,
+        )
+        for ph, depths in zip(sets, stereo, strict=True)
+    ]
+    registration = height = None
+    if len(photo_sets) == 1:
+        masks = [set_silhouettes(photo_sets[0], cfg.hull)]
+    else:
+        registration, height = _register_second_set(cfg, photo_sets)
+        photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=height.first_from_second)
+        # ... then every photo's silhouette, seeded by both sets' stereo surfaces.
+        masks = [
+            set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k)) for k, ps in enumerate(photo_sets)
+        ]
+    hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
+    return _Surface(finish(hull, cfg.clean), dense, len(stereo[0]), silhouettes, registration, height)
+
+
+def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
+    """(registration, height): the upside-down set's hull registered to the first set's, then its height
+    and turn set by the texture both sets see."""
+    from reconstruct.hull import carve_sets, set_silhouettes
+    from reconstruct.sides import refine_height, register_second_set, surface_points
+
+    # Each set's own hull, from every other photo's silhouette (enough to register them), ...
+    single, quick = [], dataclasses.replace(cfg.hull, stereo_keep=0.0)
+    for ps in photo_sets:
+        half = dataclasses.replace(ps, poses={n: ps.poses[n] for n in sorted(ps.poses)[::2]})
+        single.append(carve_sets([half], quick, silhouettes=[set_silhouettes(half, quick)])[0])
+    registration = register_second_set(surface_points(single[0]), surface_points(single[1]), cfg.register)
+    height = refine_height(
+        (photo_sets[0].stereo, photo_sets[0].object_points),
+        (photo_sets[1].stereo, photo_sets[1].object_points),
+        registration.first_from_second,
+        np.asarray(single[0].center_mass)[:2],
+        cfg.register,
+    )
+    return registration, height
+
+
+def _texture(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface):
+    """The texture atlas baked from every photo of both sets."""
     from reconstruct.texture import bake_texture
 
-    more = []
-    if height is not None:
-        tf = height.first_from_second
+    first, more = sets[0], []
+    if surface.height is not None:
+        tf = surface.height.first_from_second
         second = sets[1]
         more = [(second.images, second.camera.K, second.camera.radial, {n: tf @ p for n, p in second.poses.items()})]
-    textured = bake_texture(solid, images, camera.K, camera.radial, poses, cfg.texture, more=more)
-    times["texture_s"] = time.perf_counter() - t
-    category = CATEGORY_IDS.get(cfg.name, 0)
-    spec = AssetSpec(
-        name=cfg.name,
-        category_id=category,
-        density=cfg.density,
-        friction=cfg.friction,
-        description=f"{cfg.name}, reconstructed from {len(names)} photos on a ChArUco board"
-        + (f" and {len(sets[1].names)} of it upside down" if len(sets) > 1 else ""),
-        coacd_threshold=cfg.coacd_threshold,
-        coacd_max_hulls=cfg.coacd_max_hulls,
-        # A reconstructed surface is bumpier than a procedural one, and its hulls cover a little more
-        # (1.15 on the 48-view test capture of the cola, against 1.03 for the procedural can).
-        hull_volume_ratio_max=1.2,
+    return bake_texture(
+        surface.solid, first.images, first.camera.K, first.camera.radial, first.poses, cfg.texture, more=more
     )
+
+
+def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, colour, times: dict) -> dict:
+    """asset.json's record of the reconstruction."""
+    first = sets[0]
+    sfm, alignment, camera = first.sfm, first.alignment, first.camera
     facts = {
-        "source": f"reconstructed from {len(names)} photos by reconstruct run",
+        "source": f"reconstructed from {len(first.names)} photos by reconstruct run",
         "license": "CC0-1.0",
         "reconstruction": {
-            "photos": len(names),
-            "registered": registered,
+            "photos": len(first.names),
+            "registered": len(first.poses),
             "sfm_points": len(sfm.points),
             "reprojection_error_px": round(sfm.mean_reprojection_error, 4),
             "board_views": alignment.n_views,
@@ -471,18 +510,18 @@ def _reconstruct(
             "board_adjustment": _adjustment_facts(first.adjustment),
             "focal_px": round(float(camera.K[0, 0]), 3),
             "radial": round(camera.radial, 6),
-            "stereo_pairs": pairs,
+            "stereo_pairs": surface.pairs,
             "surface": cfg.surface,
-            "silhouettes": silhouettes,
-            "stereo_baseline_m": list(dense.baseline),
+            "silhouettes": surface.silhouettes,
+            "stereo_baseline_m": list(surface.dense.baseline),
             "seconds": {k: round(v, 1) for k, v in times.items()},
             "colour_rgb": [round(c, 4) for c in colour],
             "texture_px": cfg.texture.size,
             "texture_seen_fraction": round(textured.seen_fraction, 4),
         },
     }
-    if registration is not None:
-        second = sets[1]
+    if surface.registration is not None:
+        second, registration, height = sets[1], surface.registration, surface.height
         facts["reconstruction"]["turned_over"] = {
             "photos": len(second.names),
             "registered": len(second.poses),
@@ -500,27 +539,35 @@ def _reconstruct(
             },
             "first_from_second": np.round(height.first_from_second, 7).tolist(),
         }
+    return facts
+
+
+def _steps(cfg, photos, out, known_poses, board, sets: list[_Photos], surface: _Surface, textured) -> list[str]:
+    """The README's provenance: what each stage did, with its figures."""
+    first = sets[0]
+    sfm, alignment, names, adjustment = first.sfm, first.alignment, first.names, first.adjustment
+    dense, solid = surface.dense, surface.solid
     pose_note = f" (known camera poses from {Path(known_poses).name}, not SfM)" if known_poses else ""
     steps = [
         f"`reconstruct run {photos} --name {cfg.name} --out {out}`{pose_note}: {len(names)} photos of the object standing on a "
         f"{board.squares_x}x{board.squares_y} ChArUco board ({board.square_length * 1000:.0f} mm squares).",
-        f"pycolmap SfM on the CPU: {registered}/{len(names)} photos registered, {len(sfm.points)} points, "
+        f"pycolmap SfM on the CPU: {len(first.poses)}/{len(names)} photos registered, {len(sfm.points)} points, "
         f"reprojection error {sfm.mean_reprojection_error:.2f} px.",
         f"Metric scale, up axis and ground plane from the board seen in {alignment.n_views} photos "
         + (f"({alignment.rejected} more gave a board pose that disagreed, left out) " if alignment.rejected else "")
         + f"(camera centres agree within {1000 * alignment.centre_residual_m:.1f} mm RMS)"
         + (
-            f"; then a bundle adjustment with the board's {first.adjustment.corners} corners fixed at their printed "
-            f"positions ({first.adjustment.observations} sightings, each weighted {cfg.board_weight}x): corner error "
-            f"{first.adjustment.corner_error_before_px:.2f} -> {first.adjustment.corner_error_after_px:.2f} px, focal "
-            f"length {first.adjustment.focal_before_px:.1f} -> {first.adjustment.focal_after_px:.1f} px."
-            if first.adjustment
+            f"; then a bundle adjustment with the board's {adjustment.corners} corners fixed at their printed "
+            f"positions ({adjustment.observations} sightings, each weighted {cfg.board_weight}x): corner error "
+            f"{adjustment.corner_error_before_px:.2f} -> {adjustment.corner_error_after_px:.2f} px, focal "
+            f"length {adjustment.focal_before_px:.1f} -> {adjustment.focal_after_px:.1f} px."
+            if adjustment
             else "."
         ),
-        f"Dense: OpenCV StereoSGBM on {pairs} rectified neighbour pairs, fused in an Open3D TSDF "
+        f"Dense: OpenCV StereoSGBM on {surface.pairs} rectified neighbour pairs, fused in an Open3D TSDF "
         f"(voxel {cfg.dense.voxel * 1000:.1f} mm, baselines {dense.baseline[0] * 100:.0f}-{dense.baseline[1] * 100:.0f} cm).",
         (
-            f"Surface: the visual hull of {silhouettes} GrabCut silhouettes (seeded by the stereo surface and the "
+            f"Surface: the visual hull of {surface.silhouettes} GrabCut silhouettes (seeded by the stereo surface and the "
             f"board), carved by the stereo free space ({cfg.hull.voxel * 1000:.1f} mm voxels), marching cubes"
             if cfg.surface == "hull"
             else f"Surface: Poisson (depth {cfg.clean.poisson_depth}) on the fused stereo"
@@ -531,42 +578,68 @@ def _reconstruct(
         "the texels seen, the rest from the nearest seen texel).",
         f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
     ]
-    if registration is not None:
-        second = sets[1]
-        steps.insert(
-            4,
-            f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
-            f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
-            f"set's (Open3D ICP over {cfg.register.turns} turns: {100 * registration.fitness:.0f}% of its surface within "
-            f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS); "
-            + (
-                f"its height and turn then set by the texture both sets see ({height.inliers} of {height.matches} "
-                f"SIFT matches agreeing: {1000 * height.offset_m:+.2f} mm, {np.degrees(height.turn_rad):+.1f} deg)"
-                if height.inliers >= cfg.register.min_feature_matches
-                else f"too few SIFT matches of the texture agreed ({height.inliers} of {height.matches}) to correct "
-                "its height and turn"
-            )
-            + "; then both sets carve one grid, each set's silhouettes seeded by both sets' stereo surfaces.",
-        )
-    if reference is not None:
-        from graspkit.meshes import load_mesh
-        from reconstruct.evaluate import EvalConfig, compare_meshes
+    if surface.registration is not None:
+        steps.insert(4, _underside_step(cfg, sets[1], surface))
+    return steps
 
-        metrics = compare_meshes(solid, load_mesh(reference), EvalConfig())
-        facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
-        steps.append(
-            f"Against the reference {Path(reference).name}: Chamfer {metrics['chamfer_mm']:.2f} mm, "
-            f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "
-            f"volume error {100 * metrics['volume_error']:.1f}%."
+
+def _underside_step(cfg: ReconstructConfig, second: _Photos, surface: _Surface) -> str:
+    registration, height = surface.registration, surface.height
+    return (
+        f"Underside: {len(second.names)} more photos of the object upside down (`--turned-over {second.folder}`), "
+        f"{len(second.poses)} registered, the same SfM and board; their visual hull registered to the first "
+        f"set's (Open3D ICP over {cfg.register.turns} turns: {100 * registration.fitness:.0f}% of its surface within "
+        f"{cfg.register.fine * 1000:.0f} mm, {1000 * registration.rms_m:.2f} mm RMS); "
+        + (
+            f"its height and turn then set by the texture both sets see ({height.inliers} of {height.matches} "
+            f"SIFT matches agreeing: {1000 * height.offset_m:+.2f} mm, {np.degrees(height.turn_rad):+.1f} deg)"
+            if height.inliers >= cfg.register.min_feature_matches
+            else f"too few SIFT matches of the texture agreed ({height.inliers} of {height.matches}) to correct "
+            "its height and turn"
         )
+        + "; then both sets carve one grid, each set's silhouettes seeded by both sets' stereo surfaces."
+    )
+
+
+def _compare_to_reference(solid, reference: Path, facts: dict) -> str:
+    """Record the surface's quality against ``reference`` in ``facts``; returns the README line."""
+    from graspkit.meshes import load_mesh
+    from reconstruct.evaluate import EvalConfig, compare_meshes
+
+    metrics = compare_meshes(solid, load_mesh(reference), EvalConfig())
+    facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
+    return (
+        f"Against the reference {reference.name}: Chamfer {metrics['chamfer_mm']:.2f} mm, "
+        f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "
+        f"volume error {100 * metrics['volume_error']:.1f}%."
+    )
+
+
+def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, facts, steps, out: Path) -> None:
+    """The asset folder (atomically, by assets.mjcf.write_asset): meshes, hulls, MJCF, README, asset.json."""
+    from assets.mjcf import AssetSpec, Material, write_asset
+
+    names = sets[0].names
+    spec = AssetSpec(
+        name=cfg.name,
+        category_id=CATEGORY_IDS.get(cfg.name, 0),
+        density=cfg.density,
+        friction=cfg.friction,
+        description=f"{cfg.name}, reconstructed from {len(names)} photos on a ChArUco board"
+        + (f" and {len(sets[1].names)} of it upside down" if len(sets) > 1 else ""),
+        coacd_threshold=cfg.coacd_threshold,
+        coacd_max_hulls=cfg.coacd_max_hulls,
+        # A reconstructed surface is bumpier than a procedural one, and its hulls cover a little more
+        # (1.15 on the 48-view test capture of the cola, against 1.03 for the procedural can).
+        hull_volume_ratio_max=1.2,
+    )
     material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
     write_asset(
         spec,
-        solid,
+        surface.solid,
         [(cfg.name, textured.vertices, textured.faces, textured.uv, cfg.name)],
         {cfg.name: material},
         out,
         steps,
         extra_facts=facts,
     )
-    return facts
