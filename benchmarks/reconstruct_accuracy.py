@@ -1,8 +1,13 @@
-"""Issue 7's acceptance figures for `reconstruct run` on captures of the cola and handset references, as JSON,
-and a picture of each reconstruction beside its reference.
+"""Reconstruction accuracy of `reconstruct run` on captures of reference objects, as JSON, and a picture of each
+reconstruction beside its reference.
 
     python benchmarks/reconstruct_accuracy.py [--objects cola,handset] [--width 640 --height 480]
         [--views-per-ring 24] [--elevations 25,50] [--turned-over cola,handset] [--picture benchmarks/results/reconstruct.png]
+    python benchmarks/reconstruct_objects.py --out data/rec_objects      # issue 19's objects nobody tuned for
+    python benchmarks/reconstruct_accuracy.py --library data/rec_objects  # all of them, the default capture
+
+The summary says which objects meet issue 19's targets (Chamfer <= 1 mm, F@2mm >= 0.90, volume error <= 5%),
+what each of the others misses, the median and the worst.
 
 Per object: `reconstruct capture` of the asset's visual mesh (seed 2) and, for the objects named by
 ``--turned-over``, a second capture of it upside down (seed 3, turned 35 deg, 15 mm / -10 mm off centre)
@@ -93,7 +98,19 @@ def main() -> None:
     ap.add_argument("--turned-over", default="cola,handset", help="objects also photographed upside down ('' for none)")
     ap.add_argument("--picture", type=Path, default=None)
     ap.add_argument("--keep", type=Path, default=None, help="copy each reconstructed asset folder into KEEP/<name>")
+    ap.add_argument(
+        "--library",
+        type=Path,
+        default=None,
+        help="objects from a folder `benchmarks/reconstruct_objects.py` wrote (NAME/NAME.obj, NAME_watertight.obj, "
+        "object.json) instead of the shipped assets; --objects defaults to all of them, --turned-over to none",
+    )
     args = ap.parse_args()
+    if args.library is not None:
+        if args.objects == "cola,handset":
+            args.objects = ",".join(sorted(p.name for p in args.library.iterdir() if (p / "object.json").is_file()))
+        if args.turned_over == "cola,handset":
+            args.turned_over = ""
     elevations = tuple(float(e) for e in args.elevations.split(","))
     out: dict = {
         "capture": {
@@ -109,7 +126,14 @@ def main() -> None:
     pictures = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.objects.split(","):
-            meta = json.loads((assets.ROOT / name / "asset.json").read_text())
+            if args.library is not None:
+                folder = args.library / name
+                meta = json.loads((folder / "object.json").read_text())
+                visual, ref = folder / f"{name}.obj", folder / f"{name}_watertight.obj"
+            else:
+                meta = json.loads((assets.ROOT / name / "asset.json").read_text())
+                visual = assets.ROOT / name / "meshes" / f"{name}.obj"
+                ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
             upright = CaptureConfig(
                 width=args.width,
                 height=args.height,
@@ -117,13 +141,12 @@ def main() -> None:
                 views_per_ring=args.views_per_ring,
                 seed=2,
             )
-            cap = capture(upright, assets.ROOT / name / "meshes" / f"{name}.obj", Path(tmp) / name / "photos")
-            ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
+            cap = capture(upright, visual, Path(tmp) / name / "photos")
             turned = None
             if name in args.turned_over.split(","):
                 turned = capture(
                     dataclasses.replace(upright, seed=3, turned_over=True, yaw_deg=35.0, offset=(0.015, -0.01)),
-                    assets.ROOT / name / "meshes" / f"{name}.obj",
+                    visual,
                     Path(tmp) / name / "photos_turned_over",
                 )
             t0 = time.perf_counter()
@@ -221,7 +244,44 @@ def main() -> None:
         "run_wall_s": ("<=", 300),
     }
     out["targets"] = {k: f"{op} {v}" for k, (op, v) in targets.items()}
+    out["summary"] = _summary(out["objects"])
     print(json.dumps(out, indent=2))
+
+
+# Issue 19's targets for every object with the default capture; the median F@2mm must reach 0.95.
+TARGETS = {"chamfer_mm": 1.0, "fscore_2mm": 0.90, "volume_error": 0.05}
+
+
+def _summary(objects: dict) -> dict:
+    """Per object whether it meets issue 19's targets (and which figures miss), the median and the worst."""
+    import numpy as np
+
+    rows, misses = {}, {}
+    for name, r in objects.items():
+        if "error" in r:
+            misses[name] = [f"refused: {r['error'][:160]}"]
+            continue
+        miss = [
+            f"{k} {r[k]:.3g}"
+            for k, limit in TARGETS.items()
+            if r.get(k) is None or (r[k] < limit if k == "fscore_2mm" else r[k] > limit)
+        ]
+        rows[name] = r
+        if miss:
+            misses[name] = miss
+    f2 = [r["fscore_2mm"] for r in rows.values()]
+    worst = min(rows, key=lambda n: rows[n]["fscore_2mm"]) if rows else None
+    return {
+        "objects": len(objects),
+        "meet_targets": sorted(set(objects) - set(misses)),
+        "miss_targets": misses,
+        "median_fscore_2mm": float(np.median(f2)) if f2 else None,
+        "median_chamfer_mm": float(np.median([r["chamfer_mm"] for r in rows.values()])) if rows else None,
+        "worst": {"object": worst, "fscore_2mm": rows[worst]["fscore_2mm"], "chamfer_mm": rows[worst]["chamfer_mm"]}
+        if worst
+        else None,
+        "targets": {**TARGETS, "median_fscore_2mm": 0.95},
+    }
 
 
 if __name__ == "__main__":

@@ -83,6 +83,49 @@ class CaptureConfig:
         return len(self.elevations_deg) * self.views_per_ring
 
 
+@dataclass(frozen=True)
+class Look:
+    """How the object's surface renders: its MTL's first material (Kd, Ks, Ns), else plain grey."""
+
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
+    specular: float = 0.3
+    shininess: float = 0.5
+    from_mtl: bool = False
+
+
+def _look(mesh: Path) -> Look:
+    """The first material of the OBJ's MTL: diffuse colour, specular (mean of Ks) and shininess (Ns / 1000)."""
+    if mesh.suffix.lower() != ".obj":
+        return Look()
+    values: dict[str, list[float]] = {}
+    for line in mesh.read_text(encoding="utf-8", errors="replace").splitlines():
+        if line.startswith("mtllib "):
+            mtl = (mesh.parent / line.split(None, 1)[1].strip()).resolve()
+            if not mtl.is_file():
+                return Look()
+            seen = 0
+            for row in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
+                words = row.split()
+                if words[:1] == ["newmtl"]:
+                    seen += 1
+                elif seen == 1 and words[:1] in (["Kd"], ["Ks"], ["Ns"]) and len(words) > 1:
+                    try:
+                        values[words[0]] = [float(w) for w in words[1:4]]
+                    except ValueError:
+                        continue
+            break
+    if not values:
+        return Look()
+    kd = (values.get("Kd", [0.7, 0.7, 0.7]) * 3)[:3]
+    ks = values.get("Ks", [0.3])
+    return Look(
+        rgba=(*(float(np.clip(c, 0, 1)) for c in kd), 1.0),
+        specular=float(np.clip(np.mean(ks), 0, 1)),
+        shininess=float(np.clip(values.get("Ns", [500.0])[0] / 1000.0, 0, 1)),
+        from_mtl=True,
+    )
+
+
 def _own_texture(mesh: Path) -> Path | None:
     """The mesh's own texture: the first ``map_Kd`` image of its MTL that exists, else ``<stem>.png``."""
     from assets.importer import obj_textures
@@ -114,10 +157,12 @@ def _scene_xml(
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, world_from_object[:3, :3].ravel())
     pose = f'pos="{" ".join(f"{x:.9g}" for x in world_from_object[:3, 3])}" quat="{" ".join(f"{q:.9g}" for q in quat)}"'
+    look = _look(mesh)
+    shine = f'specular="{look.specular:.4g}"' + (f' shininess="{look.shininess:.4g}"' if look.from_mtl else "")
     obj_material = (
-        f'<texture name="obj" type="2d" file="{texture}"/><material name="obj" texture="obj" specular="0.3"/>'
+        f'<texture name="obj" type="2d" file="{texture}"/><material name="obj" texture="obj" {shine}/>'
         if texture
-        else '<material name="obj" rgba="0.7 0.7 0.7 1" specular="0.3"/>'
+        else f'<material name="obj" rgba="{" ".join(f"{c:.4g}" for c in look.rgba)}" {shine}/>'
     )
     return f"""<mujoco model="capture">
   <visual>
@@ -165,8 +210,8 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
 
     ``texture``: the mesh's UV texture; by default the image its MTL names (``map_Kd``), else ``<mesh
-    stem>.png`` beside it (the layout of this project's assets). A mesh with neither is photographed plain
-    grey, with a notice on stderr.
+    stem>.png`` beside it (the layout of this project's assets). Without one the object has its MTL's
+    colour (Kd), or is plain grey, with a notice on stderr. The MTL's Ks and Ns set how glossy it looks.
     """
     import mujoco
 
@@ -176,7 +221,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     uv = _uv(mesh)
     if texture is None:
         texture = _own_texture(mesh) if uv is not None else None
-        if texture is None:
+        if texture is None and not _look(mesh).from_mtl:
             print(
                 f"reconstruct capture: notice: {mesh.name} has no texture (no UVs, no map_Kd in its MTL, no "
                 f"{mesh.with_suffix('.png').name} beside it): photographing it plain grey; pass --texture IMAGE",

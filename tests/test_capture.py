@@ -156,3 +156,11 @@ def test_capture_paints_the_texture_the_mtl_names_and_says_when_there_is_none(tm
     assert r > 2 * max(g, b)  # red paint on the box
     b, g, r = cv2.imread(str(grey / view["image"]))[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3).mean(0)
     assert max(b, g, r) - min(b, g, r) < 25  # grey
+    # An MTL with a colour and no image: the object has that colour, and nothing needs saying.
+    plain = _textured_box(tmp_path / "blue", with_mtl=False)
+    (plain.parent / "box.mtl").write_text("newmtl paint\nKd 0.05 0.1 0.9\nKs 0.8 0.8 0.8\nNs 800\n")
+    plain.write_text("mtllib box.mtl\nusemtl paint\n" + plain.read_text())
+    blue = capture(cfg, plain, tmp_path / "photos_blue")
+    assert "notice" not in capfd.readouterr().err
+    b, g, r = cv2.imread(str(blue / view["image"]))[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3).mean(0)
+    assert b > 2 * max(g, r)  # the MTL's blue
