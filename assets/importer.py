@@ -335,7 +335,7 @@ def _footprint_yaw(vertices: np.ndarray) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = False, verbose: bool = True) -> Path:
+def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = False, verbose: bool = True) -> Path:  # noqa: PLR0912, PLR0915 (the importer's steps in order (read, units, repair or refuse, pose, write); each is a helper)
     """Turn ``source`` into the asset folder ``out`` (its model ``out/<name>.xml``); returns ``out``.
     Nothing is written unless every step succeeds."""
     from assets.mjcf import AssetSpec, Material, convex_hulls, mass_properties, write_asset

@@ -24,7 +24,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-def main() -> None:
+def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, one JSON)
     import numpy as np
     import torch
 

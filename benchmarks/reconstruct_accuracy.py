@@ -79,7 +79,7 @@ def _renders(names: list[str], asset_dirs: list[Path], path: Path) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR))
 
 
-def main() -> None:
+def main() -> None:  # noqa: PLR0915 (a benchmark script: capture, run and score each object, one JSON)
     import numpy as np
 
     import assets

@@ -86,7 +86,7 @@ def _look(direction: np.ndarray, rng: np.random.Generator, tilt: float) -> np.nd
     return np.column_stack([c * x2 + s * y2, -s * x2 + c * y2, z2])
 
 
-def calibrate(
+def calibrate(  # noqa: PLR0915 (one calibration procedure, step by step (poses, detections, OpenCV, errors))
     camera: Camera,
     width: int,
     height: int,

@@ -289,7 +289,7 @@ def init_from(model, path: Path) -> dict[str, list[str]]:
     return {"kept": [c for c in names if c in old], "new": [c for c in names if c not in old]}
 
 
-def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
+def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:  # noqa: PLR0912, PLR0915 (the training loop; sharing one skeleton with train_grasp is open (issue 23))
     import torch
     from tqdm import tqdm
 

@@ -136,7 +136,7 @@ def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels:
     }
 
 
-def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
+def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:  # noqa: PLR0915 (the training loop; sharing one skeleton with train_detector is open (issue 23))
     """Train (or resume) into ``out``. ``max_steps`` stops early (tests). Returns the last evaluation."""
     from tqdm import tqdm
 

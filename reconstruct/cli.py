@@ -73,7 +73,9 @@ def _parser() -> argparse.ArgumentParser:
         help="cameras.json of known poses (a capture's): skip SfM, to test dense + clean",
     )
     b = sub.add_parser("board", help="the ChArUco board to print for real photos: a PDF at exact scale + board.json")
-    b.add_argument("--out", type=Path, required=True, help="the PDF to write (NAME.json, the board's description, beside it)")
+    b.add_argument(
+        "--out", type=Path, required=True, help="the PDF to write (NAME.json, the board's description, beside it)"
+    )
     b.add_argument("--squares", default="9x7", help="squares across x down (default 9x7)")
     b.add_argument("--square-mm", type=float, default=None, help="square side in mm (default: the largest that fits)")
     b.add_argument("--paper", default="a4", help="a4 (default), letter or a3")
@@ -87,103 +89,112 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _main(args: argparse.Namespace) -> int:
-    if args.command == "capture":
-        from reconstruct.capture import CaptureConfig, capture
+    commands = {"capture": _capture, "board": _board, "run": _run, "evaluate": _evaluate}
+    return commands[args.command](args) if args.command in commands else 2
 
-        try:
-            import mujoco  # noqa: F401  (sets up OpenGL on import)
-        except (ImportError, AttributeError, OSError) as exc:
-            raise gl_error(exc) from None
-        from graspkit.errors import UserError
 
-        try:
-            offset = tuple(float(v) for v in args.offset.split(","))
-        except ValueError:
-            offset = ()
-        if len(offset) != 2:
-            raise UserError(f"--offset must be X,Y in metres, e.g. 0.02,-0.01; got {args.offset!r}")
-        cfg = CaptureConfig(
-            seed=args.seed,
-            width=args.width,
-            height=args.height,
-            views_per_ring=args.views_per_ring,
-            turned_over=args.turned_over,
-            yaw_deg=args.yaw,
-            offset=offset,
-        )
-        out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
-        print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
-        return 0
-    if args.command == "board":
-        from graspkit.errors import UserError
-        from reconstruct.board import PrintConfig, write_board_pdf
+def _capture(args: argparse.Namespace) -> int:
+    from reconstruct.capture import CaptureConfig, capture
 
-        try:
-            squares = tuple(int(v) for v in args.squares.lower().split("x"))
-        except ValueError:
-            squares = ()
-        if len(squares) != 2:
-            raise UserError(f"--squares must be XxY, e.g. 9x7; got {args.squares!r}")
-        cfg = PrintConfig(squares=squares, square_mm=args.square_mm, paper=args.paper.lower())
-        pdf, record = write_board_pdf(cfg, args.out, overwrite=args.overwrite)
-        board = cfg.board()
+    try:
+        import mujoco  # noqa: F401  (sets up OpenGL on import)
+    except (ImportError, AttributeError, OSError) as exc:
+        raise gl_error(exc) from None
+    from graspkit.errors import UserError
+
+    try:
+        offset = tuple(float(v) for v in args.offset.split(","))
+    except ValueError:
+        offset = ()
+    if len(offset) != 2:
+        raise UserError(f"--offset must be X,Y in metres, e.g. 0.02,-0.01; got {args.offset!r}")
+    cfg = CaptureConfig(
+        seed=args.seed,
+        width=args.width,
+        height=args.height,
+        views_per_ring=args.views_per_ring,
+        turned_over=args.turned_over,
+        yaw_deg=args.yaw,
+        offset=offset,
+    )
+    out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
+    print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
+    return 0
+
+
+def _board(args: argparse.Namespace) -> int:
+    from graspkit.errors import UserError
+    from reconstruct.board import PrintConfig, write_board_pdf
+
+    try:
+        squares = tuple(int(v) for v in args.squares.lower().split("x"))
+    except ValueError:
+        squares = ()
+    if len(squares) != 2:
+        raise UserError(f"--squares must be XxY, e.g. 9x7; got {args.squares!r}")
+    cfg = PrintConfig(squares=squares, square_mm=args.square_mm, paper=args.paper.lower())
+    pdf, record = write_board_pdf(cfg, args.out, overwrite=args.overwrite)
+    board = cfg.board()
+    print(
+        f"reconstruct: wrote {pdf} ({board.squares_x}x{board.squares_y} squares of "
+        f"{board.square_length * 1000:g} mm on {cfg.paper}) and {record}; print it at 100% and check the "
+        "ruler measures 100 mm"
+    )
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    import json
+
+    from graspkit.charuco import BoardConfig
+    from reconstruct.hull import HullConfig
+    from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
+
+    cfg = ReconstructConfig(
+        name=args.name,
+        density=args.density,
+        surface=args.surface,
+        hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
+        board_weight=args.board_weight,
+    )
+    from graspkit.files import check_input_dir, check_input_file
+
+    if args.board:
+        check_input_file(args.board, "--board", "board description")
+    if args.turned_over is not None:
+        check_input_dir(args.turned_over, "--turned-over", "photo")
+    board = BoardConfig.load(args.board) if args.board else None
+    facts = reconstruct_asset(
+        cfg,
+        args.photos,
+        args.out,
+        board,
+        args.reference,
+        args.overwrite,
+        args.poses,
+        turned_over=args.turned_over,
+        verbose=args.verbose,
+    )
+    print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
+    print("  " + json.dumps(facts["reconstruction"]))
+    if "quality_vs_reference" in facts:
+        q = facts["quality_vs_reference"]
         print(
-            f"reconstruct: wrote {pdf} ({board.squares_x}x{board.squares_y} squares of "
-            f"{board.square_length * 1000:g} mm on {cfg.paper}) and {record}; print it at 100% and check the "
-            "ruler measures 100 mm"
+            f"  vs reference: chamfer {q['chamfer_mm']:.2f} mm, F@2mm {q['fscore_2mm']:.3f}, volume error {q['volume_error']}"
         )
-        return 0
-    if args.command == "run":
-        import json
+    return 0
 
-        from graspkit.charuco import BoardConfig
-        from reconstruct.hull import HullConfig
-        from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
-        cfg = ReconstructConfig(
-            name=args.name,
-            density=args.density,
-            surface=args.surface,
-            hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
-            board_weight=args.board_weight,
-        )
-        from graspkit.files import check_input_dir, check_input_file
+def _evaluate(args: argparse.Namespace) -> int:
+    from graspkit.files import check_input_dir, check_input_file, check_output_file
+    from reconstruct.evaluate import evaluate, format_metrics
 
-        if args.board:
-            check_input_file(args.board, "--board", "board description")
-        if args.turned_over is not None:
-            check_input_dir(args.turned_over, "--turned-over", "photo")
-        board = BoardConfig.load(args.board) if args.board else None
-        facts = reconstruct_asset(
-            cfg,
-            args.photos,
-            args.out,
-            board,
-            args.reference,
-            args.overwrite,
-            args.poses,
-            turned_over=args.turned_over,
-            verbose=args.verbose,
-        )
-        print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
-        print("  " + json.dumps(facts["reconstruction"]))
-        if "quality_vs_reference" in facts:
-            q = facts["quality_vs_reference"]
-            print(
-                f"  vs reference: chamfer {q['chamfer_mm']:.2f} mm, F@2mm {q['fscore_2mm']:.3f}, volume error {q['volume_error']}"
-            )
-        return 0
-    if args.command == "evaluate":
-        from graspkit.files import check_input_dir, check_input_file, check_output_file
-        from reconstruct.evaluate import evaluate, format_metrics
-
-        check_input_dir(args.asset_dir, "ASSET_DIR", "asset")
-        check_input_file(args.reference, "--reference", "reference mesh")
-        if args.out is not None:
-            check_output_file(args.out, "--out", args.overwrite)
-        print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
-        return 0
-    return 2
+    check_input_dir(args.asset_dir, "ASSET_DIR", "asset")
+    check_input_file(args.reference, "--reference", "reference mesh")
+    if args.out is not None:
+        check_output_file(args.out, "--out", args.overwrite)
+    print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

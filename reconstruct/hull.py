@@ -307,7 +307,7 @@ def seeds_from_others(sets: list[PhotoSet], k: int) -> np.ndarray:
     return np.concatenate(others) if others else np.zeros((0, 3))
 
 
-def carve_sets(
+def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitting it would pass the grid state around)
     sets: list[PhotoSet],
     cfg: HullConfig = HullConfig(),
     progress: bool = False,

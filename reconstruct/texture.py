@@ -42,7 +42,7 @@ class TexturedMesh:
     seen_fraction: float  # of the atlas texels inside charts, those some photo saw
 
 
-def bake_texture(
+def bake_texture(  # noqa: PLR0915 (one bake: atlas, visibility, weights, fill; splitting it would pass the texel state around)
     mesh,
     images: Path,
     K: np.ndarray,
