@@ -31,6 +31,7 @@ def main() -> None:
     )
     result = {
         "benchmark": "dataset_throughput",
+        "command": f"python benchmarks/dataset_throughput.py --scenes {args.scenes} --shard-size {args.shard_size}",
         "scenes": args.scenes,
         "shard_size": args.shard_size,
         "clutter": list(cfg.clutter),

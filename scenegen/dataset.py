@@ -451,6 +451,17 @@ def _check_existing(cfg: DatasetConfig, out: Path) -> None:
         check_output_dir(out)  # not the current folder, and writable
 
 
+def _longest_first(cfg: DatasetConfig, shards: list[int]) -> list[int]:
+    """``shards`` in the order a pool should start them: the most objects first (a scene's cost grows with
+    its objects), so that the last shards to finish are short ones and no worker idles long at the end.
+    The order changes no byte: each shard depends only on (seed, its scene ids)."""
+
+    def objects(j: int) -> int:
+        return sum(scene_config(cfg, i).n_instances for i in cfg.shard_scenes(j))
+
+    return sorted(shards, key=lambda j: (-objects(j), j))
+
+
 def run_shards(
     cfg: DatasetConfig, out: Path, todo: list[int], workers: int, executor: str, ray_address: str | None
 ) -> None:
@@ -683,7 +694,7 @@ def build_dataset(
     if outside:
         record["assets"] = outside
     write_json(out / "dataset.json", record)
-    todo = [j for j in range(cfg.n_shards) if not shard_complete(out, j)]
+    todo = _longest_first(cfg, [j for j in range(cfg.n_shards) if not shard_complete(out, j)])
     t0 = time.perf_counter()
     run_shards(cfg, out, todo, workers, executor, ray_address)
     for stale in (out / "shards").glob(".shard-*.tmp-*"):
