@@ -238,3 +238,33 @@ def test_a_catalogue_object_shares_its_class_scenes_and_new_classes_get_their_ow
     cfg = RunConfig(objects=("cola", "reconstructed/cola"))
     assert cfg.scene_seed("reconstructed/cola", 3, 1) == cfg.scene_seed("cola", 3, 1)
     assert cfg.scene_seed("cola", 3, 1) != cfg.scene_seed("cup", 3, 1)
+
+
+def test_calibrated_hand_eye_runs_a_trial_and_reports_its_error(tmp_path):
+    """--hand-eye calibrated: T_rc estimated from board views held by the robot, recorded per trial."""
+    cfg = RunConfig(objects=("apple",), trials=1, clutter=(1,), seed=5, pictures=0, hand_eye="calibrated")
+    summary = run_benchmark(cfg, tmp_path / "cal", progress=False)
+    record = json.loads((tmp_path / "cal" / "results.jsonl").read_text().splitlines()[0])
+    assert record["hand_eye"]["views"] >= 10
+    assert record["hand_eye"]["translation_error_mm"] < 5.0
+    assert record["hand_eye"]["rotation_error_deg"] < 1.0
+    assert summary["hand_eye"] is not None
+    same = run_benchmark(dataclasses.replace(cfg, hand_eye="true"), tmp_path / "true", progress=False)
+    assert "hand_eye" not in json.loads((tmp_path / "true" / "results.jsonl").read_text().splitlines()[0])
+    assert same["overall"]["trials"] == summary["overall"]["trials"] == 1
+
+
+def test_a_suite_run_appends_to_the_history_and_the_report_shows_the_trend(tmp_path):
+    history = tmp_path / "reports" / "history.jsonl"
+    cfg = RunConfig(objects=("apple",), trials=1, clutter=(1,), seed=5, pictures=0, suite="test-v1")
+    for k in range(2):
+        run_benchmark(cfg, tmp_path / f"run{k}", history=history, progress=False)
+    runs = [json.loads(line) for line in history.read_text().splitlines()]
+    assert [r["suite"] for r in runs] == ["test-v1", "test-v1"]
+    assert runs[0]["success_rate"] == runs[1]["success_rate"]  # same seed, same trials
+    assert set(runs[1]["per_class"]) == {"apple"}
+    html = (tmp_path / "run1" / "report.html").read_text()
+    assert "No drop beyond noise." in html
+    other = dataclasses.replace(cfg, planner="oracle", suite="test-v2")
+    run_benchmark(other, tmp_path / "run2", history=history, progress=False)
+    assert len(history.read_text().splitlines()) == 3  # one file, each suite its own trend
