@@ -215,6 +215,7 @@ def load(name: str) -> mujoco.MjModel:
 
 
 def info(name: str) -> AssetInfo:
+    """The facts of catalogue object ``name`` (its ``asset.json``): mass, extents, hulls, class, source."""
     return read_info(entry(name).folder)
 
 

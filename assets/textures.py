@@ -189,8 +189,10 @@ def fruit(
 
 
 def apple() -> np.ndarray:
+    """The apple's skin texture: (H, W, 3) uint8 RGB, red with a yellow blush (seeded)."""
     return fruit(base=(150, 20, 25), blush=(205, 170, 50), seed=404)
 
 
 def pear() -> np.ndarray:
+    """The pear's skin texture: (H, W, 3) uint8 RGB, green-yellow with a brown blush (seeded)."""
     return fruit(base=(180, 190, 60), blush=(140, 120, 40), seed=505)

@@ -81,6 +81,7 @@ class TrialResult:
 def run_trial(
     cfg: RunConfig, planner: Planner, target: str, clutter: int, repeat: int, pictures: bool = False
 ) -> TrialResult:
+    """One trial (class ``target``, ``clutter`` distractors, repeat ``repeat``): the seeded scene, the planner's grasp, the pose in the robot frame and its execution on the Gen3."""
     from scenegen.config import SceneConfig
     from scenegen.scene import make_scene
 
@@ -180,6 +181,7 @@ def _rate(records: list[dict]) -> dict:
 
 
 def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
+    """``summary.json`` of a run: success rates overall, per class, per clutter level and both, with 95% Wilson intervals, failure causes and timing."""
     causes: dict[str, int] = {}
     for r in records:
         if r["outcome"] != "success":

@@ -181,6 +181,7 @@ PLANNERS = {
 
 
 def make_planner(name: str, grasp_weights: str | None = None, detector_weights: str | None = None) -> Planner:
+    """The planner called ``name`` (oracle, dgbcm-box, dgbcm-mask and their -gt variants) with the given or shipped weights."""
     from graspkit.errors import UserError
 
     if name not in PLANNERS:

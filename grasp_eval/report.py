@@ -35,6 +35,7 @@ NIGHTLY = {
 
 
 def nightly_config(planner: str) -> RunConfig:
+    """The nightly suite's RunConfig for ``planner`` (fixed objects, clutter levels, trials and seed; versioned)."""
     n = NIGHTLY
     return RunConfig(
         planner=planner,

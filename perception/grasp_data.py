@@ -55,6 +55,7 @@ class GraspFile:
 
 
 def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
+    """The grasp items of a scenegen split folder (its ``cornell/`` layout); ``depth`` "noisy" takes each scene's sensor-model depth instead of the perfect one."""
     split_dir = check_input_dir(Path(split_dir), "--data", "split")
     files = sorted(split_dir.glob("cornell/*/pcd*cpos.txt"))
     if not files:
@@ -77,6 +78,7 @@ def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
 
 
 def cornell(root: Path, object_map: dict[str, str] | None = None) -> list[GraspFile]:
+    """The items of the Cornell grasping dataset under ``root`` (``pcdNNNNcpos.txt`` with its RGB and depth); ``object_map``: image -> object, for splits by object."""
     files = sorted(Path(root).rglob("pcd*cpos.txt"))
     if not files:
         raise UserError(f"no pcd*cpos.txt under {root}: is it the Cornell grasping dataset?")
@@ -94,6 +96,7 @@ def cornell(root: Path, object_map: dict[str, str] | None = None) -> list[GraspF
 
 
 def jacquard(root: Path) -> list[GraspFile]:
+    """The items of the Jacquard dataset under ``root`` (``*_grasps.txt`` with its RGB and perfect depth; the object is the folder)."""
     files = sorted(Path(root).rglob("*_grasps.txt"))
     if not files:
         raise UserError(f"no *_grasps.txt under {root}: is it the Jacquard dataset?")

@@ -61,6 +61,7 @@ def detect_grasps(q: np.ndarray, ang: np.ndarray, width: np.ndarray, n: int = 1,
 
 
 def iou(a: GraspRect, b: GraspRect) -> float:
+    """Intersection over union of two grasp rectangles (shapely polygons; 0 for a degenerate one)."""
     pa, pb = Polygon(a.corners()), Polygon(b.corners())
     if not pa.is_valid or not pb.is_valid or pa.area == 0 or pb.area == 0:
         return 0.0
@@ -74,4 +75,5 @@ def angle_difference(a: float, b: float) -> float:
 
 
 def correct(pred: GraspRect, truth: list[GraspRect]) -> bool:
+    """GR-ConvNet's rule: some ground-truth rectangle within ANGLE_THRESHOLD and with IoU above IOU_THRESHOLD."""
     return any(angle_difference(pred.angle, g.angle) < ANGLE_THRESHOLD and iou(pred, g) > IOU_THRESHOLD for g in truth)

@@ -159,6 +159,7 @@ def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
 
 
 def save_detector(model, path: Path, info: dict) -> None:
+    """The detector's weights as fp16 safetensors, with its config and ``info`` in the metadata."""
     save_fp16(model, path, "model", model.cfg, info)
 
 
@@ -290,6 +291,7 @@ def init_from(model, path: Path) -> dict[str, list[str]]:
 
 
 def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:  # noqa: PLR0912, PLR0915 (the training loop; sharing one skeleton with train_grasp is open (issue 23))
+    """Train SOLOv2 on ``cfg.data`` into the run folder ``out`` (checkpoints, ``log.csv``, curves, weights); a rerun resumes. Returns the run's summary."""
     import torch
     from tqdm import tqdm
 

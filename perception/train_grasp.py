@@ -77,6 +77,7 @@ def learning_rate(cfg: TrainGraspConfig, epoch: float) -> float:
 
 
 def grasp_files(cfg: TrainGraspConfig) -> tuple[list, list]:
+    """(train items, validation items) of ``cfg``'s source: a scenegen dataset's splits, or Cornell / Jacquard split by image or object."""
     root = Path(cfg.data)
     if not root.exists():
         raise UserError(f"{root} does not exist: give a dataset folder")
@@ -94,6 +95,7 @@ def _torch(threads: int):
 
 
 def make_model(net: GraspNetConfig):
+    """A fresh GraspNet (improved or original) of ``net``."""
     from perception.grasp_net import GraspNet
 
     return GraspNet(net)

@@ -90,5 +90,6 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
 
 
 def format_metrics(metrics: dict) -> str:
+    """The headline metrics as one line of JSON."""
     keys = ("chamfer_mm", "fscore_2mm", "fscore_5mm", "volume_error", "watertight")
     return json.dumps({k: metrics.get(k) for k in keys})

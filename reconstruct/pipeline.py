@@ -91,6 +91,7 @@ def photo_folder(photos: Path) -> Path:
 
 
 def check_photos(images: Path, min_views: int) -> list[str]:
+    """The photo names in ``images`` after checking there are at least ``min_views`` readable JPEG/PNG files; one-line errors otherwise."""
     check_input_dir(images, "PHOTOS", "photo")
     names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not names:

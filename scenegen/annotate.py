@@ -55,5 +55,6 @@ def coco_for_scene(
 
 
 def visible_pixels(frame: Frame) -> dict[int, int]:
+    """instance id -> its visible pixels in ``frame.instance_mask`` (instances with none are left out)."""
     ids, counts = np.unique(frame.instance_mask, return_counts=True)
     return {int(i): int(c) for i, c in zip(ids, counts, strict=True) if i}

@@ -106,6 +106,7 @@ class DatasetConfig:
 
 
 def scene_id(i: int) -> str:
+    """Scene ``i``'s folder name, ``scene-NNNNNN``."""
     return f"scene-{i:06d}"
 
 
@@ -147,6 +148,7 @@ def _sha256(path: Path) -> str:
 
 
 def shard_dir(out: Path, j: int) -> Path:
+    """Shard ``j``'s folder: ``out/shards/shard-NNNNN``."""
     return out / "shards" / f"shard-{j:05d}"
 
 
@@ -156,6 +158,7 @@ def scene_dir(cfg: DatasetConfig, out: Path, i: int) -> Path:
 
 
 def shard_complete(out: Path, j: int) -> bool:
+    """Whether shard ``j`` is finished: its manifest exists (it is written last, then the folder renamed)."""
     return (shard_dir(out, j) / "manifest.json").is_file()
 
 
@@ -371,6 +374,7 @@ def _inside(corners: np.ndarray, left: int, top: int) -> np.ndarray:
 
 
 def summarise(cfg: DatasetConfig, out: Path, splits: dict[str, list[int]]) -> dict:
+    """``summary.json``'s counts from the shard manifests: scenes, instances and grasps per class, simulated trial outcomes, rejected drops and retries."""
     instances, grasps, rejected, named = Counter(), Counter(), Counter(), Counter()
     retries = []
     trials: dict[str, Counter] = {}

@@ -65,6 +65,7 @@ class Layout:
 
 
 def quat_from_matrix(r: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion, MuJoCo's (w, x, y, z)."""
     import mujoco
 
     q = np.zeros(4)
@@ -73,6 +74,7 @@ def quat_from_matrix(r: np.ndarray) -> np.ndarray:
 
 
 def quat_to_matrix(q) -> np.ndarray:
+    """(4,) quaternion (w, x, y, z) -> (3, 3) rotation."""
     import mujoco
 
     r = np.zeros(9)
@@ -110,6 +112,7 @@ def _centre_radius(name: str) -> tuple[np.ndarray, float]:
 
 
 def bounding_sphere(inst: Instance) -> Sphere:
+    """(centre (3,) world metres, radius m) of the instance's mesh in its pose."""
     centre, radius = _centre_radius(inst.name)
     return quat_to_matrix(inst.quat) @ centre + np.asarray(inst.pos), radius
 
@@ -157,6 +160,7 @@ def drop_all(cfg: SceneConfig, plans: list[DropPlan], placed: list[Sphere]) -> t
 
 
 def sample_appearance(cfg: SceneConfig, rng: np.random.Generator) -> Appearance:
+    """Table texture and colour, lights and object tints drawn from ``cfg``'s ranges."""
     builtin = str(rng.choice(["checker", "gradient", "flat"]))
     base = rng.uniform(0.15, 0.85, 3)
     lights = []
@@ -178,6 +182,7 @@ def sample_appearance(cfg: SceneConfig, rng: np.random.Generator) -> Appearance:
 
 
 def sample_camera(cfg: SceneConfig, rng: np.random.Generator) -> Camera:
+    """A camera looking at the table centre (jittered), from ``cfg``'s distance, elevation and field-of-view ranges."""
     dist = rng.uniform(*cfg.camera_distance)
     elev = np.deg2rad(rng.uniform(*cfg.camera_elevation_deg))
     azim = rng.uniform(-np.pi, np.pi)

@@ -104,6 +104,7 @@ def settle_layout(cfg: SceneConfig) -> tuple[Layout, list[dict], float]:
 
 
 def make_scene(cfg: SceneConfig) -> Scene:
+    """Everything of one scene in memory: settle, render, COCO, grasps, their trials, the sensor model; ``Scene.timings`` holds each stage's wall seconds."""
     clock = _Clock()
     layout, rejected, sim_time = settle_layout(cfg)
     clock.lap("settle")

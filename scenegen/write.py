@@ -35,6 +35,7 @@ def write_tiff(path: Path, image: np.ndarray) -> None:
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:
+    """(H, W, 3) uint8 RGB -> an 8-bit PNG (checked write)."""
     imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
