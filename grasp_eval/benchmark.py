@@ -150,6 +150,7 @@ def run_trial(
         lifted=lifted,
         target_rise_m=round(result.target_rise, 4),
         approach=result.approach,
+        motion=result.motion,
         tool_pose_robot=np.round(pose.grasp if result.approach != "vertical" else pose.vertical[0], 5).tolist(),
     )
     timing.update(ik_s=result.ik_s, sim_s=result.sim_s, wall_s=time.perf_counter() - t0)

@@ -28,6 +28,11 @@ from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xm
 from scenegen.compose import body_name
 
 OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed", "unstable")
+# Kinova Gen3 (7 DoF) joint limits, the lower of the published figures: speed 80 deg/s for the large
+# actuators (joints 1-4) and 70 deg/s for the small ones (5-7), as Kortex's MoveIt configuration sets them;
+# acceleration 5.2 rad/s^2 (large; 297.9 deg/s^2 in the user guide) and 8.6 rad/s^2 (small; Kortex's MoveIt).
+GEN3_MAX_SPEED = np.array([1.3963] * 4 + [1.2218] * 3)  # rad/s
+GEN3_MAX_ACCELERATION = np.array([5.2] * 4 + [8.6] * 3)  # rad/s^2
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
@@ -56,6 +61,7 @@ class Execution:
     sim_s: float = 0.0
     frames: dict = field(default_factory=dict)  # name -> (H, W, 3) uint8 renders, when asked
     approach: str = ""  # which candidate pose was executed
+    motion: dict = field(default_factory=dict)  # peak joint speed and acceleration: commanded, simulated, limits
 
 
 class Executor:
@@ -101,6 +107,9 @@ class Executor:
         d.ctrl[self.h.arm_act] = HOME
         d.ctrl[self.h.grip_act] = GRIPPER_OPEN
         mujoco.mj_forward(m, d)
+        self._last_q, self._last_v = np.array(HOME, float), np.zeros(len(HOME))
+        self._peak_speed, self._peak_acc = np.zeros(len(HOME)), np.zeros(len(HOME))
+        self._peak_sim_speed = np.zeros(len(HOME))
 
     def heights(self) -> dict[int, float]:
         return {i: float(self.data.xipos[b][2]) for i, b in self.body_of.items()}
@@ -136,12 +145,33 @@ class Executor:
             u = s * (len(qs) - 1)
             i = min(int(u), len(qs) - 2) if len(qs) > 1 else 0
             q = qs[0] if len(qs) == 1 else qs[i] + (u - i) * (qs[i + 1] - qs[i])
+            self._track(q)
             d.ctrl[self.h.arm_act] = q
             d.ctrl[self.h.grip_act] = grip
             mujoco.mj_step(m, d)
+            self._peak_sim_speed = np.maximum(self._peak_sim_speed, np.abs(d.qvel[self.h.dof]))
             if watch is not None and (hit := watch()) is not None:
                 return hit
         return None
+
+    def _track(self, q: np.ndarray) -> None:
+        """The commanded motion's peak speed and acceleration per joint (finite differences of the targets)."""
+        v = (q - self._last_q) / self.dt
+        a = (v - self._last_v) / self.dt
+        self._peak_speed = np.maximum(self._peak_speed, np.abs(v))
+        self._peak_acc = np.maximum(self._peak_acc, np.abs(a))
+        self._last_q, self._last_v = np.array(q, float), v
+
+    def motion(self) -> dict:
+        """Peak joint speed (rad/s) and acceleration (rad/s^2) of the motion so far, commanded and
+        simulated, each as the largest fraction of the Gen3's limit over the joints."""
+        return {
+            "peak_speed_rad_s": round(float(self._peak_speed.max()), 4),
+            "peak_acceleration_rad_s2": round(float(self._peak_acc.max()), 3),
+            "speed_of_limit": round(float((self._peak_speed / GEN3_MAX_SPEED).max()), 4),
+            "acceleration_of_limit": round(float((self._peak_acc / GEN3_MAX_ACCELERATION).max()), 4),
+            "simulated_speed_of_limit": round(float((self._peak_sim_speed / GEN3_MAX_SPEED).max()), 4),
+        }
 
     def render(self, camera: str, width: int = 480, height: int = 360) -> np.ndarray:
         with mujoco.Renderer(self.model, height, width) as r:
@@ -205,7 +235,9 @@ class Executor:
             h = self.heights()
             lifted = [i for i in h if h[i] - z0[i] > cfg.success_height]
             rise = max((h[i] - z0[i] for i in target_ids), default=0.0)
-            return Execution(outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out, used)
+            return Execution(
+                outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out, used, self.motion()
+            )
 
         watch = lambda: self._bad_contact(targets)  # noqa: E731
         hit = self._follow([np.array(HOME), q_pre], cfg.transit_time, GRIPPER_OPEN, watch)

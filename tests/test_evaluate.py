@@ -79,3 +79,15 @@ def test_volume_error_against_a_textured_visual_mesh():
     m = compare_meshes(assets.watertight_mesh("cola"), visual, CFG)
     assert m["volume_error"] is not None
     assert m["volume_error"] < 0.01
+
+
+def test_a_box_of_twelve_triangles_is_measured():
+    """trimesh's closest-point search ran out of memory on a 12-triangle box (tens of millions of candidates)."""
+    import trimesh
+
+    box = trimesh.creation.box((0.06, 0.06, 0.06))
+    bigger = box.copy()
+    bigger.apply_scale(1.01)
+    m = compare_meshes(bigger, box, CFG)
+    assert m["chamfer_mm"] == pytest.approx(0.3, abs=0.02)  # faces 0.3 mm out
+    assert m["volume_error"] == pytest.approx(1.01**3 - 1, rel=1e-6)
