@@ -59,16 +59,18 @@ def _closed_volume(mesh) -> float | None:
     return float(geometry.volume) if geometry.is_watertight else None
 
 
-def _fine(mesh, max_edge: float = 0.004):
-    """The same surface with no edge longer than ``max_edge`` metres: trimesh's closest-point search
-    gathers every face whose box is near a point, and a box of 12 triangles (or a decimated surface with
-    long slivers) makes that tens of millions of candidates (MemoryError)."""
-    import trimesh
+def _distances(mesh, points: np.ndarray) -> np.ndarray:
+    """(N,) distance of each point to ``mesh``'s surface, metres: Open3D's Embree BVH (float32: about
+    0.1 um at these sizes), which stays fast however far the points lie; trimesh's closest-point search
+    takes every face as a candidate for far points and ran out of memory (and minutes) on a
+    reconstruction far off its reference."""
+    import open3d as o3d
 
-    if float(np.max(mesh.edges_unique_length, initial=0.0)) <= max_edge:
-        return mesh
-    v, f = trimesh.remesh.subdivide_to_size(np.asarray(mesh.vertices), np.asarray(mesh.faces), max_edge)
-    return trimesh.Trimesh(v, f, process=False)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32))
+    )
+    return scene.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(np.float64)
 
 
 def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
@@ -77,8 +79,8 @@ def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
 
     a, _ = trimesh.sample.sample_surface(asset, cfg.samples, seed=cfg.seed)
     r, _ = trimesh.sample.sample_surface(reference, cfg.samples, seed=cfg.seed + 1)
-    d_ar = trimesh.proximity.closest_point(_fine(reference), a)[1]  # asset points -> reference surface
-    d_ra = trimesh.proximity.closest_point(_fine(asset), r)[1]
+    d_ar = _distances(reference, a)  # asset points -> reference surface
+    d_ra = _distances(asset, r)
     out = {"chamfer_mm": 1000 * 0.5 * (d_ar.mean() + d_ra.mean()), "samples": cfg.samples}
     for t in cfg.thresholds_mm:
         precision, recall = float(np.mean(d_ar * 1000 < t)), float(np.mean(d_ra * 1000 < t))

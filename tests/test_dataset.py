@@ -39,6 +39,11 @@ CLI = [
 ]
 
 
+def _finished(out: Path) -> list[int]:
+    """Ids of the shards whose manifest exists (finished)."""
+    return sorted(int(p.parent.name.split("-")[1]) for p in (out / "shards").glob("shard-*/manifest.json"))
+
+
 def _files(folder: Path) -> dict[str, bytes]:
     return {
         str(p.relative_to(folder)): p.read_bytes()
@@ -112,17 +117,18 @@ def test_sigkill_then_rerun_gives_the_same_bytes(dataset, tmp_path):
         [*CLI, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
     deadline = time.time() + 120
-    while not (out / "shards" / "shard-00000" / "manifest.json").exists():
+    while not _finished(out):  # the first shard done (shards start longest first, not in id order)
         assert proc.poll() is None, "the run ended before it could be killed"
         assert time.time() < deadline
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not (out / "shards" / "shard-00002").exists()  # killed part-way
+    finished = _finished(out)
+    assert len(finished) < CFG.n_shards  # killed part-way
     done = subprocess.run([*CLI, "--out", str(out)], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     runs = [json.loads(line) for line in (out / "logs" / "runs.jsonl").read_text().splitlines()]
-    assert 0 not in runs[-1]["shards_built"]  # the finished shard was not rebuilt
+    assert not set(finished) & set(runs[-1]["shards_built"])  # the finished shards were not rebuilt
     assert _files(out) == _files(dataset)
 
 

@@ -17,7 +17,7 @@ CFG = EvalConfig(samples=20_000)
 def test_a_mesh_against_itself_is_perfect():
     mesh = assets.watertight_mesh("cola")
     m = compare_meshes(mesh, mesh, CFG)
-    assert m["chamfer_mm"] < 1e-6  # point-to-surface: no sampling floor
+    assert m["chamfer_mm"] < 1e-3  # point-to-surface: no sampling floor (float32 distances: ~0.1 um)
     assert m["fscore_2mm"] == 1.0
     assert m["volume_error"] == pytest.approx(0.0)
     assert m["watertight"]
