@@ -79,7 +79,7 @@ def _renders(names: list[str], asset_dirs: list[Path], path: Path) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR))
 
 
-def main() -> None:  # noqa: PLR0915 (a benchmark script: capture, run and score each object, one JSON)
+def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run and score each object, one JSON)
     import numpy as np
 
     import assets
@@ -231,11 +231,12 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: capture, run and score
                     )
         if args.picture and pictures:
             _picture(pictures, args.picture)
-            _renders(
-                [p[0] for p in pictures],
-                [Path(tmp) / p[0] / "asset" for p in pictures],
-                args.picture.with_name(args.picture.stem + "_render.png"),
-            )
+            if args.library is None:  # MuJoCo renders of the shipped asset beside its reconstruction
+                _renders(
+                    [p[0] for p in pictures],
+                    [Path(tmp) / p[0] / "asset" for p in pictures],
+                    args.picture.with_name(args.picture.stem + "_render.png"),
+                )
     targets = {
         "chamfer_mm": ("<=", 1.0),
         "fscore_2mm": (">=", 0.95),
