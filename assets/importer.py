@@ -84,10 +84,11 @@ def _rgba(colour) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in np.clip(c, 0, 1))
 
 
-def obj_textures(obj: Path) -> dict[str, Path]:
-    """material name -> the image its MTL's ``map_Kd`` names, resolved against the MTL's own folder
-    (trimesh does not follow a path that leaves the OBJ's folder, e.g. ``../textures/x.png``)."""
-    out: dict[str, Path] = {}
+def obj_materials(obj: Path) -> dict[str, dict]:
+    """material name -> what the OBJ's MTL files say of it, in file order: ``Kd``, ``Ks`` (lists of floats),
+    ``Ns`` (float) and ``map_Kd`` (the image, resolved against the MTL's own folder: trimesh does not follow
+    a path that leaves the OBJ's folder, e.g. ``../textures/x.png``). Unreadable numbers are left out."""
+    out: dict[str, dict] = {}
     for line in obj.read_text(encoding="utf-8", errors="replace").splitlines():
         if not line.startswith("mtllib "):
             continue
@@ -99,10 +100,24 @@ def obj_textures(obj: Path) -> dict[str, Path]:
             words = row.strip().split()
             if words[:1] == ["newmtl"] and len(words) > 1:
                 name = words[1]
-            elif words[:1] == ["map_Kd"] and name is not None and len(words) > 1:
+                out.setdefault(name, {})
+            elif name is None or len(words) < 2:
+                continue
+            elif words[0] == "map_Kd":
                 image = Path(words[-1])  # options (-s, -o ...) come before the file name
-                out[name] = image if image.is_absolute() else (mtl.parent / image).resolve()
+                out[name]["map_Kd"] = image if image.is_absolute() else (mtl.parent / image).resolve()
+            elif words[0] in ("Kd", "Ks", "Ns"):
+                try:
+                    values = [float(w) for w in words[1:4]]
+                except ValueError:
+                    continue
+                out[name][words[0]] = values[0] if words[0] == "Ns" else values
     return out
+
+
+def obj_textures(obj: Path) -> dict[str, Path]:
+    """material name -> the image its MTL's ``map_Kd`` names (see :func:`obj_materials`)."""
+    return {name: m["map_Kd"] for name, m in obj_materials(obj).items() if "map_Kd" in m}
 
 
 def _part_of(mesh, textures: dict[str, Path] | None = None) -> Part:

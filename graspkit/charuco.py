@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from graspkit.errors import UserError
+from graspkit.files import write_text
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,8 @@ class BoardConfig:
         )
 
     def save(self, path: Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
+        """``path`` as JSON (written atomically)."""
+        write_text(path, json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
 
     @staticmethod
     def load(path: Path) -> BoardConfig:

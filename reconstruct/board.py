@@ -16,7 +16,7 @@ import cv2
 
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
-from graspkit.files import check_output_file, imwrite
+from graspkit.files import check_output_file, imwrite, write_bytes
 
 PAPERS_MM = {"a4": (210.0, 297.0), "letter": (215.9, 279.4), "a3": (297.0, 420.0)}
 MARGIN_MM = 12.0  # what office printers leave unprinted, with room to spare
@@ -118,11 +118,6 @@ def write_board_pdf(cfg: PrintConfig, out: Path, overwrite: bool = False) -> tup
         f"{board.marker_length * 1000:g} mm, {board.dictionary}; keep {record.name} with the photos "
         f"(reconstruct run --board {record.name})"
     )
-    tmp_pdf = out.with_name(f".{out.name}.tmp")
-    try:
-        pdf.output(str(tmp_pdf))
-        tmp_pdf.replace(out)
-    finally:
-        tmp_pdf.unlink(missing_ok=True)
+    write_bytes(out, bytes(pdf.output()))
     board.save(record)
     return out, record

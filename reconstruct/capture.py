@@ -95,33 +95,18 @@ class Look:
 
 def _look(mesh: Path) -> Look:
     """The first material of the OBJ's MTL: diffuse colour, specular (mean of Ks) and shininess (Ns / 1000)."""
-    if mesh.suffix.lower() != ".obj":
-        return Look()
-    values: dict[str, list[float]] = {}
-    for line in mesh.read_text(encoding="utf-8", errors="replace").splitlines():
-        if line.startswith("mtllib "):
-            mtl = (mesh.parent / line.split(None, 1)[1].strip()).resolve()
-            if not mtl.is_file():
-                return Look()
-            seen = 0
-            for row in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
-                words = row.split()
-                if words[:1] == ["newmtl"]:
-                    seen += 1
-                elif seen == 1 and words[:1] in (["Kd"], ["Ks"], ["Ns"]) and len(words) > 1:
-                    try:
-                        values[words[0]] = [float(w) for w in words[1:4]]
-                    except ValueError:
-                        continue
-            break
+    from assets.importer import obj_materials
+
+    materials = obj_materials(mesh) if mesh.suffix.lower() == ".obj" else {}
+    values = next(iter(materials.values()), {})
+    values = {k: v for k, v in values.items() if k in ("Kd", "Ks", "Ns")}
     if not values:
         return Look()
     kd = (values.get("Kd", [0.7, 0.7, 0.7]) * 3)[:3]
-    ks = values.get("Ks", [0.3])
     return Look(
         rgba=(*(float(np.clip(c, 0, 1)) for c in kd), 1.0),
-        specular=float(np.clip(np.mean(ks), 0, 1)),
-        shininess=float(np.clip(values.get("Ns", [500.0])[0] / 1000.0, 0, 1)),
+        specular=float(np.clip(np.mean(values.get("Ks", [0.3])), 0, 1)),
+        shininess=float(np.clip(values.get("Ns", 500.0) / 1000.0, 0, 1)),
         from_mtl=True,
     )
 
@@ -147,6 +132,7 @@ def _uv(path: Path) -> np.ndarray | None:
 def _scene_xml(
     mesh: Path,
     texture: Path | None,
+    look: Look,
     board_obj: Path,
     board_png: Path,
     cfg: CaptureConfig,
@@ -157,7 +143,6 @@ def _scene_xml(
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, world_from_object[:3, :3].ravel())
     pose = f'pos="{" ".join(f"{x:.9g}" for x in world_from_object[:3, 3])}" quat="{" ".join(f"{q:.9g}" for q in quat)}"'
-    look = _look(mesh)
     shine = f'specular="{look.specular:.4g}"' + (f' shininess="{look.shininess:.4g}"' if look.from_mtl else "")
     obj_material = (
         f'<texture name="obj" type="2d" file="{texture}"/><material name="obj" texture="obj" {shine}/>'
@@ -219,9 +204,10 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     if not mesh.is_file():
         raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
     uv = _uv(mesh)
+    look = _look(mesh)
     if texture is None:
         texture = _own_texture(mesh) if uv is not None else None
-        if texture is None and not _look(mesh).from_mtl:
+        if texture is None and not look.from_mtl:
             print(
                 f"reconstruct capture: notice: {mesh.name} has no texture (no UVs, no map_Kd in its MTL, no "
                 f"{mesh.with_suffix('.png').name} beside it): photographing it plain grey; pass --texture IMAGE",
@@ -240,7 +226,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         write_board_mesh(work / "board.obj", cfg.board)
         world_from_object = cfg.world_from_object(load_mesh(mesh, process=False).vertices)
         model = mujoco.MjModel.from_xml_string(
-            _scene_xml(mesh, texture, work / "board.obj", board_png, cfg, world_from_object)
+            _scene_xml(mesh, texture, look, work / "board.obj", board_png, cfg, world_from_object)
         )
         data = mujoco.MjData(model)
         cams = camera_poses(cfg, rng)

@@ -41,22 +41,32 @@ class Prepared:
     notes: list[str] = field(default_factory=list)
 
 
+def unreadable_photo(path: Path) -> UserError:
+    """The one-line error for a photo that cannot be read."""
+    return UserError(f"cannot read the photo {path} (corrupt or not an image); remove or replace it")
+
+
 def _stored_pixels(path: Path) -> np.ndarray | None:
     """The photo's pixels as stored (the EXIF orientation tag ignored), BGR."""
     return cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
 
 
-def _exif(path: Path) -> tuple[float | None, bool]:
-    """(EXIF FocalLengthIn35mmFilm in mm or None, whether an orientation tag asks readers to turn it)."""
+def _header(path: Path) -> tuple[tuple[int, int], float | None, bool]:
+    """From the file's header alone (no pixels decoded): ((width, height) as stored, EXIF
+    FocalLengthIn35mmFilm in mm or None, whether an orientation tag asks readers to turn it)."""
     from PIL import Image
 
     try:
         with Image.open(path) as img:
+            size = img.size
             exif = img.getexif()
-            value, tagged = exif.get_ifd(_EXIF_IFD).get(_F35), exif.get(_ORIENTATION, 1) not in (1, None)
+    except (OSError, ValueError):
+        raise unreadable_photo(path) from None
+    try:
+        value, tagged = exif.get_ifd(_EXIF_IFD).get(_F35), exif.get(_ORIENTATION, 1) not in (1, None)
     except (OSError, ValueError, AttributeError):
-        return None, False
-    return _focal(value), tagged
+        return size, None, False
+    return size, _focal(value), tagged
 
 
 def _focal(value) -> float | None:
@@ -70,12 +80,8 @@ def _focal(value) -> float | None:
 def prepare_photos(images: Path, names: list[str], scratch: Path, max_side: int = MAX_SIDE) -> Prepared:
     """See the module docstring. ``names``: the photos of ``images`` to use (checked readable already)."""
     images = Path(images)
-    shapes = {}
-    for n in names:
-        img = _stored_pixels(images / n)
-        if img is None:
-            raise UserError(f"cannot read the photo {images / n} (corrupt or not an image); remove or replace it")
-        shapes[n] = img.shape[1], img.shape[0]
+    headers = {n: _header(images / n) for n in names}
+    shapes = {n: size for n, (size, _, _) in headers.items()}
     landscape = Counter(w >= h for w, h in shapes.values())
     wide = landscape[True] >= landscape[False]  # the set's orientation: most photos'
     turned = tuple(n for n, (w, h) in shapes.items() if (w > h) != wide and w != h)
@@ -88,9 +94,8 @@ def prepare_photos(images: Path, names: list[str], scratch: Path, max_side: int 
     (w, h), _ = sizes.most_common(1)[0]
     scale = min(1.0, max_side / max(w, h))
     size = (round(w * scale), round(h * scale))
-    exif = [_exif(images / n) for n in names]
-    f35 = [f for f, _ in exif if f is not None]
-    tagged = sum(t for _, t in exif)  # readers disagree on these (OpenCV turns them, COLMAP does not): rewrite
+    f35 = [f for _, f, _ in headers.values() if f is not None]
+    tagged = sum(t for _, _, t in headers.values())  # readers disagree on these (OpenCV turns them, COLMAP not)
     focal = float(np.median(f35)) / 36.0 * max(size) if f35 else None
     notes = []
     if turned:
@@ -106,6 +111,8 @@ def prepare_photos(images: Path, names: list[str], scratch: Path, max_side: int 
     scratch.mkdir(parents=True, exist_ok=True)
     for n in names:
         img = _stored_pixels(images / n)
+        if img is None:  # a header PIL reads over pixels OpenCV cannot decode
+            raise unreadable_photo(images / n)
         if n in turned:
             img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)  # either quarter turn: the same camera, turned 180 deg
         if scale < 1.0:

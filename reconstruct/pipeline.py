@@ -32,6 +32,7 @@ from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
 from reconstruct.hull import HullConfig
+from reconstruct.photos import unreadable_photo
 from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
 
@@ -98,7 +99,7 @@ def check_photos(images: Path, min_views: int) -> list[str]:
         raise UserError(f"no JPEG or PNG photos in {images}; point at the folder of photos")
     for n in names:
         if cv2.imread(str(images / n)) is None:
-            raise UserError(f"cannot read the photo {images / n} (corrupt or not an image); remove or replace it")
+            raise unreadable_photo(images / n)
     if len(names) < min_views:
         raise UserError(
             f"only {len(names)} photos in {images}; take at least {min_views} (about 20-70, in rings around the object)"

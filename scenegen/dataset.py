@@ -672,6 +672,12 @@ def interrupted_note(out: Path) -> str:
     return f"{done} finished shard(s) are kept in {out}/shards; run the same command again to resume"
 
 
+def _remove_stale(out: Path) -> None:
+    """Remove the temporary folders of unfinished shards and splits (never renamed: never complete)."""
+    for stale in list((out / "shards").glob(".shard-*.tmp-*")) + list(out.glob(".*.tmp-*")):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
 def build_dataset(
     cfg: DatasetConfig, out: Path, workers: int = 1, executor: str = "local", ray_address: str | None = None
 ) -> dict:
@@ -687,8 +693,7 @@ def build_dataset(
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
-    for stale in list((out / "shards").glob(".shard-*.tmp-*")) + list(out.glob(".*.tmp-*")):
-        shutil.rmtree(stale, ignore_errors=True)  # left by an interrupted run
+    _remove_stale(out)  # left by an interrupted run
     splits = split_assignment(cfg)
     record = {"format_version": DATASET_FORMAT_VERSION, "config": cfg, "splits": splits, "versions": versions()}
     ids = category_ids(cfg.classes)
@@ -701,8 +706,7 @@ def build_dataset(
     todo = _longest_first(cfg, [j for j in range(cfg.n_shards) if not shard_complete(out, j)])
     t0 = time.perf_counter()
     run_shards(cfg, out, todo, workers, executor, ray_address)
-    for stale in (out / "shards").glob(".shard-*.tmp-*"):
-        shutil.rmtree(stale, ignore_errors=True)  # left by a worker that died mid-shard (its shard was rerun)
+    _remove_stale(out)  # left by a worker that died mid-shard (its shard was rerun)
     elapsed = time.perf_counter() - t0
     stats = {split: merge_split(cfg, out, split, ids) for split, ids in splits.items() if ids}
     summary = summarise(cfg, out, splits)

@@ -133,11 +133,8 @@ class GripperTrials:
         n = max(1, round(seconds / self._dt))
         a, v, inv_dt = self._free, self._dof, 1.0 / self._dt
         start = self._cmd_pos.copy() if start is None else start
-        if path is None:
-            poses = np.broadcast_to(start, (n, 3))
-        else:
-            s = (np.arange(n) + 1.0)[:, None] / n
-            poses = start + path(s * s * (3 - 2 * s))  # (n, 3): every step's commanded position at once
+        # (n, 3): every step's commanded position at once
+        poses = np.broadcast_to(start, (n, 3)) if path is None else start + path(_eased(n))
         quat = self._cmd_quat
         # Views into MjData (its arrays never move): the per-step work is three in-place numpy calls.
         lin_q, ang_q, lin_v, ang_v = d.qpos[a : a + 3], d.qpos[a + 3 : a + 7], d.qvel[v : v + 3], d.qvel[v + 3 : v + 6]
@@ -166,13 +163,13 @@ class GripperTrials:
         m, d, a = self.model, self.data, self._free
         n = max(1, round(seconds / self._dt))
         start = self._cmd_pos.copy()
+        eased = _eased(n)
         for k in range(n):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            if self._touching():
+            if self._gripper_contacts() is not None:  # touching: from here on, the dynamics
                 return self._dynamic_approach(offset, seconds, target, k, start)
-            s = (k + 1) / n
-            d.qpos[a : a + 3] = start + s * s * (3 - 2 * s) * offset
+            d.qpos[a : a + 3] = start + eased[k] * offset
         self._cmd_pos = start + offset
         mujoco.mj_forward(m, d)
         return None
@@ -189,17 +186,9 @@ class GripperTrials:
         self._run(seconds, lambda s: s * offset, watch=watch, first=k, start=start)
         return hit[0] if hit else None
 
-    def _touching(self) -> bool:
-        """Does the gripper touch anything (after a collision pass)?"""
-        d = self.data
-        if d.ncon == 0:
-            return False
-        mine = self._is_gripper[self.model.geom_bodyid[d.contact.geom[: d.ncon]]]
-        return bool(np.any(mine[:, 0] != mine[:, 1]))
-
-    def _approach_contact(self, target_body: int) -> str | None:
-        """'collision' if the gripper touches anything but the target, 'blocked' if anything but a pad
-        touches the target or a pad presses in deeper than 3 mm, else None."""
+    def _gripper_contacts(self):
+        """(pair, geoms, bodies, mine) of the current contacts, ``pair`` marking those between the gripper
+        and anything else (``mine``: which side is the gripper's); None when the gripper touches nothing."""
         d = self.data
         if d.ncon == 0:
             return None
@@ -207,8 +196,16 @@ class GripperTrials:
         bodies = self.model.geom_bodyid[geoms]
         mine = self._is_gripper[bodies]
         pair = mine[:, 0] != mine[:, 1]
-        if not pair.any():
+        return (pair, geoms, bodies, mine) if pair.any() else None
+
+    def _approach_contact(self, target_body: int) -> str | None:
+        """'collision' if the gripper touches anything but the target, 'blocked' if anything but a pad
+        touches the target or a pad presses in deeper than 3 mm, else None."""
+        found = self._gripper_contacts()
+        if found is None:
             return None
+        pair, geoms, bodies, mine = found
+        d = self.data
         other = np.where(mine[:, 0], bodies[:, 1], bodies[:, 0])[pair]
         if np.any(other != target_body):
             return "collision"
@@ -264,6 +261,12 @@ class GripperTrials:
         if any(h[i] - z0[i] > 0.02 for i in h if i != grasp.instance_id):
             return Trial("neighbour", lifted)
         return Trial("success", lifted)
+
+
+def _eased(n: int) -> np.ndarray:
+    """(n, 1) progress of each of ``n`` steps along a path, eased in and out (smoothstep)."""
+    s = (np.arange(n) + 1.0)[:, None] / n
+    return s * s * (3 - 2 * s)
 
 
 def rotated(grasp: Grasp, camera: Camera, angle: float) -> Grasp:
