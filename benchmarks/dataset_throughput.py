@@ -45,6 +45,9 @@ def main() -> None:
             build_dataset(cfg, Path(tmp) / "ds", workers=workers)
             result[f"scenes_per_s_{workers}_workers"] = args.scenes / (time.perf_counter() - t0)
     result["speedup_2_over_1"] = result["scenes_per_s_2_workers"] / result["scenes_per_s_1_workers"]
+    from graspkit.provenance import provenance
+
+    result["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(result, indent=2))
 
 

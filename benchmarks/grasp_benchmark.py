@@ -87,6 +87,9 @@ def main() -> None:
         "median_wall_per_trial_s": s["timing_s"]["median_wall_per_trial"],
         "total_s": round(time.perf_counter() - t0, 1),
     }
+    from graspkit.provenance import provenance
+
+    out["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

@@ -89,6 +89,9 @@ def main() -> None:
                 "analytic_by_quality_rank": {k: rate(by_rank[k]) for k in ("best", "middle", "worst") if k in by_rank},
             }
         )
+    from graspkit.provenance import provenance
+
+    out["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

@@ -89,6 +89,9 @@ def main() -> None:
             "share_iou_below_0.9": round(float((iou < 0.9).mean()), 4),
             "share_iou_below_0.95": round(float((iou < 0.95).mean()), 4),
         }
+    from graspkit.provenance import provenance
+
+    out["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

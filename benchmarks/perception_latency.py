@@ -126,6 +126,11 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
             )
     if shipped_detector is not None:
         out["solov2_ms"]["detect_640x480_frame_shipped"] = timed(lambda: detect(shipped_detector, scene.frame.rgb))
+    from graspkit.provenance import provenance
+
+    detector = args.detector_weights or (SHIPPED_DETECTOR if SHIPPED_DETECTOR.exists() else None)
+    # no --weights: the grasp network is untrained (its speed does not depend on its weights)
+    out["provenance"] = provenance({"grasp": args.weights, "detector": detector}, ("torch",))
     print(json.dumps(out, indent=2))
 
 

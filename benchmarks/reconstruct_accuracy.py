@@ -246,6 +246,9 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     }
     out["targets"] = {k: f"{op} {v}" for k, (op, v) in targets.items()}
     out["summary"] = _summary(out["objects"])
+    from graspkit.provenance import provenance
+
+    out["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

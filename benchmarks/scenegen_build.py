@@ -112,6 +112,9 @@ def main() -> None:
         "stage_s_per_scene": {m: {k: round(v / n, 4) for k, v in s.items()} for m, s in stages.items()},
         "cpu_count": os.cpu_count(),
     }
+    from graspkit.provenance import provenance
+
+    result["provenance"] = provenance()  # the commit and tool versions this ran on
     print(json.dumps(result, indent=2))
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from pathlib import Path
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -45,10 +46,11 @@ class Plan:
 
 
 class Planner(Protocol):
-    """``name``; ``plan``. A planner that reads the scene's grasp labels sets ``needs_labels = True``: the
+    """``name``; ``weights`` (role -> the weights file it loaded, recorded in every report); ``plan``. A planner that reads the scene's grasp labels sets ``needs_labels = True``: the
     benchmark then runs scenegen's simulated label trials for its scenes (seconds a scene)."""
 
     name: str
+    weights: dict[str, Path]
 
     def plan(self, obs: Observation, target: str) -> Plan: ...
 
@@ -59,6 +61,7 @@ class OraclePlanner:
 
     name = "oracle"
     needs_labels = True  # the scene's simulation-verified grasp labels
+    weights: ClassVar[dict[str, Path]] = {}  # none: it reads the labels
 
     def plan(self, obs: Observation, target: str) -> Plan:
         scene = obs.truth
@@ -90,6 +93,7 @@ class FixedPlanner:
     """Always the given plan (tests: a grasp on the wrong object, in empty space)."""
 
     name = "fixed"
+    weights: ClassVar[dict[str, Path]] = {}
 
     def __init__(self, plan: Plan):
         self._plan = plan
@@ -142,8 +146,10 @@ class DgbcmPlanner:
         self.rule, self.detector = rule, detector
         self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
         find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
+        self.weights = {"grasp": grasp}
         if detector == "solov2":
             detector_file = weights_or_shipped(detector_weights, "detector", "--detector-weights")
+            self.weights["detector"] = detector_file
             find = solov2_detector(load_detector(detector_file, "--detector-weights"), min_score)
         elif detector != "truth":
             raise ValueError(f"detector must be solov2 or truth, got {detector!r}")

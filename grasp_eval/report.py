@@ -21,7 +21,7 @@ from grasp_eval.benchmark import RunConfig, run_trial, summarise
 from grasp_eval.planners import make_planner
 from graspkit.errors import UserError
 from graspkit.files import imwrite, write_text
-from graspkit.provenance import atomic_output_dir, dumps, versions, write_json
+from graspkit.provenance import atomic_output_dir, dumps, provenance, write_json
 
 #: The nightly suite: fixed and versioned; change it only with a new version.
 NIGHTLY = {
@@ -72,8 +72,9 @@ def run_benchmark(
         (tmp / "results.jsonl").write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
         write_json(tmp / "timing.json", {"trials": timings})
         summary = summarise(cfg, records, timings)
+        summary["provenance"] = provenance(getattr(planner, "weights", {}), ("pin", "torch"))
         write_json(tmp / "summary.json", summary)
-        write_json(tmp / "config.json", {"config": cfg, "versions": versions(("pin",))})
+        write_json(tmp / "config.json", {"config": cfg, "provenance": summary["provenance"]})
         trend = []
         if history is not None and cfg.suite:
             trend = _append_history(history, cfg, summary)
@@ -113,7 +114,10 @@ def _append_history(history: Path, cfg: RunConfig, summary: dict) -> list[dict]:
         "success_rate": summary["success_rate"],
         "trials": summary["overall"]["trials"],
         "per_class": {k: v["success_rate"] for k, v in summary["per_class"].items()},
-        "versions": {k: v for k, v in versions().items() if k in ("graspkit", "mujoco")},
+        "versions": {k: v for k, v in summary["provenance"]["versions"].items() if k in ("graspkit", "mujoco")},
+        "commit": summary["provenance"]["commit"],
+        "dirty": summary["provenance"]["dirty"],
+        "weights_sha256": {k: v["sha256"] for k, v in summary["provenance"].get("weights", {}).items()},
     }
     runs = [*read_history(history), json.loads(dumps(entry))]
     with history.open("a") as f:
@@ -178,6 +182,22 @@ def _bars(title: str, rows: dict[str, dict]) -> str:
     return "".join(parts)
 
 
+def _suite(cfg: RunConfig) -> str:
+    return f"suite {html.escape(cfg.suite)}" if cfg.suite else "an ad hoc run (no suite, no trend)"
+
+
+def _provenance_html(p: dict) -> str:
+    """The commit (flagged when the tree was dirty), the weights' sha256 and the tool versions, as a table."""
+    e = html.escape
+    commit = p.get("commit") or "not a git checkout"
+    if p.get("dirty"):
+        commit += " (with uncommitted changes)"
+    rows = [("commit", commit)]
+    rows += [(f"{k} weights", f"{v['file']} sha256 {v['sha256']}") for k, v in p.get("weights", {}).items()]
+    rows += [(k, v) for k, v in p.get("versions", {}).items()]
+    return "<table>" + "".join(f"<tr><td>{e(str(k))}</td><td>{e(str(v))}</td></tr>" for k, v in rows) + "</table>"
+
+
 def _html(cfg: RunConfig, summary: dict, records: list[dict], shown: list[dict], trend: list[dict]) -> str:
     e = html.escape
     causes = "".join(f"<tr><td>{e(k)}</td><td>{v}</td></tr>" for k, v in summary["failure_causes"].items()) or (
@@ -218,7 +238,7 @@ def _html(cfg: RunConfig, summary: dict, records: list[dict], shown: list[dict],
 <style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}
 figure{{display:inline-block;margin:6px}}</style></head><body>
 <h1>Grasp benchmark: planner {e(cfg.planner)}</h1>
-<p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; suite {e(str(cfg.suite))}.
+<p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; {_suite(cfg)}.
 Success: an instance of the named class at least {cfg.execution.success_height} m above where it lay after the lift
 and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
 <h2>Overall: {o["success_rate"]:.3f} [{o["ci95"][0]:.3f}, {o["ci95"][1]:.3f}] ({o["successes"]}/{o["trials"]})</h2>
@@ -228,10 +248,19 @@ and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
 <h2>Failure causes</h2><table><tr><th>cause</th><th>trials</th></tr>{causes}</table>
 <h2>Hand-eye transform</h2><p>{e(json.dumps(summary["hand_eye"]))}</p>
 <h2>Timing (seconds)</h2><table>{timing}</table>
+<h2>Provenance</h2>{_provenance_html(summary.get("provenance", {}))}
 {trend_html}
 <h2>Sample trials</h2>{pics}
 </body></html>
 """
+
+
+def _rate_cell(r: dict, digits: int = 2) -> str:
+    """A table cell: the rate, its 95% interval and n."""
+    if r["success_rate"] is None:
+        return "<td>-</td>"
+    lo, hi = r["ci95"]
+    return f"<td>{r['success_rate']:.{digits}f} <small>[{lo:.2f}, {hi:.2f}] n={r['trials']}</small></td>"
 
 
 def write_comparison(out: Path, summaries: dict[str, dict]) -> None:
@@ -243,19 +272,24 @@ def write_comparison(out: Path, summaries: dict[str, dict]) -> None:
     head = "".join(f"<th>{e(c)}</th>" for c in classes) + "".join(f"<th>clutter {e(k)}</th>" for k in levels)
     rows = ""
     for name, s in summaries.items():
-        cells = "".join(f"<td>{s['per_class'][c]['success_rate']:.2f}</td>" for c in classes)
-        cells += "".join(f"<td>{s['per_clutter'][k]['success_rate']:.2f}</td>" for k in levels)
+        cells = "".join(_rate_cell(s["per_class"][c]) for c in classes)
+        cells += "".join(_rate_cell(s["per_clutter"][k]) for k in levels)
         causes = ", ".join(f"{k} {v}" for k, v in s["failure_causes"].items()) or "none"
+        p = s.get("provenance", {})
+        made = (p.get("commit") or "no git")[:10] + (" dirty" if p.get("dirty") else "")
+        made += "".join(f"<br>{e(k)} {v['sha256'][:12]}" for k, v in p.get("weights", {}).items())
         rows += (
-            f'<tr><td><a href="{e(name)}/report.html">{e(name)}</a></td><td>{s["success_rate"]:.3f}</td>{cells}'
-            f"<td>{s['wrong_object_lifts']}</td><td>{e(causes)}</td></tr>"
+            f'<tr><td><a href="{e(name)}/report.html">{e(name)}</a></td>{_rate_cell(s["overall"], 3)}{cells}'
+            f"<td>{s['wrong_object_lifts']}</td><td>{e(causes)}</td><td>{made}</td></tr>"
         )
     write_text(
         out / "index.html",
         f"""<!doctype html><html><head><meta charset="utf-8"><title>graspkit planners</title>
 <style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}</style>
 </head><body><h1>Grasp benchmark: planners side by side</h1>
-<table><tr><th>planner</th><th>overall</th>{head}<th>wrong-object lifts</th><th>failure causes</th></tr>{rows}</table>
+<p>Success rates with their 95% Wilson intervals and trial counts.</p>
+<table><tr><th>planner</th><th>overall</th>{head}<th>wrong-object lifts</th><th>failure causes</th>
+<th>commit, weights sha256</th></tr>{rows}</table>
 </body></html>
 """,
     )
@@ -267,6 +301,8 @@ def write_comparison(out: Path, summaries: dict[str, dict]) -> None:
                 "per_class": v["per_class"],
                 "per_clutter": v["per_clutter"],
                 "failure_causes": v["failure_causes"],
+                "overall": v["overall"],
+                "provenance": v.get("provenance"),
             }
             for k, v in summaries.items()
         },

@@ -5,9 +5,12 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import hashlib
 import json
+import os
 import platform
 import shutil
+import subprocess
 import tempfile
 from collections.abc import Iterator
 from importlib import metadata
@@ -32,6 +35,62 @@ def _versions(extra: tuple[str, ...]) -> dict[str, str]:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "missing"
+    return out
+
+
+#: The checkout graspkit runs from (its packages sit at the top of the repository).
+REPO = Path(__file__).resolve().parents[1]
+
+
+def source() -> dict[str, Any]:
+    """The git commit graspkit runs from and whether tracked files differ from it:
+    ``{"commit": 40 hex digits, "dirty": bool}``; both None outside a git checkout (an installed wheel)."""
+    return dict(_source())
+
+
+@functools.lru_cache(maxsize=1)
+def _source() -> dict[str, Any]:
+    """Asked once a process. Untracked files (outputs written inside the checkout) do not make it dirty."""
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(
+                ["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=30, check=False
+            )
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    if not (REPO / ".git").exists():
+        return {"commit": None, "dirty": None}
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def file_sha256(path: Path) -> str:
+    """sha256 (hex) of a file's bytes; hashed again only when its size or modification time changes."""
+    st = os.stat(path)
+    return _file_sha256(str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _file_sha256(path: str, _size: int, _mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def provenance(weights: dict[str, Path | None] | None = None, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """What made an output: ``commit`` and ``dirty`` (:func:`source`), ``versions`` (:func:`versions` with
+    ``extra``) and, for each named weights file used, ``{"file": path, "sha256": hex}`` under ``weights``."""
+    out: dict[str, Any] = {**source(), "versions": versions(extra)}
+    if weights:
+        out["weights"] = {
+            k: {"file": str(v), "sha256": file_sha256(v)} for k, v in sorted(weights.items()) if v is not None
+        }
     return out
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from graspkit.cli import OneLineParser, debug_flag, parse, run
 from graspkit.errors import UserError
 from graspkit.files import check_creatable, check_input_dir, check_output_file, write_text
+from graspkit.provenance import provenance
 from perception.inference import weights_or_shipped
 
 
@@ -143,6 +144,7 @@ def _eval(args: argparse.Namespace) -> int:
     )
     metrics = {"weights": str(weights), "split": str(args.data), **evaluate(model, files, 224, 0.5)}
     metrics["net"] = net.get("net")
+    metrics["provenance"] = provenance({"grasp": weights}, ("torch",))
     return _report(metrics, args.out)
 
 
@@ -203,6 +205,7 @@ def _eval_detector(args: argparse.Namespace) -> int:
         "weights": str(weights),
         "split": str(args.data),
         **evaluate_detector(load_detector(weights), args.data, picture=picture),
+        "provenance": provenance({"detector": weights}, ("torch",)),
     }
     if picture is not None:
         print(f"perception: detections on the first images drawn in {picture}", file=sys.stderr)

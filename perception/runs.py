@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from graspkit.errors import UserError
-from graspkit.provenance import versions, write_json
+from graspkit.provenance import provenance, write_json
 
 
 def open_run(out: Path, cfg) -> Path:
@@ -34,7 +34,8 @@ def open_run(out: Path, cfg) -> Path:
         free = {"epochs": 0, "threads": 0, "decay_epochs": 0}
         if {**old, **free} != {**resolved, **free}:
             raise UserError(f"{out} holds a run with another config; use another --out or the same options to resume")
-    write_json(cfg_file, {"config": cfg, "versions": versions(("torch",))})
+    init = getattr(cfg, "init", None)  # the weights a run starts from, if any
+    write_json(cfg_file, {"config": cfg, "provenance": provenance({"init": init} if init else None, ("torch",))})
     return out
 
 
@@ -48,7 +49,7 @@ def save_fp16(model, path: Path, key: str, model_cfg, info: dict) -> None:
     tmp = path.with_suffix(".tmp")
     save_file(tensors, str(tmp), metadata={key: json.dumps(dataclasses.asdict(model_cfg)), "info": json.dumps(info)})
     tmp.replace(path)
-    write_json(path.with_suffix(".json"), {key: model_cfg, **info})
+    write_json(path.with_suffix(".json"), {key: model_cfg, **info, "provenance": provenance(extra=("torch",))})
 
 
 def load_fp16(path: Path, key: str, what: str) -> tuple[dict, dict]:

@@ -7,7 +7,7 @@
     cameras.json          K and world_from_camera (OpenCV frame) of every view, and world_from_object
                           (where the mesh stands): the ground truth
     board.json            the board (squares, sizes, dictionary) for `reconstruct run --board`
-    capture.json          config, seed, mesh checksum, versions
+    capture.json          config, seed, mesh checksum, commit and versions
 
 World frame: the board lies on z = 0 centred at the origin (see ``reconstruct.board``); the mesh's
 origin (its footprint centre) stands at the origin, or, for the second photo set of an object (the
@@ -32,7 +32,7 @@ from graspkit.charuco import BoardConfig, write_board_mesh
 from graspkit.errors import UserError
 from graspkit.files import imwrite
 from graspkit.meshes import load_mesh
-from graspkit.provenance import atomic_output_dir, versions, write_json
+from graspkit.provenance import atomic_output_dir, provenance, write_json
 
 
 @dataclass(frozen=True)
@@ -268,7 +268,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
                 "mesh": mesh.name,
                 "mesh_sha256": hashlib.sha256(mesh.read_bytes()).hexdigest(),
                 "texture": texture.name if texture else None,
-                "versions": versions(),
+                "provenance": provenance(),
             },
         )
     return Path(out)

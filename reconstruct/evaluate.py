@@ -22,7 +22,7 @@ import numpy as np
 from graspkit.errors import UserError
 from graspkit.files import write_text
 from graspkit.meshes import load_mesh
-from graspkit.provenance import dumps, versions
+from graspkit.provenance import dumps, provenance
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
     if out is not None:
-        write_text(Path(out), dumps({**metrics, "config": cfg, "versions": versions()}))
+        write_text(Path(out), dumps({**metrics, "config": cfg, "provenance": provenance()}))
     return metrics
 
 

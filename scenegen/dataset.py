@@ -36,10 +36,10 @@ import numpy as np
 
 import assets
 from graspkit.errors import EnvironmentFaultError, UserError
-from graspkit.files import check_output_dir, imwrite, read_json
+from graspkit.files import check_output_dir, imwrite, read_json, write_text
 from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
 from graspkit.formats.grasp import GraspRect, cornell_text
-from graspkit.provenance import dumps, versions, write_json
+from graspkit.provenance import dumps, provenance, source, versions, write_json
 
 SPLITS = ("train", "val", "test")
 MAX_RETRIES = 3  # derived seeds tried for a scene whose build fails (physics blow-up, render failure)
@@ -222,6 +222,25 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return final
+
+
+def _record_builder(out: Path, todo: list[int]) -> None:
+    """``out/provenance.json``: which commit (and tool versions) built which shards, kept apart from the
+    manifests, whose bytes the seed fixes. Written before the shards run: this run claims ``todo`` (none
+    of them is complete, so an earlier run that claimed one did not finish it). A run killed and resumed
+    at one commit records what a run straight through does."""
+    path = out / "provenance.json"
+    runs = read_json(path, "dataset provenance record")["built_by"] if path.exists() else []
+    me, claimed = provenance(), set(todo)
+    for run in runs:
+        run["shards"] = sorted(set(run["shards"]) - claimed)
+    mine = next((r for r in runs if {k: r[k] for k in ("commit", "dirty", "versions")} == me), None)
+    if mine is None and claimed:
+        mine = {**me, "shards": []}
+        runs.append(mine)
+    if mine is not None:
+        mine["shards"] = sorted({*mine["shards"], *claimed})
+    write_text(path, dumps({"built_by": [r for r in runs if r["shards"]]}))
 
 
 def _link(src: Path, dst: Path) -> None:
@@ -705,6 +724,7 @@ def build_dataset(
     write_json(out / "dataset.json", record)
     todo = _longest_first(cfg, [j for j in range(cfg.n_shards) if not shard_complete(out, j)])
     t0 = time.perf_counter()
+    _record_builder(out, todo)
     run_shards(cfg, out, todo, workers, executor, ray_address)
     _remove_stale(out)  # left by a worker that died mid-shard (its shard was rerun)
     elapsed = time.perf_counter() - t0
@@ -718,6 +738,7 @@ def build_dataset(
             json.dumps(
                 {
                     "shards_built": todo,
+                    **source(),
                     "seconds": elapsed,
                     "workers": workers,
                     "executor": executor,

@@ -17,7 +17,7 @@ import numpy as np
 import assets
 from graspkit.errors import UserError
 from graspkit.formats.categories import category_ids
-from graspkit.provenance import atomic_output_dir, versions, write_json
+from graspkit.provenance import atomic_output_dir, provenance, versions, write_json
 from scenegen.annotate import coco_for_scene, visible_pixels
 from scenegen.compose import compose
 from scenegen.config import SceneConfig
@@ -243,4 +243,5 @@ def build_scene(cfg: SceneConfig, out: Path, overwrite: bool = False) -> Path:
     with atomic_output_dir(out, overwrite=overwrite) as tmp:  # checks --out before the work starts
         scene = make_scene(cfg)
         write_scene(scene, tmp)
+        write_json(tmp / "provenance.json", provenance())  # apart from meta.json, whose bytes the seed fixes
     return out

@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "bytes_sha256.json"
-SKIP = {".graspkit-output"}  # the output marker, not part of the result
+SKIP = {".graspkit-output", "provenance.json"}  # the output marker and the commit that wrote it
 
 
 def hashes(folder: Path) -> dict[str, str]:

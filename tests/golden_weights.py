@@ -53,7 +53,12 @@ def figures() -> dict:
             plans[f"{rule}:{target}"] = (
                 {"cause": m.cause}
                 if g is None
-                else {"x": round(g.x, 2), "y": round(g.y, 2), "angle": round(g.angle, 4), "quality": round(m.quality, 4)}
+                else {
+                    "x": round(g.x, 2),
+                    "y": round(g.y, 2),
+                    "angle": round(g.angle, 4),
+                    "quality": round(m.quality, 4),
+                }
             )
     return {
         "scene": {k: list(v) if isinstance(v, tuple) else v for k, v in SCENE.items()},

@@ -1,5 +1,6 @@
 """Every asset folder: Menagerie layout, compiles, steps without warnings, rests upright, sane hulls."""
 
+import json
 from pathlib import Path
 
 import mujoco
@@ -10,6 +11,7 @@ import trimesh
 import assets
 from assets.build import build_asset
 from graspkit.errors import UserError
+from graspkit.provenance import dumps
 
 ASSET_DIRS = sorted(p for p in assets.ROOT.iterdir() if (p / f"{p.name}.xml").is_file())
 # Assets made by `reconstruct run` from photos (benchmarks/reconstruct_accuracy.py --keep): the same tests.
@@ -110,6 +112,9 @@ def test_build_is_deterministic(tmp_path: Path):
     rebuilt = tmp_path / "pear"
     names = sorted(p.relative_to(committed) for p in committed.rglob("*") if p.is_file())
     assert names == sorted(p.relative_to(rebuilt) for p in rebuilt.rglob("*") if p.is_file())
+    record = json.loads((rebuilt / "asset.json").read_text())
+    assert record.pop("provenance")["versions"]["coacd"]  # what rebuilt it; the committed files' commit is their own
+    (rebuilt / "asset.json").write_text(dumps(record))
     changed = [str(n) for n in names if (committed / n).read_bytes() != (rebuilt / n).read_bytes()]
     assert not changed, f"rebuild differs in {changed}; regenerate with `python -m assets.build`"
 

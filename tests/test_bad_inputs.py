@@ -460,7 +460,16 @@ def test_overwrite_replaces_a_graspkit_folder_and_keeps_it_on_failure(tmp_path):
 
 
 # --- signals and processes -----------------------------------------------------------------------
-DATASET = [sys.executable, "-m", "scenegen.cli", "dataset", "--objects", "cola,apple", "--scenes", "24"]  # long enough to be caught mid-job
+DATASET = [
+    sys.executable,
+    "-m",
+    "scenegen.cli",
+    "dataset",
+    "--objects",
+    "cola,apple",
+    "--scenes",
+    "24",
+]  # long enough to be caught mid-job
 DATASET += ["--shard-size", "1", "--workers", "2", "--grasp-trials", "0", "--turned-trials", "0"]
 
 

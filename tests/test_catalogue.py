@@ -13,6 +13,7 @@ import test_assets
 
 import assets
 from assets.cli import main as assets_main
+from graspkit.provenance import source
 from scenegen.cli import main as scenegen_main
 
 IMPORTS = {
@@ -52,6 +53,7 @@ def test_imported_asset_passes_the_asset_tests(library, name):
     facts = json.loads((folder / "asset.json").read_text())
     assert facts["license"] == "CC0-1.0"
     assert facts["source"].startswith("imported from ")
+    assert facts["provenance"]["commit"] == source()["commit"]  # which graspkit made it
     assert (folder / "LICENSE").read_text().strip() == "CC0-1.0"
 
 

@@ -268,3 +268,38 @@ def test_a_suite_run_appends_to_the_history_and_the_report_shows_the_trend(tmp_p
     other = dataclasses.replace(cfg, planner="oracle", suite="test-v2")
     run_benchmark(other, tmp_path / "run2", history=history, progress=False)
     assert len(history.read_text().splitlines()) == 3  # one file, each suite its own trend
+
+
+def test_a_report_records_the_commit_and_the_weights_it_used(tmp_path):
+    """summary.json, report.html, the history line and index.html name the commit and the weights' sha256;
+    index.html gives every rate with its interval."""
+    import hashlib
+
+    from grasp_eval.report import write_comparison
+    from graspkit.provenance import source
+    from perception.inference import SHIPPED
+
+    sha = hashlib.sha256(SHIPPED["grasp"].read_bytes()).hexdigest()
+    history = tmp_path / "history.jsonl"
+    cfg = RunConfig(
+        planner="dgbcm-mask-gt", objects=("apple",), trials=1, clutter=(1,), seed=5, pictures=0, suite="t-v1"
+    )
+    summary = run_benchmark(cfg, tmp_path / "r" / cfg.planner, history=history, progress=False)
+    p = json.loads((tmp_path / "r" / cfg.planner / "summary.json").read_text())["provenance"]
+    assert p["weights"] == {"grasp": {"file": str(SHIPPED["grasp"]), "sha256": sha}}
+    assert p["commit"] == source()["commit"]
+    assert p["versions"]["torch"] != "missing"
+    html = (tmp_path / "r" / cfg.planner / "report.html").read_text()
+    assert sha in html
+    assert "suite t-v1" in html
+    entry = json.loads(history.read_text().splitlines()[-1])
+    assert entry["weights_sha256"] == {"grasp": sha}
+    assert entry["commit"] == p["commit"]
+    write_comparison(tmp_path / "r", {cfg.planner: summary})
+    index = (tmp_path / "r" / "index.html").read_text()
+    lo, hi = summary["overall"]["ci95"]
+    assert f"[{lo:.2f}, {hi:.2f}] n=1" in index
+    assert sha[:12] in index
+    ad_hoc = run_benchmark(dataclasses.replace(cfg, planner="oracle", suite=None), tmp_path / "o", progress=False)
+    assert "weights" not in ad_hoc["provenance"]  # the oracle reads labels, no weights
+    assert "suite None" not in (tmp_path / "o" / "report.html").read_text()

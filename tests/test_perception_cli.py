@@ -3,14 +3,22 @@ and a one-epoch training run that resumes from its checkpoint."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import pytest
 
+from graspkit.provenance import source
+
 pytest.importorskip("torch")
 
 from perception.cli import main as perception
+from perception.inference import SHIPPED
 from scenegen.dataset import DatasetConfig, build_dataset
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +44,8 @@ def test_eval_grasp_with_the_shipped_weights_writes_its_metrics(data, tmp_path, 
     metrics = json.loads(out.read_text())
     assert 0.0 <= metrics["accuracy"] <= 1.0
     assert metrics["images"] == 1
+    assert metrics["provenance"]["weights"]["grasp"]["sha256"] == _sha(SHIPPED["grasp"])
+    assert metrics["provenance"]["commit"] == source()["commit"]
     assert "accuracy" in capsys.readouterr().out
     assert perception(["eval-grasp", "--data", str(data / "test"), "--out", str(out)]) == 2  # no --overwrite
 
@@ -47,6 +57,7 @@ def test_eval_detector_with_the_shipped_weights_scores_the_split(data, tmp_path)
     assert metrics["images"] == 1
     assert 0.5 <= metrics["segm_mAP"] <= 1.0  # the shipped detector on scenes of its own objects
     assert set(metrics["segm_AP50_per_class"]) == {"cola", "cup", "handset", "apple", "pear"}
+    assert metrics["provenance"]["weights"]["detector"]["sha256"] == _sha(SHIPPED["detector"])
     assert (out.parent / "metrics.png").is_file()
 
 
@@ -57,6 +68,8 @@ def test_train_grasp_one_epoch_then_resumes(data, tmp_path):
     log = (run / "log.csv").read_text().splitlines()
     assert len(log) >= 2
     assert (run / "last.safetensors").is_file()
+    for record in (run / "config.json", run / "last.json"):  # what trained it
+        assert json.loads(record.read_text())["provenance"]["versions"]["torch"] != "missing"
     assert perception(["eval-grasp", "--data", str(data / "test"), "--weights", str(run / "last.safetensors")]) == 0
     assert perception([*args[:-4], "--epochs", "2", "--channels", "8"]) == 0  # resumes: one more epoch
     assert len((run / "log.csv").read_text().splitlines()) > len(log)

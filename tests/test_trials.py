@@ -106,7 +106,9 @@ def test_fast_labelling_gives_the_reference_labels():
             iid, kind, x, y, angle, width, quality, outcome = r
             assert (g.instance_id, g.kind) == (iid, kind), key
             assert np.allclose([g.rect.x, g.rect.y], [x, y], rtol=0, atol=0.01), key
-            assert np.allclose([g.rect.angle, g.width, g.quality], [angle, width, quality], rtol=0, atol=[1e-3, 1e-6, 1e-4])
+            assert np.allclose(
+                [g.rect.angle, g.width, g.quality], [angle, width, quality], rtol=0, atol=[1e-3, 1e-6, 1e-4]
+            )
             assert (t is None) == (outcome is None), key
             if t is not None:
                 trials += 1

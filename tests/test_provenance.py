@@ -1,0 +1,63 @@
+"""What made an output: the git commit graspkit runs from, the weights' sha256, and which commit built
+which shards of a dataset (kept apart from the files whose bytes the seed fixes)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from graspkit.provenance import REPO, file_sha256, provenance, source
+from scenegen.dataset import _record_builder
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
+@pytest.mark.skipif(not (REPO / ".git").exists(), reason="graspkit runs from an installed copy, not a checkout")
+def test_source_is_the_checkouts_commit_and_state():
+    s = source()
+    assert s["commit"] == _git("rev-parse", "HEAD")
+    assert s["dirty"] == bool(_git("status", "--porcelain", "--untracked-files=no"))
+
+
+def test_file_sha256_follows_the_file(tmp_path: Path):
+    f = tmp_path / "w.bin"
+    f.write_bytes(b"one")
+    assert file_sha256(f) == hashlib.sha256(b"one").hexdigest()
+    f.write_bytes(b"other")  # another size: hashed again, not taken from the cache
+    os.utime(f, ns=(1, 1))
+    assert file_sha256(f) == hashlib.sha256(b"other").hexdigest()
+    assert provenance({"grasp": f, "detector": None})["weights"] == {
+        "grasp": {"file": str(f), "sha256": hashlib.sha256(b"other").hexdigest()}
+    }
+
+
+def test_a_scene_folder_says_which_commit_made_it(tmp_path: Path):
+    from scenegen.config import SceneConfig
+    from scenegen.scene import build_scene
+
+    out = build_scene(SceneConfig(objects=("apple",), seed=2, grasp_trials=0, grasp_turned_trials=0), tmp_path / "s")
+    record = json.loads((out / "provenance.json").read_text())
+    assert record == json.loads(json.dumps(provenance()))
+    assert "commit" not in (out / "meta.json").read_text()  # meta.json's bytes stay those of the seed
+
+
+def test_a_resumed_dataset_credits_each_shard_to_the_run_that_built_it(tmp_path: Path):
+    """A run at another commit claimed shards 0-3 and finished 0 and 1; this run builds 2 and 3."""
+    other = {"commit": "0" * 40, "dirty": False, "versions": {"graspkit": "0.0.1"}, "shards": [0, 1, 2, 3]}
+    (tmp_path / "provenance.json").write_text(json.dumps({"built_by": [other]}))
+    _record_builder(tmp_path, [2, 3])
+    runs = json.loads((tmp_path / "provenance.json").read_text())["built_by"]
+    assert [r["shards"] for r in runs] == [[0, 1], [2, 3]]
+    assert runs[1]["commit"] == source()["commit"]
+    _record_builder(tmp_path, [])  # a rerun with nothing left to build changes nothing
+    assert json.loads((tmp_path / "provenance.json").read_text())["built_by"] == runs
+    _record_builder(tmp_path, [0, 1])  # rebuilt here (say after their folders were removed): all four are ours
+    runs = json.loads((tmp_path / "provenance.json").read_text())["built_by"]
+    assert [r["shards"] for r in runs] == [[0, 1, 2, 3]]
