@@ -30,6 +30,8 @@ from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
 
 if TYPE_CHECKING:
+    from collections.abc import Iterable
+
     import mujoco
     import trimesh
 
@@ -67,6 +69,7 @@ class Entry:
 
     @property
     def qualified(self) -> str:
+        """``root folder name/object name``: tells apart objects of one name in two roots."""
         return f"{self.root.name}/{self.name}"
 
     @property
@@ -86,7 +89,7 @@ def roots() -> tuple[Path, ...]:
     return tuple(out)
 
 
-def add_roots(folders) -> None:
+def add_roots(folders: Iterable[str | Path]) -> None:
     """Add catalogue roots (``--assets DIR``); they go into ``GRASPKIT_ASSETS`` so that worker processes
     (a process pool, Ray tasks) see the same catalogue. A root that is not a folder is a one-line error."""
     folders = [Path(f).expanduser() for f in folders]
@@ -301,7 +304,7 @@ def _licence(folder: Path) -> str:
     return "CC0-1.0" if "CC0" in text else (text.splitlines()[0][:40] if text else "unknown")
 
 
-def record(names_) -> dict[str, dict]:
+def record(names_: Iterable[str]) -> dict[str, dict]:
     """Provenance of the objects ``names_`` from outside the shipped root: folder, class, asset.json sha256
     (the shipped ones are fixed by the graspkit version)."""
     import hashlib

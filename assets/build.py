@@ -124,6 +124,7 @@ def build_asset(name: str, root: Path = ASSET_ROOT) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m assets.build``: rebuild the shipped objects; returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m assets.build", description=__doc__.splitlines()[0])
     parser.add_argument("--only", default=",".join(SPECS), help="comma-separated names (default: all five)")
     parser.add_argument("--root", type=Path, default=ASSET_ROOT, help="folder that receives <name>/ folders")

@@ -74,6 +74,7 @@ def _import(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``assets`` command (list, import); returns the exit status (2: bad input)."""
     args, debug = parse(_parser(), argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     return run("assets", lambda: {"list": _list, "import": _import}[args.command](args), debug)

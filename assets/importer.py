@@ -18,10 +18,14 @@ import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspkit.errors import UserError
+
+if TYPE_CHECKING:
+    import trimesh
 
 FORMATS = (".obj", ".stl", ".ply", ".glb", ".gltf", ".xml")
 #: Extents (the largest side, metres) of what a gripper on a table can handle: from 5 mm to 1.5 m.
@@ -252,7 +256,7 @@ def choose_scale(largest: float, scale: str, suffix: str = ".obj") -> tuple[floa
     )
 
 
-def solid_of(parts: list[Part], notes: list[str]):
+def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
     """The watertight solid of the visual parts (one closed surface, outward normals), repaired with
     trimesh where it can be; one-line errors for what cannot be."""
     import trimesh
@@ -295,7 +299,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def rest_pose(hulls, mp: dict, friction, seconds: float) -> np.ndarray:
+def rest_pose(hulls: list[trimesh.Trimesh], mp: dict, friction: tuple[float, ...], seconds: float) -> np.ndarray:
     """(3, 3) rotation of the object at rest after it is dropped flat onto a plane (MuJoCo, its hulls)."""
     import mujoco
 

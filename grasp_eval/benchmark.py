@@ -60,6 +60,7 @@ class RunConfig:
             raise UserError(f"--hand-eye must be true or calibrated, got {self.hand_eye!r}")
 
     def trial_keys(self) -> list[tuple[str, int, int]]:
+        """Every trial as (target object, clutter level, repeat), in run order."""
         return [(c, k, t) for c in self.objects for k in self.clutter for t in range(self.trials)]
 
     def scene_seed(self, target: str, clutter: int, repeat: int) -> int:

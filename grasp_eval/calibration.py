@@ -59,6 +59,7 @@ class Calibration:
     reprojection_px: float  # mean solvePnP reprojection error over the views
 
     def to_json(self) -> dict:
+        """The calibration's figures as plain JSON types (errors in mm and degrees)."""
         return {
             "robot_from_camera": np.round(self.robot_from_camera, 6).tolist(),
             "true_robot_from_camera": np.round(self.true_robot_from_camera, 6).tolist(),

@@ -125,6 +125,7 @@ def _run_one(cfg, out: Path, history: Path | None, overwrite: bool, single: bool
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``grasp-eval`` command; returns the exit status (2: bad input)."""
     args, debug = parse(_parser(), argv)
     return run("grasp-eval", lambda: _run(args), debug)
 

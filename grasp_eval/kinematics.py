@@ -65,6 +65,7 @@ class ArmKinematics:
         self.upper = np.where(self.limited, hi, np.pi)
 
     def fk(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) robot_from_tool of the joint angles ``q`` (7,), radians; metres."""
         pin = self.pin
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
         return self.data.oMf[self.tcp].homogeneous.copy()
@@ -114,7 +115,10 @@ class ArmKinematics:
         ok = best_err[0] < cfg.tol_pos and best_err[1] < cfg.tol_rot
         return IKResult(wrapped, ok, best_err[0], best_err[1], total, k + 1, time.perf_counter() - t0)
 
-    def ik_or_raise(self, target, seed, rng, cfg: IKConfig = IKConfig()) -> np.ndarray:
+    def ik_or_raise(
+        self, target: np.ndarray, seed: np.ndarray, rng: np.random.Generator, cfg: IKConfig = IKConfig()
+    ) -> np.ndarray:
+        """:meth:`ik`'s joint angles (7,), or :class:`UnreachableError` naming the pose and the best error."""
         r = self.ik(target, seed, rng, cfg)
         if not r.ok:
             p = np.round(target[:3, 3], 3).tolist()

@@ -10,12 +10,16 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 
 import assets
 from graspkit.formats.grasp import GraspRect
+
+if TYPE_CHECKING:
+    from perception.dgbcm import Detection
+    from scenegen.scene import Scene
 
 #: Failure causes a planner may give.
 NO_DETECTION = "no detection"
@@ -52,7 +56,9 @@ class Planner(Protocol):
     name: str
     weights: dict[str, Path]
 
-    def plan(self, obs: Observation, target: str) -> Plan: ...
+    def plan(self, obs: Observation, target: str) -> Plan:
+        """One image grasp on an instance of the class ``target`` in ``obs``, or the cause why none."""
+        ...
 
 
 class OraclePlanner:
@@ -64,6 +70,7 @@ class OraclePlanner:
     weights: ClassVar[dict[str, Path]] = {}  # none: it reads the labels
 
     def plan(self, obs: Observation, target: str) -> Plan:
+        """The best tried-successful label of the most visible target instance, else its best untried analytic one."""
         scene = obs.truth
         if scene is None:
             raise ValueError("the oracle planner needs the scene's ground truth (Observation.truth)")
@@ -99,10 +106,11 @@ class FixedPlanner:
         self._plan = plan
 
     def plan(self, obs: Observation, target: str) -> Plan:
+        """The plan given at construction, whatever the frame."""
         return self._plan
 
 
-def ground_truth_detections(scene) -> list:
+def ground_truth_detections(scene: Scene) -> list[Detection]:
     """The scene's visible instances as DG-BCM detections (label, score 1, box, mask): a perfect detector."""
     from perception.dgbcm import Detection
 
@@ -156,6 +164,7 @@ class DgbcmPlanner:
         self._dgbcm = DGBCM(find, load_grasp_net(grasp, "--grasp-weights"), rule=rule)
 
     def plan(self, obs: Observation, target: str) -> Plan:
+        """Detections and grasp candidates of the frame, matched by DG-BCM; timings and detections in ``info``."""
         from perception.dgbcm import match
 
         t0 = time.perf_counter()

@@ -36,6 +36,7 @@ class RobotConfig:
     pedestal_size: tuple[float, float] = (0.10, 0.10)  # half extents (x, y) of the pedestal column
 
     def world_from_robot(self) -> np.ndarray:
+        """(4, 4) pose of the robot's base in the world (metres; yaw about z)."""
         c, s = np.cos(self.base_yaw), np.sin(self.base_yaw)
         t = np.eye(4)
         t[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]

@@ -21,7 +21,9 @@ class Camera:
     world_from_camera: np.ndarray  # (4, 4) float, OpenCV camera frame -> world, metres
 
     @staticmethod
-    def look_at(eye, target, fovy_deg: float, width: int, height: int, roll: float = 0.0) -> Camera:
+    def look_at(
+        eye: np.ndarray, target: np.ndarray, fovy_deg: float, width: int, height: int, roll: float = 0.0
+    ) -> Camera:
         """Camera at ``eye`` looking at ``target`` (world, metres), image x axis horizontal unless rolled.
 
         Looking straight down, "horizontal" is ambiguous: ``roll`` (radians) then fixes the image x axis
@@ -47,6 +49,7 @@ class Camera:
 
     @property
     def eye(self) -> np.ndarray:
+        """(3,) camera centre in the world, metres."""
         return self.world_from_camera[:3, 3]
 
     def mujoco_xyaxes(self) -> np.ndarray:
@@ -66,6 +69,7 @@ class Camera:
         return uv[:, :2] / uv[:, 2:3], pc[:, 2]
 
     def to_json(self) -> dict:
+        """``K`` (3, 3), ``world_from_camera`` (4, 4, OpenCV frame), width and height as plain lists."""
         return {
             "width": self.width,
             "height": self.height,

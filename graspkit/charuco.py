@@ -43,6 +43,7 @@ class BoardConfig:
         return self.squares_x * self.square_length, self.squares_y * self.square_length
 
     def board(self) -> cv2.aruco.CharucoBoard:
+        """The OpenCV board object of this layout (squares and markers in metres)."""
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard(
             (self.squares_x, self.squares_y), self.square_length, self.marker_length, dictionary
@@ -61,6 +62,7 @@ class BoardConfig:
 
     @staticmethod
     def load(path: Path) -> BoardConfig:
+        """The board in a ``board.json``; a missing or foreign file is a one-line error."""
         try:
             return BoardConfig(**json.loads(Path(path).read_text()))
         except (OSError, ValueError, TypeError) as exc:

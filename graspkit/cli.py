@@ -68,6 +68,7 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse, but errors are one line (no usage block) and exit with status 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        """A usage error: one line with the fix, exit status 2 (argparse prints the whole usage)."""
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 

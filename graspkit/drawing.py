@@ -29,7 +29,13 @@ PALETTE = np.array(
 )  # RGB
 
 
-def draw_rect(img: np.ndarray, rect: GraspRect, colour=(0, 255, 0), jaw_colour=(255, 0, 0), thickness: int = 2) -> None:
+def draw_rect(
+    img: np.ndarray,
+    rect: GraspRect,
+    colour: tuple[int, int, int] = (0, 255, 0),
+    jaw_colour: tuple[int, int, int] = (255, 0, 0),
+    thickness: int = 2,
+) -> None:
     """Grasp rectangle: jaws (p1-p2 and p3-p0) in ``jaw_colour``, the closing sides in ``colour``."""
     p = np.round(rect.corners()).astype(np.int32)
     for i, c in ((0, colour), (1, jaw_colour), (2, colour), (3, jaw_colour)):

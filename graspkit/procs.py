@@ -6,6 +6,11 @@ import ctypes
 import ctypes.util
 import os
 import signal
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import multiprocessing.process
+    from collections.abc import Iterable
 
 _PR_SET_PDEATHSIG = 1
 
@@ -24,7 +29,7 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def stop_processes(processes, timeout: float = 5.0) -> None:
+def stop_processes(processes: Iterable[multiprocessing.process.BaseProcess], timeout: float = 5.0) -> None:
     """Terminate ``processes`` (multiprocessing.Process), then kill those still alive after ``timeout``."""
     processes = [p for p in processes if p.is_alive()]
     for p in processes:

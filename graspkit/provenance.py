@@ -121,6 +121,7 @@ def dumps(obj: Any) -> str:
 
 
 def write_json(path: Path, obj: Any) -> None:
+    """``obj`` as :func:`dumps` text to ``path`` (not atomic; inside a temporary output folder)."""
     Path(path).write_text(dumps(obj), encoding="utf-8")
 
 

@@ -23,6 +23,7 @@ class ChannelAttention(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, C, H, W): ``x`` scaled by each channel's weight in (0, 1)."""
         avg = self.mlp(F.adaptive_avg_pool2d(x, 1))
         mx = self.mlp(F.adaptive_max_pool2d(x, 1))
         return torch.sigmoid(avg + mx)
@@ -34,6 +35,7 @@ class SpatialAttention(nn.Module):
         self.conv = nn.Conv2d(2, 1, kernel_size, padding=kernel_size // 2, bias=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, C, H, W): ``x`` scaled by each pixel's weight in (0, 1)."""
         pooled = torch.cat([x.mean(dim=1, keepdim=True), x.amax(dim=1, keepdim=True)], dim=1)
         return torch.sigmoid(self.conv(pooled))
 
@@ -70,6 +72,7 @@ class ASPP(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, out channels, H, W): the dilated branches and the image pooling, fused."""
         h, w = x.shape[-2:]
         outs = [branch(x) for branch in self.branches]
         outs.append(F.interpolate(self.pool(x), size=(h, w), mode="nearest"))

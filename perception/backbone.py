@@ -32,6 +32,7 @@ class BasicBlock(nn.Module):
         self.downsample = downsample
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, planes, H / stride, W / stride): two 3x3 convolutions plus the shortcut."""
         idt = x if self.downsample is None else self.downsample(x)
         out = self.relu(self.bn1(self.conv1(x)))
         return self.relu(self.bn2(self.conv2(out)) + idt)
@@ -52,6 +53,7 @@ class Bottleneck(nn.Module):
         self.downsample = downsample
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, 4 planes, H / stride, W / stride): 1x1, 3x3, 1x1 convolutions plus the shortcut."""
         idt = x if self.downsample is None else self.downsample(x)
         out = self.relu(self.bn1(self.conv1(x)))
         out = self.relu(self.bn2(self.conv2(out)))
@@ -100,6 +102,7 @@ class ResNet(nn.Module):
         return nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """(B, 3, H, W) image -> the four stages' features C2..C5 at strides 4, 8, 16, 32."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         outs = []
         for k, layer in enumerate((self.layer1, self.layer2, self.layer3, self.layer4)):
@@ -136,6 +139,7 @@ class FPN(nn.Module):
         )
 
     def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
+        """C2..C5 -> P2..P6 (strides 4..64), each with the FPN's channels."""
         lat = [conv(f) for conv, f in zip(self.lateral, feats, strict=True)]
         for k in range(len(lat) - 1, 0, -1):
             lat[k - 1] = lat[k - 1] + F.interpolate(lat[k], size=lat[k - 1].shape[-2:], mode="nearest")

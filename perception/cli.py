@@ -227,6 +227,7 @@ def _interrupted(args: argparse.Namespace) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``perception`` command (train-grasp, eval-grasp, train-detector, eval-detector); returns the exit status."""
     args, debug = parse(_parser(), argv)
     return run("perception", lambda: COMMANDS[args.command](args), debug, lambda: _interrupted(args))
 

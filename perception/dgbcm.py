@@ -14,10 +14,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspkit.formats.grasp import GraspRect
+
+if TYPE_CHECKING:
+    from perception.grasp_net import GraspNet
+    from perception.solov2 import SOLOv2
 
 NO_DETECTION = "no detection"
 NO_GRASP_IN_BOX = "no grasp in box"
@@ -31,6 +36,7 @@ class Detection:
     mask: np.ndarray | None = field(default=None, repr=False)
 
     def contains(self, x: float, y: float, rule: str) -> bool:
+        """Whether the pixel (x, y) lies in the detection: its box (``rule`` 'box') or its mask ('mask')."""
         if rule == "mask":
             if self.mask is None:
                 raise ValueError("mask matching needs detections with masks")
@@ -50,6 +56,7 @@ class Match:
 
     @property
     def found(self) -> bool:
+        """Whether a grasp was matched (else ``cause`` says why not)."""
         return self.grasp is not None
 
 
@@ -78,7 +85,7 @@ def match(detections: list[Detection], grasps: list[tuple[GraspRect, float]], ta
 Detector = Callable[[np.ndarray], list[Detection]]
 
 
-def solov2_detector(model, min_score: float = 0.3, scale: float = 0.5) -> Detector:
+def solov2_detector(model: SOLOv2, min_score: float = 0.3, scale: float = 0.5) -> Detector:
     """A :data:`Detector` from a SOLOv2 model (``perception.train_detector.detect``): its instances of score
     >= ``min_score``, boxes from their masks, in full-resolution pixels."""
 
@@ -100,7 +107,7 @@ class DGBCM:
     def __init__(
         self,
         detector: Detector,
-        grasp_model,
+        grasp_model: GraspNet,
         rule: str = "box",
         scale: float = 0.5,
         candidates: int = 60,
@@ -111,6 +118,7 @@ class DGBCM:
         self.scale, self.candidates, self.min_distance, self.bf16 = scale, candidates, min_distance, bf16
 
     def grasps(self, rgb: np.ndarray, depth: np.ndarray) -> list[tuple[GraspRect, float]]:
+        """Grasp candidates (rectangle in pixels, quality) of a frame: RGB (H, W, 3) uint8, depth (H, W) metres."""
         import cv2
 
         from perception.grasp_data import normalise_input
@@ -134,4 +142,5 @@ class DGBCM:
         return out
 
     def plan(self, rgb: np.ndarray, depth: np.ndarray, target: str) -> Match:
+        """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``."""
         return match(self.detector(rgb), self.grasps(rgb, depth), target, self.rule)

@@ -45,6 +45,7 @@ class GraspFile:
     key: str  # object (or scene) key, for splits by object
 
     def load(self) -> tuple[np.ndarray, np.ndarray, list[GraspRect]]:
+        """(RGB (H, W, 3) uint8, depth (H, W) float32 metres, the positive grasp rectangles in pixels)."""
         rgb = imread(self.rgb, cv2.IMREAD_COLOR)
         depth = imread(self.depth, cv2.IMREAD_UNCHANGED, "depth image")
         rects = read_cornell(self.rects) if self.kind == "cornell" else read_jacquard(self.rects)

@@ -51,7 +51,9 @@ def peaks(q: np.ndarray, min_distance: int = 20, threshold: float = 0.2, n: int 
     return out
 
 
-def detect_grasps(q: np.ndarray, ang: np.ndarray, width: np.ndarray, n: int = 1, **kw) -> list[tuple[GraspRect, float]]:
+def detect_grasps(
+    q: np.ndarray, ang: np.ndarray, width: np.ndarray, n: int = 1, **kw: float
+) -> list[tuple[GraspRect, float]]:
     """Post-processed maps -> up to ``n`` (rectangle, quality), highest quality first."""
     out = []
     for x, y in peaks(q, n=n, **kw):

@@ -41,6 +41,7 @@ class ResidualBlock(nn.Module):
         self.cam = ChannelAttention(channels) if attention else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, C, H, W): two 3x3 convolutions plus the input."""
         y = self.bn2(self.conv2(F.relu(self.bn1(self.conv1(x)))))
         if self.cam is not None:
             y = y * self.cam(y)
@@ -72,6 +73,7 @@ class GraspNet(nn.Module):
                 nn.init.xavier_uniform_(m.weight, gain=1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, C, H, W) input -> the quality, cos 2θ, sin 2θ and width maps, each (B, 1, H, W)."""
         x = F.relu(self.bn1(self.conv1(x)))
         x = F.relu(self.bn2(self.conv2(x)))
         x = F.relu(self.bn3(self.conv3(x)))
@@ -85,7 +87,7 @@ class GraspNet(nn.Module):
         return q, cos, sin, width
 
 
-def grasp_loss(pred, target) -> tuple[torch.Tensor, dict[str, float]]:
+def grasp_loss(pred: tuple[torch.Tensor, ...], target: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
     """Smooth L1 on each map, summed (GR-ConvNet eq. 6-7). ``target``: (N, 4, H, W) q, cos, sin, width."""
     names = ("quality", "cos", "sin", "width")
     parts = {

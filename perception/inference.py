@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.formats.categories import CATEGORY_IDS
+
+if TYPE_CHECKING:
+    from perception.grasp_net import GraspNet
+    from perception.solov2 import SOLOv2
 
 WEIGHTS = Path(__file__).resolve().parent / "weights"
 #: The shipped weights: name -> file. ``grasp`` and ``detector`` are the defaults (the improved networks).
@@ -33,7 +38,7 @@ _KINDS = {"detector": ("model", "SOLOv2 detector weights"), "grasp": ("net", "gr
 _FLAGS = {"detector": "--detector-weights", "grasp": "--grasp-weights"}
 
 
-def weights_or_shipped(given, kind: str, flag: str) -> Path:
+def weights_or_shipped(given: str | Path | None, kind: str, flag: str) -> Path:
     """``given`` weights, or the shipped ones of ``kind`` ('grasp' or 'detector'), checked by
     :func:`check_weights` before any work."""
     if given is None:
@@ -97,7 +102,7 @@ def _build(model, state: dict, path: Path, flag: str):
     return model
 
 
-def load_detector(path: Path, flag: str = "--weights"):
+def load_detector(path: Path, flag: str = "--weights") -> SOLOv2:
     """A SOLOv2 in eval mode (fp32, channels_last) from its weights file."""
     import torch
 
@@ -111,7 +116,7 @@ def load_detector(path: Path, flag: str = "--weights"):
     return model.eval().to(memory_format=torch.channels_last)
 
 
-def load_grasp_net(path: Path, flag: str = "--weights"):
+def load_grasp_net(path: Path, flag: str = "--weights") -> GraspNet:
     """A GraspNet in eval mode (fp32, channels_last, on the CPU) from its weights file."""
     import torch
 
@@ -131,7 +136,9 @@ def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
     return np.pad(x, ((0, ph), (0, pw)) + ((0, 0),) * (x.ndim - 2))
 
 
-def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> list[tuple[str, float, tuple, np.ndarray]]:
+def detect(
+    model: SOLOv2, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True
+) -> list[tuple[str, float, tuple, np.ndarray]]:
     """(H, W, 3) uint8 RGB -> [(label, score, box (x0, y0, x1, y1) in pixels, mask (H, W) bool)], highest
     score first. One image, CPU; the network sees it at ``scale``."""
     import torch
@@ -156,7 +163,7 @@ def detect(model, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True) -> lis
     return out
 
 
-def predict_maps(model, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predict_maps(model: GraspNet, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(C, H, W) normalised input -> post-processed (quality, angle in rad, opening in pixels) maps (H, W)."""
     import torch
 

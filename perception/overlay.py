@@ -3,14 +3,27 @@ drawn on the RGB frame. Images (H, W, 3) uint8 RGB; boxes (x0, y0, x1, y1) and r
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
 from graspkit.drawing import PALETTE, draw_rect, put_label
 from graspkit.formats.categories import CATEGORY_IDS
 
+if TYPE_CHECKING:
+    from collections.abc import Iterable
 
-def draw_detections(rgb: np.ndarray, detections, grasps=(), chosen=None) -> np.ndarray:
+    from graspkit.formats.grasp import GraspRect
+    from perception.dgbcm import Detection
+
+
+def draw_detections(
+    rgb: np.ndarray,
+    detections: Iterable[Detection],
+    grasps: Iterable[tuple[GraspRect, float]] = (),
+    chosen: GraspRect | None = None,
+) -> np.ndarray:
     """``detections``: (label, score, box, mask) tuples or ``perception.dgbcm.Detection``s, coloured by class;
     ``grasps``: rectangles drawn thin; ``chosen``: one rectangle drawn thick (DG-BCM's answer)."""
     img = rgb.astype(np.float32)

@@ -1,18 +1,25 @@
 """What both trainers share: a run folder bound to its config, its checkpoint and log, fp16 safetensors
-weights, the curves picture, and the choice between given and shipped weights."""
+weights, the curves picture, and the training loop itself (:func:`train_loop`)."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
 import json
+import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
 
 from graspkit.errors import UserError
 from graspkit.provenance import provenance, write_json
 
+if TYPE_CHECKING:
+    import torch
 
-def open_run(out: Path, cfg) -> Path:
+
+def open_run(out: Path, cfg: Any) -> Path:
     """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
     is refused; only ``epochs`` (a finished run trains on when asked for more, a running one can be cut
     short), ``decay_epochs`` (so the schedule's tail can be set then) and ``threads`` (how it runs, not
@@ -39,7 +46,7 @@ def open_run(out: Path, cfg) -> Path:
     return out
 
 
-def save_fp16(model, path: Path, key: str, model_cfg, info: dict) -> None:
+def save_fp16(model: torch.nn.Module, path: Path, key: str, model_cfg: Any, info: dict) -> None:
     """Weights as fp16 safetensors (atomically), ``model_cfg`` under metadata ``key``, a JSON beside them."""
     from safetensors.torch import save_file
 
@@ -92,7 +99,7 @@ class Checkpoint:
     """``out/last.pt``: the model, the optimizer, the progress (epoch, batch within it, step, best validation
     figure) and torch's RNG state, written atomically; ``load`` resumes from it when it exists."""
 
-    def __init__(self, out: Path, model, optimizer):
+    def __init__(self, out: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> None:
         self.path, self.model, self.optimizer = Path(out) / "last.pt", model, optimizer
 
     def load(self) -> tuple[int, int, int, float]:
@@ -109,6 +116,7 @@ class Checkpoint:
         return state["epoch"], state["batch"], state["step"], state["best"]
 
     def save(self, epoch: int, batch: int, step: int, best: float) -> None:
+        """Write the model, optimiser, progress and RNG state to ``last.pt`` (atomically)."""
         import torch
 
         state = {
@@ -136,9 +144,105 @@ class RunLog:
                 csv.DictWriter(f, fields).writeheader()
 
     def append(self, row: dict) -> None:
+        """Append one row (missing columns empty)."""
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, self.fields).writerow(row)
 
     def rows(self) -> list[dict]:
+        """Every row so far, as strings (csv.DictReader)."""
         with self.path.open() as f:
             return list(csv.DictReader(f))
+
+
+class Trainer(Protocol):
+    """What a network plugs into :func:`train_loop`: one optimiser step, an evaluation, the weights."""
+
+    batches: int  # batches an epoch
+
+    def begin_epoch(self, epoch: int) -> np.ndarray:
+        """Set up epoch ``epoch`` (model in train mode, augmentation state); the order of the items."""
+        ...
+
+    def step(self, items: np.ndarray, epoch: int, batch: int, step: int) -> tuple[float, dict]:
+        """One optimiser step on the items ``items``: (loss, its log columns, ``loss`` among them)."""
+        ...
+
+    def evaluate(self) -> tuple[float, dict, dict]:
+        """(the figure the best weights maximise, its log columns, the record saved with the best weights)."""
+        ...
+
+    def save(self, path: Path, info: dict) -> None:
+        """The model's weights (fp16 safetensors) with ``info``."""
+        ...
+
+    def plot(self, rows: list[dict]) -> None:
+        """The curves picture from the log's rows."""
+        ...
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """Epochs, batch size, and how often (steps; epochs for ``eval_every``) a run logs, checkpoints and evaluates."""
+
+    epochs: int
+    batch: int
+    log_every: int
+    checkpoint_every: int
+    eval_every: int
+
+
+def train_loop(
+    out: Path,
+    trainer: Trainer,
+    ckpt: Checkpoint,
+    state: tuple[int, int, int, float],
+    schedule: Schedule,
+    fields: list[str],
+    progress: bool = True,
+    max_steps: int | None = None,
+) -> dict:
+    """Both trainers' loop, from the checkpoint ``state`` (epoch, batch, step, best) on: batches in a seeded
+    order, a log row every ``log_every`` steps, a checkpoint every ``checkpoint_every`` steps and at each
+    epoch's end, ``last.safetensors`` each epoch, an evaluation every ``eval_every`` epochs and at the
+    last, ``best.safetensors`` when it improves. ``max_steps`` stops early (tests). Returns the last
+    evaluation's record (``{}`` when none ran; ``{"steps": n}`` when stopped early)."""
+    from tqdm import tqdm
+
+    epoch, start_batch, step, best = state
+    log = RunLog(out, fields)
+    last: dict = {}
+    t_start = time.perf_counter()
+    s = schedule
+    while epoch < s.epochs:
+        order = trainer.begin_epoch(epoch)
+        bar = tqdm(
+            range(start_batch, trainer.batches),
+            desc=f"epoch {epoch + 1}/{s.epochs}",
+            disable=not progress,
+            unit="batch",
+        )
+        for b in bar:
+            loss, columns = trainer.step(order[b * s.batch : (b + 1) * s.batch], epoch, b, step)
+            step += 1
+            bar.set_postfix(loss=f"{loss:.4f}")
+            if step % s.log_every == 0:
+                log.append(
+                    {"epoch": epoch, "step": step, **columns, "seconds": round(time.perf_counter() - t_start, 1)}
+                )
+            if step % s.checkpoint_every == 0 or (max_steps is not None and step >= max_steps):
+                ckpt.save(epoch, b + 1, step, best)
+            if max_steps is not None and step >= max_steps:
+                return {"steps": step}
+        start_batch = 0
+        epoch += 1
+        trainer.save(out / "last.safetensors", {"epoch": epoch, "step": step})
+        if epoch % s.eval_every == 0 or epoch == s.epochs:
+            figure, columns, last = trainer.evaluate()
+            log.append({"epoch": epoch, "step": step, **columns, "seconds": round(time.perf_counter() - t_start, 1)})
+            if figure > best:
+                best = figure
+                flat = {k: v for k, v in last.items() if not isinstance(v, dict)}  # per-class tables stay out
+                trainer.save(out / "best.safetensors", {"epoch": epoch, "step": step, **flat})
+            trainer.plot(log.rows())
+        ckpt.save(epoch, 0, step, best)
+    return last

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -87,25 +88,29 @@ class SOLOv2Config:
             raise ValueError(f"fpn_channels must be a multiple of 32 (GroupNorm), not {self.fpn_channels}")
 
     @classmethod
-    def paper(cls, **kw) -> SOLOv2Config:
+    def paper(cls, **kw: Any) -> SOLOv2Config:
         """The paper's model: ResNet-50, standard head, SOLOv2's grids (40, 36, 24, 16, 12)."""
         base = {"depth": 50, "head": "standard", "width": 64, "fpn_channels": 256, "grids": (40, 36, 24, 16, 12)}
         return cls(**(base | kw))
 
     @property
     def head_channels(self) -> int:
+        """Channels of the head's convolutions."""
         return HEADS[self.head][0]
 
     @property
     def head_convs(self) -> int:
+        """Stacked convolutions in each head branch."""
         return HEADS[self.head][1]
 
     @property
     def kernel_channels(self) -> int:
+        """Channels of the predicted dynamic kernels (= the mask feature's channels x 1x1)."""
         return HEADS[self.head][2]
 
     @property
     def mask_channels(self) -> int:
+        """Channels of the unified mask feature."""
         return HEADS[self.head][3]
 
 
@@ -254,7 +259,7 @@ def targets_for_level(
     sigma: float,
     feat_size: tuple[int, int],
     soft: bool = False,
-):
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """One image, one level. ``masks`` (K, H, W) at input resolution: bool, or float pixel coverage in
     [0, 1] (an instance's pixels are those of coverage >= 0.5), ``labels`` (K,) in 0..C-1.
 
@@ -301,11 +306,11 @@ def dice_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def solo_loss(
     model: SOLOv2,
-    outputs,
+    outputs: tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor],
     batch_masks: list[torch.Tensor],
     batch_labels: list[torch.Tensor],
     input_size: tuple[int, int],
-):
+) -> tuple[torch.Tensor, dict[str, float]]:
     """Focal + lambda * Dice over a batch: ``batch_masks`` per image (K, H, W) at input resolution, bool or
     float coverage in [0, 1] (see ``targets_for_level``). Returns (total, {"focal": ..., "dice": ...})."""
     cfg = model.cfg

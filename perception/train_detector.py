@@ -20,6 +20,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -27,8 +28,13 @@ import numpy as np
 from graspkit.errors import UserError
 from graspkit.files import check_input_dir, imread, imwrite, read_json
 from perception.inference import CLASSES, _pad, detect
-from perception.runs import Checkpoint, RunLog, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, Schedule, open_run, plot_curves, save_fp16, train_loop
 from perception.solov2 import SOLOv2Config
+
+if TYPE_CHECKING:
+    from pycocotools.coco import COCO
+
+    from perception.solov2 import SOLOv2
 
 COCO_KEYS = ("images", "annotations", "categories")
 
@@ -158,13 +164,13 @@ def _lr(cfg: TrainDetectorConfig, step: int, total: int) -> float:
     return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
 
 
-def save_detector(model, path: Path, info: dict) -> None:
+def save_detector(model: SOLOv2, path: Path, info: dict) -> None:
     """The detector's weights as fp16 safetensors, with its config and ``info`` in the metadata."""
     save_fp16(model, path, "model", model.cfg, info)
 
 
 def evaluate_detector(
-    model, split_dir: Path, limit: int | None = None, scale: float = 0.5, picture: Path | None = None
+    model: SOLOv2, split_dir: Path, limit: int | None = None, scale: float = 0.5, picture: Path | None = None
 ) -> dict:
     """pycocotools COCOeval (segm, bbox) on a split: mAP, mAP@0.5, mAP@0.75, per-class AP, latency.
     ``picture``: a PNG of the detections on the first 6 images (half size, 3 x 2)."""
@@ -219,7 +225,7 @@ def evaluate_detector(
     return {**out, **coco_metrics(split.coco, ids, results, cat_ids)}
 
 
-def coco_metrics(coco, ids: list[int], results: list[dict], cat_ids: list[int] | None = None) -> dict:
+def coco_metrics(coco: COCO, ids: list[int], results: list[dict], cat_ids: list[int] | None = None) -> dict:
     """COCOeval segm and bbox of ``results`` (COCO result dicts) on images ``ids`` of ``coco``, over the
     categories ``cat_ids`` (default: all of them)."""
     from pycocotools.cocoeval import COCOeval
@@ -259,7 +265,7 @@ def with_data_classes(cfg: TrainDetectorConfig) -> TrainDetectorConfig:
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, num_classes=len(names), classes=names))
 
 
-def init_from(model, path: Path) -> dict[str, list[str]]:
+def init_from(model: SOLOv2, path: Path) -> dict[str, list[str]]:
     """Start ``model`` from trained weights: backbone, FPN, kernel and mask branches and the category
     convolutions are copied (their shapes must match); of the category output layer, the rows of the
     classes both name are copied and a new class's row keeps its fresh initialisation (prior 0.01).
@@ -290,108 +296,98 @@ def init_from(model, path: Path) -> dict[str, list[str]]:
     return {"kept": [c for c in names if c in old], "new": [c for c in names if c not in old]}
 
 
-def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:  # noqa: PLR0912, PLR0915 (the training loop; sharing one skeleton with train_grasp is open (issue 23))
-    """Train SOLOv2 on ``cfg.data`` into the run folder ``out`` (checkpoints, ``log.csv``, curves, weights); a rerun resumes. Returns the run's summary."""
+def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
+    """Train SOLOv2 on ``cfg.data`` into the run folder ``out`` (checkpoints, ``log.csv``, curves, weights); a rerun resumes. Returns the last evaluation."""
     import torch
-    from tqdm import tqdm
-
-    from perception.solov2 import SOLOv2, solo_loss
 
     torch.set_num_threads(cfg.threads)
     cfg = with_data_classes(cfg)
     out = open_run(out, cfg)
-    train = CocoSplit(Path(cfg.data) / "train", cfg.model.classes)
-    val_dir = Path(cfg.data) / "val"
-    torch.manual_seed(cfg.seed)
-    model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
-    opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    ckpt = Checkpoint(out, model, opt)
-    epoch, start_batch, step, best = ckpt.load()
-    if cfg.init is not None and step == 0:  # a fresh run from trained weights (a resumed one has its own)
-        grown = init_from(model, Path(cfg.init))
+    trainer = _DetectorTrainer(cfg, out)
+    ckpt = Checkpoint(out, trainer.model, trainer.opt)
+    state = ckpt.load()
+    if cfg.init is not None and state[2] == 0:  # a fresh run from trained weights (a resumed one has its own)
+        grown = init_from(trainer.model, Path(cfg.init))
         if progress:
             print(f"perception: from {cfg.init}: kept {grown['kept'] or 'none'}, new {grown['new'] or 'none'}")
-    n_batches = len(train) // cfg.batch
-    total = cfg.epochs * n_batches
+    schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
     fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
-    log = RunLog(out, fields)
+    return train_loop(out, trainer, ckpt, state, schedule, fields, progress, max_steps)
 
-    t_start = time.perf_counter()
-    last: dict = {}
-    while epoch < cfg.epochs:
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(train))
-        model.train()
-        bar = tqdm(
-            range(start_batch, n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch"
+
+class _DetectorTrainer:
+    """SOLOv2's part of :func:`perception.runs.train_loop`: SGD with warm-up and cosine decay, flips and zoom."""
+
+    def __init__(self, cfg: TrainDetectorConfig, out: Path) -> None:
+        import torch
+
+        from perception.solov2 import SOLOv2
+
+        self.train = CocoSplit(Path(cfg.data) / "train", cfg.model.classes)
+        self.val_dir = Path(cfg.data) / "val"
+        torch.manual_seed(cfg.seed)
+        self.model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
+        self.opt = torch.optim.SGD(
+            self.model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
         )
-        for b in bar:
-            rng = np.random.default_rng([cfg.seed, epoch, b])
-            imgs, masks, labels = [], [], []
-            for k in order[b * cfg.batch : (b + 1) * cfg.batch]:
-                rgb, m, lab = train.load(int(k), cfg.scale)
-                if cfg.flip and rng.uniform() < 0.5:
-                    rgb, m = rgb[:, ::-1], m[:, :, ::-1]
-                if cfg.zoom != (1.0, 1.0):
-                    f = float(np.exp(rng.uniform(np.log(cfg.zoom[0]), np.log(cfg.zoom[1]))))
-                    rgb, m, lab = zoom(np.ascontiguousarray(rgb), np.ascontiguousarray(m), lab, f, rng)
-                imgs.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0)
-                masks.append(torch.from_numpy(np.ascontiguousarray(m)).float().div_(255.0))  # coverage in [0, 1]
-                labels.append(torch.from_numpy(lab))
-            x = torch.stack(imgs).contiguous(memory_format=torch.channels_last)
-            for g in opt.param_groups:
-                g["lr"] = _lr(cfg, step, total)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                outputs = model(x)
-            loss, parts = solo_loss(model, outputs, masks, labels, tuple(x.shape[-2:]))
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 35.0)
-            opt.step()
-            step += 1
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-            if step % cfg.log_every == 0:
-                log.append(
-                    {
-                        "epoch": epoch,
-                        "step": step,
-                        "lr": round(_lr(cfg, step, total), 6),
-                        "loss": round(float(loss.detach()), 5),
-                        **{k: round(v, 5) for k, v in parts.items()},
-                        "seconds": round(time.perf_counter() - t_start, 1),
-                    }
-                )
-            if step % cfg.checkpoint_every == 0:
-                ckpt.save(epoch, b + 1, step, best)
-            if max_steps is not None and step >= max_steps:
-                ckpt.save(epoch, b + 1, step, best)
-                return {"steps": step}
-        start_batch = 0
-        epoch += 1
-        save_detector(model, out / "last.safetensors", {"epoch": epoch, "step": step})
-        if epoch % cfg.eval_every == 0 or epoch == cfg.epochs:
-            model.eval()
-            last = evaluate_detector(model, val_dir, cfg.val_images, cfg.scale)
-            log.append(
-                {
-                    "epoch": epoch,
-                    "step": step,
-                    "segm_mAP": last["segm_mAP"],
-                    "segm_mAP50": last["segm_mAP50"],
-                    "seconds": round(time.perf_counter() - t_start, 1),
-                }
-            )
-            plot_curves(
-                out / "curves.png",
-                log.rows(),
-                "loss (Focal + 3 x Dice)",
-                {"segm_mAP": "segm mAP", "segm_mAP50": "segm mAP@0.5"},
-            )
-            if last["segm_mAP"] > best:
-                best = last["segm_mAP"]
-                save_detector(
-                    model,
-                    out / "best.safetensors",
-                    {"epoch": epoch, "step": step, **{k: v for k, v in last.items() if not isinstance(v, dict)}},
-                )
-        ckpt.save(epoch, 0, step, best)
-    return last
+        self.cfg, self.out = cfg, out
+        self.batches = len(self.train) // cfg.batch
+        self.total = cfg.epochs * self.batches
+
+    def begin_epoch(self, epoch: int) -> np.ndarray:
+        self.model.train()
+        return np.random.default_rng([self.cfg.seed, epoch]).permutation(len(self.train))
+
+    def _batch(self, items: np.ndarray, rng: np.random.Generator) -> tuple:
+        """(images (B, 3, H, W) in [0, 1], masks [(n, H, W) coverage], labels [(n,)]) with flips and zoom."""
+        import torch
+
+        cfg = self.cfg
+        imgs, masks, labels = [], [], []
+        for k in items:
+            rgb, m, lab = self.train.load(int(k), cfg.scale)
+            if cfg.flip and rng.uniform() < 0.5:
+                rgb, m = rgb[:, ::-1], m[:, :, ::-1]
+            if cfg.zoom != (1.0, 1.0):
+                f = float(np.exp(rng.uniform(np.log(cfg.zoom[0]), np.log(cfg.zoom[1]))))
+                rgb, m, lab = zoom(np.ascontiguousarray(rgb), np.ascontiguousarray(m), lab, f, rng)
+            imgs.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0)
+            masks.append(torch.from_numpy(np.ascontiguousarray(m)).float().div_(255.0))  # coverage in [0, 1]
+            labels.append(torch.from_numpy(lab))
+        return torch.stack(imgs).contiguous(memory_format=torch.channels_last), masks, labels
+
+    def step(self, items: np.ndarray, epoch: int, batch: int, step: int) -> tuple[float, dict]:
+        import torch
+
+        from perception.solov2 import solo_loss
+
+        cfg = self.cfg
+        x, masks, labels = self._batch(items, np.random.default_rng([cfg.seed, epoch, batch]))
+        for g in self.opt.param_groups:
+            g["lr"] = _lr(cfg, step, self.total)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            outputs = self.model(x)
+        loss, parts = solo_loss(self.model, outputs, masks, labels, tuple(x.shape[-2:]))
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), 35.0)
+        self.opt.step()
+        value = float(loss.detach())
+        columns = {"lr": round(_lr(cfg, step + 1, self.total), 6), "loss": round(value, 5)}
+        return value, {**columns, **{k: round(v, 5) for k, v in parts.items()}}
+
+    def evaluate(self) -> tuple[float, dict, dict]:
+        self.model.eval()
+        result = evaluate_detector(self.model, self.val_dir, self.cfg.val_images, self.cfg.scale)
+        return result["segm_mAP"], {"segm_mAP": result["segm_mAP"], "segm_mAP50": result["segm_mAP50"]}, result
+
+    def save(self, path: Path, info: dict) -> None:
+        save_detector(self.model, path, info)
+
+    def plot(self, rows: list[dict]) -> None:
+        plot_curves(
+            self.out / "curves.png",
+            rows,
+            "loss (Focal + 3 x Dice)",
+            {"segm_mAP": "segm mAP", "segm_mAP50": "segm mAP@0.5"},
+        )

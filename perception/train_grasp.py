@@ -20,6 +20,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,7 +29,10 @@ from perception.grasp_data import GraspDataset, cornell, generated_split, jacqua
 from perception.grasp_metric import correct, detect_grasps
 from perception.grasp_net import GraspNetConfig
 from perception.inference import predict_maps
-from perception.runs import Checkpoint, RunLog, open_run, plot_curves, save_fp16
+from perception.runs import Checkpoint, Schedule, open_run, plot_curves, save_fp16, train_loop
+
+if TYPE_CHECKING:
+    from perception.grasp_net import GraspNet
 
 
 @dataclass(frozen=True)
@@ -94,14 +98,14 @@ def _torch(threads: int):
     return torch
 
 
-def make_model(net: GraspNetConfig):
+def make_model(net: GraspNetConfig) -> GraspNet:
     """A fresh GraspNet (improved or original) of ``net``."""
     from perception.grasp_net import GraspNet
 
     return GraspNet(net)
 
 
-def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
+def evaluate(model: GraspNet, files: list, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
     """GR-ConvNet's accuracy: the top quality peak of each image against its rectangles (crop at the
     grasps' centre, no augmentation); plus the latency of a forward pass.
 
@@ -138,94 +142,69 @@ def evaluate(model, files, crop: int, scale: float, bf16: bool = True, channels:
     }
 
 
-def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:  # noqa: PLR0915 (the training loop; sharing one skeleton with train_detector is open (issue 23))
+def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
     """Train (or resume) into ``out``. ``max_steps`` stops early (tests). Returns the last evaluation."""
-    from tqdm import tqdm
-
     torch = _torch(cfg.threads)
-    from perception.grasp_net import grasp_loss
-
     out = open_run(out, cfg)
-    train_files, val_files = grasp_files(cfg)
-    channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
-    ds = GraspDataset(
-        train_files, crop=cfg.crop, scale=cfg.scale, augment=cfg.augment, seed=cfg.seed, channels=channels
-    )
-    torch.manual_seed(cfg.seed)
-    model = make_model(cfg.net).to(memory_format=torch.channels_last)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    ckpt = Checkpoint(out, model, opt)
-    epoch, start_batch, step, best = ckpt.load()
+    trainer = _GraspTrainer(cfg, out, torch)
+    ckpt = Checkpoint(out, trainer.model, trainer.opt)
+    schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
     fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
-    log = RunLog(out, fields)
+    return train_loop(out, trainer, ckpt, ckpt.load(), schedule, fields, progress, max_steps)
 
-    n_batches = len(ds) // cfg.batch
-    last_eval: dict = {}
-    t_start = time.perf_counter()
-    while epoch < cfg.epochs:
-        ds.epoch = epoch
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(ds))
-        model.train()
-        bar = tqdm(
-            range(start_batch, n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch"
+
+class _GraspTrainer:
+    """The grasp network's part of :func:`perception.runs.train_loop`: Adam on the four maps' loss."""
+
+    def __init__(self, cfg: TrainGraspConfig, out: Path, torch) -> None:
+        train_files, self.val_files = grasp_files(cfg)
+        self.channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
+        self.ds = GraspDataset(
+            train_files, crop=cfg.crop, scale=cfg.scale, augment=cfg.augment, seed=cfg.seed, channels=self.channels
         )
-        for b in bar:
-            for g in opt.param_groups:
-                g["lr"] = learning_rate(cfg, epoch + b / n_batches)
-            items = [ds[int(k)] for k in order[b * cfg.batch : (b + 1) * cfg.batch]]
-            x = torch.from_numpy(np.stack([it[0] for it in items])).contiguous(memory_format=torch.channels_last)
-            y = torch.from_numpy(np.stack([it[1] for it in items]))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                pred = model(x)
-            loss, parts = grasp_loss(pred, y)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step += 1
-            bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
-            if step % cfg.log_every == 0:
-                log.append(
-                    {
-                        "epoch": epoch,
-                        "step": step,
-                        "loss": round(float(loss.detach()), 6),
-                        **{k: round(v, 6) for k, v in parts.items()},
-                        "seconds": round(time.perf_counter() - t_start, 1),
-                    }
-                )
-            if step % cfg.checkpoint_every == 0:
-                ckpt.save(epoch, b + 1, step, best)
-            if max_steps is not None and step >= max_steps:
-                ckpt.save(epoch, b + 1, step, best)
-                return {"steps": step}
-        start_batch = 0
-        epoch += 1
-        save_weights(model, out / "last.safetensors", cfg.net, {"epoch": epoch, "step": step})
-        if epoch % cfg.eval_every and epoch < cfg.epochs:
-            ckpt.save(epoch, 0, step, best)
-            continue
-        last_eval = evaluate(model, val_files[: cfg.val_images], cfg.crop, cfg.scale, cfg.bf16, channels)
-        log.append(
-            {
-                "epoch": epoch,
-                "step": step,
-                "val_accuracy": round(last_eval["accuracy"], 4),
-                "seconds": round(time.perf_counter() - t_start, 1),
-            }
-        )
-        if last_eval["accuracy"] > best:
-            best = last_eval["accuracy"]
-            save_weights(model, out / "best.safetensors", cfg.net, {"epoch": epoch, "step": step, **last_eval})
-        ckpt.save(epoch, 0, step, best)
+        torch.manual_seed(cfg.seed)
+        self.model = make_model(cfg.net).to(memory_format=torch.channels_last)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.cfg, self.out, self.torch = cfg, out, torch
+        self.batches = len(self.ds) // cfg.batch
+
+    def begin_epoch(self, epoch: int) -> np.ndarray:
+        self.ds.epoch = epoch
+        self.model.train()
+        return np.random.default_rng([self.cfg.seed, epoch]).permutation(len(self.ds))
+
+    def step(self, items: np.ndarray, epoch: int, batch: int, step: int) -> tuple[float, dict]:
+        from perception.grasp_net import grasp_loss
+
+        torch, cfg = self.torch, self.cfg
+        for g in self.opt.param_groups:
+            g["lr"] = learning_rate(cfg, epoch + batch / self.batches)
+        pairs = [self.ds[int(k)] for k in items]
+        x = torch.from_numpy(np.stack([it[0] for it in pairs])).contiguous(memory_format=torch.channels_last)
+        y = torch.from_numpy(np.stack([it[1] for it in pairs]))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            pred = self.model(x)
+        loss, parts = grasp_loss(pred, y)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        value = float(loss.detach())
+        return value, {"loss": round(value, 6), **{k: round(v, 6) for k, v in parts.items()}}
+
+    def evaluate(self) -> tuple[float, dict, dict]:
+        cfg = self.cfg
+        result = evaluate(self.model, self.val_files[: cfg.val_images], cfg.crop, cfg.scale, cfg.bf16, self.channels)
+        return result["accuracy"], {"val_accuracy": round(result["accuracy"], 4)}, result
+
+    def save(self, path: Path, info: dict) -> None:
+        save_weights(self.model, path, self.cfg.net, info)
+
+    def plot(self, rows: list[dict]) -> None:
         plot_curves(
-            out / "curves.png",
-            log.rows(),
-            "loss (smooth L1, sum of 4 maps)",
-            {"val_accuracy": "validation accuracy"},
+            self.out / "curves.png", rows, "loss (smooth L1, sum of 4 maps)", {"val_accuracy": "validation accuracy"}
         )
-    return last_eval
 
 
-def save_weights(model, path: Path, net: GraspNetConfig, info: dict) -> None:
+def save_weights(model: GraspNet, path: Path, net: GraspNetConfig, info: dict) -> None:
     """fp16 safetensors with the network config in its metadata, and a JSON beside it."""
     save_fp16(model, path, "net", net, info)

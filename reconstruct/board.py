@@ -50,6 +50,7 @@ class PrintConfig:
         return ("L", h, w) if self.squares[0] > self.squares[1] else ("P", w, h)
 
     def largest_square_mm(self) -> float:
+        """The largest square (mm) that fits the page inside its margins."""
         _, pw, ph = self.page()
         return float(
             int(min((pw - 2 * MARGIN_MM) / self.squares[0], (ph - 2 * MARGIN_MM - FOOTER_MM) / self.squares[1]))

@@ -80,6 +80,7 @@ class CaptureConfig:
 
     @property
     def n_views(self) -> int:
+        """Photos in the set: rings x views a ring."""
         return len(self.elevations_deg) * self.views_per_ring
 
 
@@ -191,18 +192,9 @@ def camera_poses(cfg: CaptureConfig, rng: np.random.Generator) -> list[Camera]:
     return cams
 
 
-def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
-    """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
-
-    ``texture``: the mesh's UV texture; by default the image its MTL names (``map_Kd``), else ``<mesh
-    stem>.png`` beside it (the layout of this project's assets). Without one the object has its MTL's
-    colour (Kd), or is plain grey, with a notice on stderr. The MTL's Ks and Ns set how glossy it looks.
-    """
-    import mujoco
-
-    mesh = Path(mesh).resolve()
-    if not mesh.is_file():
-        raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
+def _appearance(mesh: Path, texture: Path | None) -> tuple:
+    """(the MTL's look, the texture image or None) of ``mesh``; a notice on stderr where it will be plain
+    grey, a one-line error where a texture is given for a mesh without texture coordinates."""
     uv = _uv(mesh)
     look = _look(mesh)
     if texture is None:
@@ -217,6 +209,22 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         texture = Path(texture).resolve()
         if uv is None:
             raise UserError(f"{mesh} has no texture coordinates, so the texture {texture} cannot be applied")
+    return look, texture
+
+
+def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
+    """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
+
+    ``texture``: the mesh's UV texture; by default the image its MTL names (``map_Kd``), else ``<mesh
+    stem>.png`` beside it (the layout of this project's assets). Without one the object has its MTL's
+    colour (Kd), or is plain grey, with a notice on stderr. The MTL's Ks and Ns set how glossy it looks.
+    """
+    import mujoco
+
+    mesh = Path(mesh).resolve()
+    if not mesh.is_file():
+        raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
+    look, texture = _appearance(mesh, texture)
     rng = np.random.default_rng(cfg.seed)
     with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:
         work = tmp / ".scene"

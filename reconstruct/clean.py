@@ -12,10 +12,14 @@ Frame: world, metres, board on z = 0 (the object frame of an asset: origin at th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspkit.errors import UserError
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -26,14 +30,14 @@ class CleanConfig:
     min_faces: int = 200
 
 
-def largest_part(fused, cfg: CleanConfig = CleanConfig()):
+def largest_part(fused: trimesh.Trimesh, cfg: CleanConfig = CleanConfig()) -> trimesh.Trimesh:
     """The largest connected component of the fused surface; refuses one of fewer than ``min_faces`` faces."""
     if len(fused.faces) < cfg.min_faces:
         raise UserError(f"the fused surface has only {len(fused.faces)} faces: too little of the object was seen")
     return max(fused.split(only_watertight=False), key=lambda m: len(m.faces))
 
 
-def object_part(fused, cfg: CleanConfig = CleanConfig(), join: float = 0.005):
+def object_part(fused: trimesh.Trimesh, cfg: CleanConfig = CleanConfig(), join: float = 0.005) -> trimesh.Trimesh:
     """The largest connected component of the fused surface and every other of at least ``min_faces``
     faces that comes within ``join`` metres of those kept (trimesh.Trimesh). Stereo on a plain band
     splits one object into parts: on the cola capture the can's lid (7,300 faces) came apart from its body
@@ -55,7 +59,7 @@ def object_part(fused, cfg: CleanConfig = CleanConfig(), join: float = 0.005):
     return trimesh.util.concatenate(kept) if len(kept) > 1 else kept[0]
 
 
-def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
+def clean_mesh(fused: trimesh.Trimesh, cfg: CleanConfig = CleanConfig()) -> trimesh.Trimesh:
     """trimesh.Trimesh (fused, open) -> watertight trimesh.Trimesh standing on z = 0."""
     import open3d as o3d
     import trimesh
@@ -84,7 +88,7 @@ def clean_mesh(fused, cfg: CleanConfig = CleanConfig()):
     return finish(mesh, cfg)
 
 
-def finish(mesh, cfg: CleanConfig = CleanConfig()):
+def finish(mesh: trimesh.Trimesh, cfg: CleanConfig = CleanConfig()) -> trimesh.Trimesh:
     """Decimate to ``target_faces``, close small holes, orient the faces; refuse a mesh that is not watertight."""
     import open3d as o3d
     import trimesh

@@ -198,6 +198,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``reconstruct`` command (board, capture, run, evaluate); returns the exit status (2: bad input)."""
     args, debug = parse(_parser(), argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     return run("reconstruct", lambda: _main(args), debug)

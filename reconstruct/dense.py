@@ -12,9 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -60,9 +64,18 @@ def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, st
     return out
 
 
-def pair_depth(img_a, img_b, K, dist, pose_a, pose_b, cfg: DenseConfig):
-    """Depth (H, W) float32 metres in the rectified frame of camera a, its intrinsics (3, 3) and its
-    world_from_camera (4, 4)."""
+def pair_depth(
+    img_a: np.ndarray,
+    img_b: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    pose_a: np.ndarray,
+    pose_b: np.ndarray,
+    cfg: DenseConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Images (H, W, 3) uint8 of cameras a and b, intrinsics K (3, 3), distortion, world_from_camera poses
+    (4, 4) -> (depth (H, W) float32 metres in camera a's rectified frame, the pixels valid in it, its
+    intrinsics (3, 3), its world_from_camera (4, 4)), or None where the pair cannot be rectified."""
     h, w = img_a.shape[:2]
     b_from_a = np.linalg.inv(pose_b) @ pose_a
     R, T = b_from_a[:3, :3], b_from_a[:3, 3].reshape(3, 1)  # OpenCV 5 wants T shaped (3, 1)
@@ -184,7 +197,7 @@ def _mask_object(s: StereoDepth, cfg: DenseConfig) -> np.ndarray:
     return out
 
 
-def fuse(stereo: list[StereoDepth], cfg: DenseConfig = DenseConfig()):
+def fuse(stereo: list[StereoDepth], cfg: DenseConfig = DenseConfig()) -> trimesh.Trimesh:
     """TSDF-fused triangle mesh (trimesh.Trimesh, metres, world frame) of what stands on the board, from
     :func:`stereo_depths`."""
     import open3d as o3d

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from graspkit.errors import UserError
 from graspkit.files import write_text
 from graspkit.meshes import load_mesh
 from graspkit.provenance import dumps, provenance
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -73,7 +77,7 @@ def _distances(mesh, points: np.ndarray) -> np.ndarray:
     return scene.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(np.float64)
 
 
-def compare_meshes(asset, reference, cfg: EvalConfig = EvalConfig()) -> dict:
+def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: EvalConfig = EvalConfig()) -> dict:
     """Metrics of trimesh ``asset`` against trimesh ``reference`` (see the module docstring)."""
     import trimesh
 

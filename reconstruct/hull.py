@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -41,6 +42,9 @@ import numpy as np
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
 from reconstruct.dense import StereoDepth, project_points
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -246,7 +250,7 @@ def carve(
     cfg: HullConfig = HullConfig(),
     progress: bool = False,
     board: BoardConfig | None = None,
-):
+) -> tuple[trimesh.Trimesh, int]:
     """Watertight trimesh.Trimesh (world frame, metres, standing on z = 0) of the object, and the number of
     silhouettes used. ``object_points`` (N, 3): the fused stereo surface of the object (seeds and box);
     ``board``: the board the object stands on (its print is then matched, see :func:`board_print_mask`)."""
@@ -312,7 +316,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     cfg: HullConfig = HullConfig(),
     progress: bool = False,
     silhouettes: list[dict[str, np.ndarray]] | None = None,
-):
+) -> tuple[trimesh.Trimesh, int]:
     """As :func:`carve`, from one or more photo sets (the object's upright photos first): every photo's
     silhouette and every stereo depth votes on one voxel grid in the first set's frame, so the side the
     board hid in one set is carved by the photos of another. ``silhouettes``: each set's

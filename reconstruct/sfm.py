@@ -19,12 +19,16 @@ import contextlib
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from graspkit.charuco import BoardConfig, corners_in_world, detect, pose_from_corners
 from graspkit.errors import UserError
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Iterator
 
 
 @dataclass(frozen=True)
@@ -47,9 +51,11 @@ class Similarity:
     translation: np.ndarray  # (3,)
 
     def apply(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) points -> scale * R p + t."""
         return self.scale * np.asarray(points) @ self.rotation.T + self.translation
 
     def apply_pose(self, world_from_camera: np.ndarray) -> np.ndarray:
+        """A (4, 4) camera pose mapped by the similarity (rotation and centre; the scale goes into the translation)."""
         out = np.eye(4)
         out[:3, :3] = self.rotation @ world_from_camera[:3, :3]
         out[:3, 3] = self.apply(world_from_camera[:3, 3][None])[0]
@@ -76,7 +82,7 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | No
 
 
 @contextlib.contextmanager
-def colmap_log(verbose: bool):
+def colmap_log(verbose: bool) -> Iterator[None]:
     """COLMAP's log (hundreds of lines a run) on stderr only when ``verbose``; errors always."""
     import pycolmap
 
@@ -159,7 +165,9 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
     return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
 
 
-def robust_similarity(src: np.ndarray, dst: np.ndarray, floor: float = 0.005, rounds: int = 10):
+def robust_similarity(
+    src: np.ndarray, dst: np.ndarray, floor: float = 0.005, rounds: int = 10
+) -> tuple[Similarity, np.ndarray]:
     """:func:`umeyama` on the pairs that agree: refit without those whose residual exceeds
     max(``floor``, 3 x the median residual) until none is dropped. Returns (similarity, inlier mask (N,)).
 
@@ -188,7 +196,7 @@ class BoardAlignment:
 Detections = dict[str, tuple[np.ndarray, np.ndarray]]  # photo name -> ChArUco (ids (N,), pixels (N, 2) (x, y))
 
 
-def detect_board(images: Path, names, board: BoardConfig) -> Detections:
+def detect_board(images: Path, names: Iterable[str], board: BoardConfig) -> Detections:
     """The board's ChArUco corners in each named photo (those where any are found)."""
     out = {}
     for name in sorted(names):
@@ -255,12 +263,9 @@ def adjust_to_board(
     corners were seen twice.
 
     ``weight``: each corner sighting counts this many times (COLMAP's adjustment has no per-residual
-    weights, so the sighting is repeated). ChArUco corners are located far better than SIFT keypoints:
-    after the adjustment their residuals are ~0.08 px against SIFT's ~0.3 px, an inverse-variance weight of
-    about 14. Measured on the benchmark's 48-photo handset captures (upright / upside-down set): the focal
-    length's error went from +0.27 / +0.23% to +0.16 / +0.09% (weight 1: +0.25 / +0.21%), the camera
-    centres' from 2.0 / 1.7 to 1.4 / 0.8 mm RMS, and the two-set hull's F@2mm from 0.923 to 0.972 (weight 1:
-    0.943; true poses: 0.971)."""
+    weights). ChArUco corners are located far better than SIFT keypoints (residuals ~0.08 px against
+    ~0.3 px, an inverse-variance weight of about 14); the weight's measurement is in
+    docs/results-reconstruct.md."""
     import pycolmap
 
     old = pycolmap.Reconstruction(sfm.model)  # a copy: ``sfm`` stays in SfM units
@@ -268,31 +273,7 @@ def adjust_to_board(
     old.transform(pycolmap.Sim3d(s.scale, pycolmap.Rotation3d(s.rotation), s.translation))
     mapped = _result(old, sfm.n_images)
     corners = corners_in_world(board)
-    # COLMAP cannot add keypoints to a registered image: rebuild the model with each image's SIFT
-    # observations followed by its corner sightings.
-    recon = pycolmap.Reconstruction()
-    recon.add_camera_with_trivial_rig(next(iter(old.cameras.values())))
-    sift: dict[int, list] = {}
-    sightings: dict[int, list] = {}
-    for image in old.images.values():
-        if not image.has_pose:
-            continue
-        keypoints = []
-        for p in image.points2D:
-            if p.has_point3D():
-                sift.setdefault(p.point3D_id, []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
-                keypoints.append(p.xy)
-        for i, xy in zip(*detections.get(image.name, ((), ())), strict=True):
-            for _ in range(weight):
-                sightings.setdefault(int(i), []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
-                keypoints.append(np.asarray(xy) + 0.5)  # COLMAP's pixel convention
-        new = pycolmap.Image(
-            name=image.name,
-            keypoints=np.array(keypoints, float).reshape(-1, 2),
-            camera_id=image.camera_id,
-            image_id=image.image_id,
-        )
-        recon.add_image_with_trivial_frame(new, image.cam_from_world())
+    recon, sift, sightings = _with_corner_sightings(old, detections, weight)
     for pid, track in sift.items():
         recon.add_point3D(old.point3D(pid).xyz, pycolmap.Track(track))
     fixed = {
@@ -331,3 +312,35 @@ def adjust_to_board(
         float(adjusted.K[0, 0]),
     )
     return adjusted, report
+
+
+def _with_corner_sightings(old, detections: Detections, weight: int) -> tuple:
+    """COLMAP cannot add keypoints to a registered image: a new reconstruction with ``old``'s posed images,
+    each with its SIFT observations followed by its corner sightings (each repeated ``weight`` times).
+    Returns (the reconstruction without points, SIFT tracks by 3-D point id, corner tracks by corner id)."""
+    import pycolmap
+
+    recon = pycolmap.Reconstruction()
+    recon.add_camera_with_trivial_rig(next(iter(old.cameras.values())))
+    sift: dict[int, list] = {}
+    sightings: dict[int, list] = {}
+    for image in old.images.values():
+        if not image.has_pose:
+            continue
+        keypoints = []
+        for p in image.points2D:
+            if p.has_point3D():
+                sift.setdefault(p.point3D_id, []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
+                keypoints.append(p.xy)
+        for i, xy in zip(*detections.get(image.name, ((), ())), strict=True):
+            for _ in range(weight):
+                sightings.setdefault(int(i), []).append(pycolmap.TrackElement(image.image_id, len(keypoints)))
+                keypoints.append(np.asarray(xy) + 0.5)  # COLMAP's pixel convention
+        new = pycolmap.Image(
+            name=image.name,
+            keypoints=np.array(keypoints, float).reshape(-1, 2),
+            camera_id=image.camera_id,
+            image_id=image.image_id,
+        )
+        recon.add_image_with_trivial_frame(new, image.cam_from_world())
+    return recon, sift, sightings

@@ -27,10 +27,14 @@ wrong side of it; the texture's matches set the turn.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspkit.errors import UserError
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,7 @@ class Registration:
     rms_m: float  # RMS distance of those points
 
 
-def surface_points(hull, n: int = 20_000, seed: int = 0) -> np.ndarray:
+def surface_points(hull: trimesh.Trimesh, n: int = 20_000, seed: int = 0) -> np.ndarray:
     """(M, 3) points sampled on a visual hull's surface (trimesh, its set's board frame), less its flat cap on
     the board (z < 2 mm, a cut, not a seen surface): what :func:`register_second_set` matches."""
     import trimesh
@@ -188,8 +192,8 @@ def _features(stereo, object_points: np.ndarray, near: float = 0.003) -> tuple[n
 
 
 def refine_height(
-    first,
-    second,
+    first: trimesh.Trimesh,
+    second: trimesh.Trimesh,
     first_from_second: np.ndarray,
     pivot: np.ndarray,
     cfg: RegisterConfig = RegisterConfig(),

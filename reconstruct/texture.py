@@ -18,11 +18,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from reconstruct.dense import project_points
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,7 @@ class TexturedMesh:
 
 
 def bake_texture(  # noqa: PLR0915 (one bake: atlas, visibility, weights, fill; splitting it would pass the texel state around)
-    mesh,
+    mesh: trimesh.Trimesh,
     images: Path,
     K: np.ndarray,
     radial: float,

@@ -173,6 +173,7 @@ def _interrupted(args: argparse.Namespace) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``scenegen`` command (scene, dataset); returns the exit status (2: bad input)."""
     args, debug = parse(_parser(), argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; must be set before mujoco is imported
     return run("scenegen", lambda: _main(args), debug, lambda: _interrupted(args))

@@ -91,6 +91,7 @@ class SceneConfig:
 
     @property
     def distractor_names(self) -> tuple[str, ...]:
+        """The objects distractors are drawn from: those given, else the whole catalogue."""
         return self.distractors or assets.names()
 
     @property
@@ -131,4 +132,5 @@ class SceneConfig:
 
     @property
     def n_instances(self) -> int:
+        """Objects in the scene: the named ones plus the distractors."""
         return len(self.objects) + self.clutter

@@ -30,7 +30,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from graspkit.files import check_output_dir, imwrite, read_json, write_text
 from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
 from graspkit.formats.grasp import GraspRect, cornell_text
 from graspkit.provenance import dumps, provenance, source, versions, write_json
+
+if TYPE_CHECKING:
+    from scenegen.config import SceneConfig
 
 SPLITS = ("train", "val", "test")
 MAX_RETRIES = 3  # derived seeds tried for a scene whose build fails (physics blow-up, render failure)
@@ -98,6 +101,7 @@ class DatasetConfig:
 
     @property
     def n_shards(self) -> int:
+        """Shards the scenes fill (the last may be short)."""
         return -(-self.scenes // self.shard_size)
 
     def shard_scenes(self, j: int) -> range:
@@ -110,7 +114,7 @@ def scene_id(i: int) -> str:
     return f"scene-{i:06d}"
 
 
-def scene_config(cfg: DatasetConfig, i: int, retry: int = 0):
+def scene_config(cfg: DatasetConfig, i: int, retry: int = 0) -> SceneConfig:
     """The SceneConfig of scene ``i`` (retry ``retry``): a function of (seed, i, retry) only."""
     from scenegen.config import SceneConfig
 
@@ -162,7 +166,7 @@ def shard_complete(out: Path, j: int) -> bool:
     return (shard_dir(out, j) / "manifest.json").is_file()
 
 
-def build_shard(cfg: DatasetConfig, j: int, out: Path, progress=None) -> Path:
+def build_shard(cfg: DatasetConfig, j: int, out: Path, progress: Any = None) -> Path:
     """Build shard ``j`` (scene ids ``j * shard_size`` ...) into ``out/shards``; skip if complete.
 
     A scene whose build raises (no settled drop in its attempts, a physics blow-up, a render failure) is

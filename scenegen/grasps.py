@@ -51,6 +51,7 @@ class Grasp:
     kind: str = "analytic"  # or "turned" (scenegen.trials.rotated: jaw positions, not surface contacts)
 
     def to_json(self) -> dict:
+        """The grasp as plain JSON: rectangle (pixels), quality, depth and 3-D contacts (world frame, metres)."""
         return {
             "instance_id": self.instance_id,
             "rect": self.rect.to_json(),

@@ -73,7 +73,7 @@ def quat_from_matrix(r: np.ndarray) -> np.ndarray:
     return q
 
 
-def quat_to_matrix(q) -> np.ndarray:
+def quat_to_matrix(q: np.ndarray | tuple[float, ...]) -> np.ndarray:
     """(4,) quaternion (w, x, y, z) -> (3, 3) rotation."""
     import mujoco
 

@@ -171,6 +171,18 @@ def write_scene(
         folder / "overlay.png",
         overlay(frame.rgb, frame.instance_mask, scene.layout, scene.coco, scene.positives(), cfg.overlay_grasps),
     )
+    meta = _meta(scene, layouts)
+    outside = assets.record(i.name for i in scene.layout.instances)
+    if outside:  # objects from a user's catalogue root: which folder, and which version of it
+        meta["assets"] = outside
+    write_json(folder / "meta.json", meta)
+    return meta
+
+
+def _meta(scene: Scene, layouts: dict) -> dict:
+    """``meta.json``: format, config, seed, versions, the instances (pose, visible pixels, positive grasps),
+    the trial outcomes by object, the label layouts written and what each file holds."""
+    cfg, frame = scene.cfg, scene.frame
     vis = visible_pixels(frame)
     per_instance = {
         i.instance_id: sum(g.instance_id == i.instance_id for g in scene.positives()) for i in scene.layout.instances
@@ -182,7 +194,7 @@ def write_scene(
             name = names[g.instance_id]
             outcomes.setdefault(name, {}).setdefault(t.outcome, 0)
             outcomes[name][t.outcome] += 1
-    meta = {
+    return {
         "format_version": SCENE_FORMAT_VERSION,
         "config": cfg,
         "seed": cfg.seed,
@@ -217,11 +229,6 @@ def write_scene(
             "overlay.png": "masks, boxes and grasps drawn on the RGB",
         },
     }
-    outside = assets.record(i.name for i in scene.layout.instances)
-    if outside:  # objects from a user's catalogue root: which folder, and which version of it
-        meta["assets"] = outside
-    write_json(folder / "meta.json", meta)
-    return meta
 
 
 _GRASP_NOTE = (

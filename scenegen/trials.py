@@ -56,9 +56,11 @@ class Trial:
 
     @property
     def success(self) -> bool:
+        """Whether the object was lifted and held."""
         return self.outcome == "success"
 
     def to_json(self) -> dict:
+        """Outcome and lift (m) as plain JSON."""
         return {"outcome": self.outcome, "lift_m": round(self.lift_m, 4)}
 
 
@@ -218,6 +220,7 @@ class GripperTrials:
         return {i: float(self.data.xipos[b][2]) for i, b in self._bodies.items()}
 
     def try_grasp(self, grasp: Grasp, approach: np.ndarray) -> Trial:
+        """Execute ``grasp`` with the floating gripper along ``approach`` (3,) (world frame) from the settled state."""
         trial = self._try(grasp, approach)
         if self.data.warning.number[_BADQACC] > 0:
             return Trial("unstable", 0.0)

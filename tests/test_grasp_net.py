@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from graspkit.errors import UserError
 from graspkit.formats.grasp import GraspRect, cornell_text, jacquard_text
 from perception.attention import ASPP, ChannelAttention, SpatialAttention
 from perception.dgbcm import NO_DETECTION, NO_GRASP_IN_BOX, Detection, by_label, match
@@ -168,7 +169,7 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     # right against the nearest rectangle implies right against some rectangle
     assert 0 <= metrics["nearest_rect_accuracy"] <= metrics["accuracy"]
     assert (run / "curves.png").exists()
-    with pytest.raises(Exception, match="another config"):
+    with pytest.raises(UserError, match="another config"):
         train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3), run, progress=False)
 
 
@@ -182,7 +183,7 @@ def test_learning_rate_is_constant_then_decays_over_the_last_epochs():
     assert lrs[:25] == [1e-3] * 25  # epochs 0..6: constant
     assert all(b < a for a, b in itertools.pairwise(lrs[24:]))  # then falling
     assert lrs[-1] == pytest.approx(1e-5)
-    with pytest.raises(Exception, match="decay-epochs"):
+    with pytest.raises(UserError, match="decay-epochs"):
         TrainGraspConfig(data="d", epochs=10, decay_epochs=11)
 
 

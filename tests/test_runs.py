@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import pytest
 
+from graspkit.errors import UserError
 from perception.runs import open_run
 
 
@@ -19,7 +20,7 @@ class Cfg:
 def test_a_run_reopens_with_more_epochs_and_a_new_field_at_its_default(tmp_path):
     open_run(tmp_path, Cfg("d"))
     open_run(tmp_path, Cfg("d", epochs=10))  # a finished run trains on
-    with pytest.raises(Exception, match="another config"):
+    with pytest.raises(UserError, match="another config"):
         open_run(tmp_path, Cfg("d", lr=0.2))
     # a folder written before `zoom` existed: reopening at the default is the same run, another value is not
     f = tmp_path / "config.json"
@@ -28,5 +29,5 @@ def test_a_run_reopens_with_more_epochs_and_a_new_field_at_its_default(tmp_path)
     f.write_text(json.dumps(saved))
     open_run(tmp_path, Cfg("d"))
     f.write_text(json.dumps(saved))
-    with pytest.raises(Exception, match="another config"):
+    with pytest.raises(UserError, match="another config"):
         open_run(tmp_path, Cfg("d", zoom=(0.8, 1.25)))

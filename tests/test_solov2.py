@@ -325,7 +325,7 @@ def test_zoom_moves_masks_with_the_image_and_keeps_the_frame_size():
     assert list(lab) == [3]
     assert c[0].sum() / 255 == pytest.approx(400 * 0.7**2, rel=0.05)
     assert ((c[0] > 0) & (c[0] < 255)).any()
-    with pytest.raises(Exception, match="--zoom"):
+    with pytest.raises(UserError, match="--zoom"):
         TrainDetectorConfig(data="d", zoom=(1.5, 1.2))
 
 

@@ -32,4 +32,5 @@ def mask_bbox(rle: dict) -> list[float]:
 
 
 def mask_area(rle: dict) -> int:
+    """Pixels in a COCO RLE mask (pycocotools)."""
     return int(mask_utils.area(_native(rle)))

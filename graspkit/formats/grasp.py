@@ -58,6 +58,7 @@ class GraspRect:
         )
 
     def to_json(self) -> dict:
+        """x, y (pixels), angle (radians), opening and jaw (pixels) as plain floats."""
         return {"x": self.x, "y": self.y, "angle": self.angle, "opening": self.opening, "jaw": self.jaw}
 
 
@@ -84,6 +85,7 @@ def jacquard_text(rects: list[GraspRect]) -> str:
 
 
 def read_jacquard(path: Path) -> list[GraspRect]:
+    """The grasps of a Jacquard ``*_grasps.txt`` (x;y;angle degrees;opening;jaw, pixels a line)."""
     out = []
     for line in Path(path).read_text().splitlines():
         if line.strip():
