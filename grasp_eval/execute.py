@@ -2,10 +2,16 @@
 
 Sequence (arm under its own position servos, following joint targets set every step):
 
-1. from Menagerie's ``home`` pose, a joint-space move (smoothstep, ``transit_time``) to the pre-grasp;
-2. a straight-line approach in Cartesian space (the first candidate pose whose IK succeeds): ``approach_steps`` waypoints solved by IK, each seeded
-   by the previous one;
+1. from Menagerie's ``home`` pose, a joint-space move to the pre-grasp;
+2. a straight-line approach in Cartesian space (the first candidate pose whose IK succeeds): ``approach_steps``
+   waypoints solved by IK, each seeded by the previous one;
 3. close the gripper; lift ``lift`` metres straight up (world z) through IK waypoints; hold.
+
+Each move is a cubic spline through its joint waypoints, time-parametrised by toppra (time-optimal under
+the Gen3's joint speed and acceleration limits, scaled by ``limit_fraction``; the approach and the lift by
+``approach_fraction`` too), from rest to rest. Before the arm moves, the planned transit and approach are
+checked in MuJoCo, configuration by configuration against the settled scene: a path that would touch the
+table or another object is reported as a ``collision`` and not executed.
 
 Outcome: ``success`` when an instance of the target class ends at least ``success_height`` above where
 it lay, after the hold; otherwise the first cause seen: ``ik failure``, ``collision`` (the robot touched
@@ -38,17 +44,21 @@ _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 @dataclass(frozen=True)
 class ExecConfig:
-    transit_time: float = 1.5  # seconds, home -> pre-grasp
-    approach_time: float = 0.8
+    limit_fraction: float = 0.9  # of the Gen3's joint speed and acceleration limits, for every move
+    approach_fraction: float = 0.5  # the approach and the lift, near the objects, slower still
     approach_steps: int = 10
     settle_time: float = 0.2  # after the approach, before closing
     close_time: float = 0.6
     lift: float = 0.15  # metres
-    lift_time: float = 1.0
     lift_steps: int = 10
+    check_path: bool = True  # the planned transit and approach checked for contacts before moving
     hold_time: float = 1.0
     success_height: float = 0.05  # metres the target must be above its start after the hold (a third of the lift)
     ik: IKConfig = field(default_factory=IKConfig)
+
+    def __post_init__(self) -> None:
+        if not (0 < self.limit_fraction <= 1 and 0 < self.approach_fraction <= 1):
+            raise ValueError("limit_fraction and approach_fraction must be in (0, 1]")
 
 
 @dataclass
@@ -83,6 +93,7 @@ class Executor:
         cam.alt.xyaxes = [1, 0.25, 0, -0.1, 0.35, 0.93]
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
+        self._probe = mujoco.MjData(self.model)  # kinematic poses of a planned path
         self.h = RobotHandles(self.model)
         self.robot = robot
         self.world_from_robot = robot.world_from_robot()
@@ -101,6 +112,7 @@ class Executor:
 
     # --- simulation helpers -------------------------------------------------------------------
     def reset(self) -> None:
+        """Back to the keyframe: the arm at home, the gripper open, the objects where they settled."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[self.h.qpos] = HOME
@@ -112,11 +124,12 @@ class Executor:
         self._peak_sim_speed = np.zeros(len(HOME))
 
     def heights(self) -> dict[int, float]:
+        """Instance id -> height (m, world z) of its body's centre of mass."""
         return {i: float(self.data.xipos[b][2]) for i, b in self.body_of.items()}
 
-    def _bad_contact(self, targets: set[int]) -> str | None:
+    def _bad_contact(self, targets: set[int], d: mujoco.MjData | None = None) -> str | None:
         """Before closing: a robot contact with the table, another object, or the target off the pads."""
-        m, d = self.model, self.data
+        m, d = self.model, self.data if d is None else d
         if d.ncon == 0:
             return None
         geoms = d.contact.geom[: d.ncon]
@@ -134,23 +147,37 @@ class Executor:
             return f"{part} touched {what}"
         return None
 
-    def _follow(self, qs: list[np.ndarray], seconds: float, grip: float, watch=None) -> str | None:
-        """Joint targets through ``qs`` (linear between them, eased at the ends) over ``seconds``."""
+    def _hold(self, q: np.ndarray, seconds: float, grip: float, watch=None) -> str | None:
+        """Hold the joint target ``q`` (7,) for ``seconds`` with the gripper command ``grip``."""
+        return self._play(np.repeat(np.asarray(q, float)[None], max(1, round(seconds / self.dt)), 0), grip, watch)
+
+    def _timed(self, qs: list[np.ndarray], fraction: float) -> np.ndarray:
+        """Joint targets (n, 7), one a time step, along a cubic spline through the waypoints ``qs``, from
+        rest to rest, time-optimal within ``fraction`` of the Gen3's speed and acceleration limits (toppra)."""
+        return timed_path(np.asarray(qs, float), self.dt, fraction * GEN3_MAX_SPEED, fraction * GEN3_MAX_ACCELERATION)
+
+    def _play(self, targets: np.ndarray, grip: float, watch=None) -> str | None:
+        """Step the simulation once per joint target (n, 7) of :meth:`_timed`."""
         m, d = self.model, self.data
-        n = max(1, round(seconds / self.dt))
-        qs = np.asarray(qs)
-        for k in range(n):
-            s = (k + 1) / n
-            s = s * s * (3 - 2 * s)
-            u = s * (len(qs) - 1)
-            i = min(int(u), len(qs) - 2) if len(qs) > 1 else 0
-            q = qs[0] if len(qs) == 1 else qs[i] + (u - i) * (qs[i + 1] - qs[i])
+        for q in targets:
             self._track(q)
             d.ctrl[self.h.arm_act] = q
             d.ctrl[self.h.grip_act] = grip
             mujoco.mj_step(m, d)
             self._peak_sim_speed = np.maximum(self._peak_sim_speed, np.abs(d.qvel[self.h.dof]))
             if watch is not None and (hit := watch()) is not None:
+                return hit
+        return None
+
+    def _path_contact(self, targets: np.ndarray, bodies: set[int], every: int = 10) -> str | None:
+        """The first contact of the arm with the table or another object along the planned joint
+        targets (every ``every``-th and the last), posed kinematically in the settled scene."""
+        m, d = self.model, self._probe
+        d.qpos[:], d.qvel[:] = self.data.qpos, 0.0
+        for q in (*targets[::every], targets[-1]):
+            d.qpos[self.h.qpos] = q
+            mujoco.mj_forward(m, d)
+            if (hit := self._bad_contact(bodies, d)) is not None:
                 return hit
         return None
 
@@ -174,6 +201,7 @@ class Executor:
         }
 
     def render(self, camera: str, width: int = 480, height: int = 360) -> np.ndarray:
+        """(height, width, 3) uint8 RGB from the named MuJoCo camera."""
         with mujoco.Renderer(self.model, height, width) as r:
             r.update_scene(self.data, camera=camera)
             return r.render().copy()
@@ -239,18 +267,22 @@ class Executor:
                 outcome, lifted, float(rise), detail, ik_s, time.perf_counter() - t1, out, used, self.motion()
             )
 
+        transit = self._timed([np.array(HOME), q_pre], cfg.limit_fraction)
+        near = self._timed([q_pre, *approach], cfg.limit_fraction * cfg.approach_fraction)
+        up = self._timed([approach[-1], *lift], cfg.limit_fraction * cfg.approach_fraction)
+        if cfg.check_path and (hit := self._path_contact(np.concatenate([transit, near]), targets)):
+            return result("collision", f"planned path: {hit} (not executed)")
         watch = lambda: self._bad_contact(targets)  # noqa: E731
-        hit = self._follow([np.array(HOME), q_pre], cfg.transit_time, GRIPPER_OPEN, watch)
-        hit = hit or self._follow([q_pre, *approach], cfg.approach_time, GRIPPER_OPEN, watch)
-        hit = hit or self._follow([approach[-1]], cfg.settle_time, GRIPPER_OPEN, watch)
+        hit = self._play(transit, GRIPPER_OPEN, watch) or self._play(near, GRIPPER_OPEN, watch)
+        hit = hit or self._hold(approach[-1], cfg.settle_time, GRIPPER_OPEN, watch)
         if hit:
             return result("collision", hit)
         if frames:
             out["grasp"] = self.render("side")
-        self._follow([approach[-1]], cfg.close_time, GRIPPER_CLOSED)
-        self._follow([approach[-1], *lift], cfg.lift_time, GRIPPER_CLOSED)
+        self._hold(approach[-1], cfg.close_time, GRIPPER_CLOSED)
+        self._play(up, GRIPPER_CLOSED)
         h_lift = self.heights()
-        self._follow([lift[-1]], cfg.hold_time, GRIPPER_CLOSED)
+        self._hold(lift[-1], cfg.hold_time, GRIPPER_CLOSED)
         if frames:
             out["lift"] = self.render("side")
         h = self.heights()
@@ -261,3 +293,36 @@ class Executor:
         if any(h[i] - z0[i] > cfg.success_height for i in h):
             return result("wrong object")
         return result("missed")
+
+
+def timed_path(qs: np.ndarray, dt: float, max_speed: np.ndarray, max_acceleration: np.ndarray) -> np.ndarray:
+    """Joint positions (n, J), one every ``dt`` seconds, along a cubic spline through the waypoints ``qs``
+    (K, J) (clamped: at rest at both ends), time-optimal under per-joint speed and acceleration bounds
+    (rad/s, rad/s^2) by toppra's reachability analysis. The last sample is the last waypoint."""
+    import logging
+
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+
+    logging.getLogger("toppra").setLevel(logging.WARNING)  # it logs every solve at INFO
+    qs = np.asarray(qs, float)
+    if len(qs) == 1 or np.abs(qs - qs[0]).max() < 1e-9:
+        return qs[-1:].copy()
+    keep = np.r_[True, np.abs(np.diff(qs, axis=0)).max(axis=1) > 1e-9]  # a repeated waypoint stalls the spline
+    qs = qs[keep]
+    ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(qs, axis=0), axis=1))]  # by joint-space arc length
+    path = toppra.SplineInterpolator(ss / ss[-1], qs, bc_type="clamped")
+    limits = [
+        toppra.constraint.JointVelocityConstraint(np.stack([-max_speed, max_speed], axis=1)),
+        toppra.constraint.JointAccelerationConstraint(np.stack([-max_acceleration, max_acceleration], axis=1)),
+    ]
+    grid = np.linspace(0.0, 1.0, max(101, 40 * len(qs)))
+    traj = toppra.algorithm.TOPPRA(limits, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    traj = traj.compute_trajectory(0.0, 0.0)
+    if traj is None:  # infeasible only for a degenerate path; the bounds are positive
+        raise RuntimeError("toppra found no time parametrisation of the path")
+    t = np.arange(1, int(np.ceil(traj.duration / dt)) + 1) * dt
+    out = traj(np.minimum(t, traj.duration))
+    out[-1] = qs[-1]
+    return out

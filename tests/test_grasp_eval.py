@@ -11,7 +11,7 @@ import pytest
 
 from grasp_eval.benchmark import RunConfig, wilson
 from grasp_eval.cli import main as cli_main
-from grasp_eval.execute import Executor
+from grasp_eval.execute import ExecConfig, Executor
 from grasp_eval.grasp_pose import grasp_pose
 from grasp_eval.kinematics import ArmKinematics, UnreachableError
 from grasp_eval.planners import Observation, OraclePlanner
@@ -120,6 +120,39 @@ def test_grasp_in_empty_space_fails(two_objects):
     assert r.outcome in ("missed", "collision")
 
 
+def test_a_planned_path_into_the_table_is_a_collision_not_executed(two_objects):
+    """A grasp 6 cm below the table top: the planned approach touches the table, so the arm does not move."""
+    scene, plan = two_objects, _oracle(two_objects, "cola")
+    deep = dataclasses.replace(plan, depth=plan.depth + 0.06)
+    r = _execute(scene, deep, "cola")
+    assert r.outcome == "collision"
+    assert r.detail.startswith("planned path:"), r.detail
+    assert r.motion["peak_speed_rad_s"] == 0.0  # nothing was commanded
+    classes = {i.instance_id: i.name for i in scene.layout.instances}
+    blind = Executor(scene.spec, classes, ROBOT, ExecConfig(check_path=False))
+    r = _execute(scene, deep, "cola", executor=blind)
+    assert r.outcome == "collision"  # executed, it hits the table on the way
+    assert not r.detail.startswith("planned path:")
+    assert r.motion["peak_speed_rad_s"] > 0.0
+
+
+def test_timed_path_keeps_the_gen3_limits_and_ends_at_rest_on_the_last_waypoint():
+    from grasp_eval.execute import GEN3_MAX_ACCELERATION, GEN3_MAX_SPEED, timed_path
+
+    rng = np.random.default_rng(3)
+    dt = 0.002
+    for qs in (np.array([HOME, np.array(HOME) + rng.uniform(-1, 1, 7)]), np.cumsum(rng.normal(0, 0.05, (11, 7)), 0)):
+        q = timed_path(qs, dt, 0.9 * GEN3_MAX_SPEED, 0.9 * GEN3_MAX_ACCELERATION)
+        full = np.vstack([qs[:1], q, q[-1:]])  # at rest before and after
+        v = np.diff(full, axis=0) / dt
+        a = np.diff(v, axis=0) / dt
+        assert (np.abs(v) / GEN3_MAX_SPEED).max() <= 0.91
+        assert (np.abs(a) / GEN3_MAX_ACCELERATION).max() <= 0.91
+        assert np.allclose(q[-1], qs[-1])
+        for w in qs:  # the spline passes through every waypoint
+            assert np.abs(q - w).max(axis=1).min() < 0.01
+
+
 def test_the_success_check_can_fail_with_slippery_pads(two_objects):
     scene = two_objects
     classes = {i.instance_id: i.name for i in scene.layout.instances}
@@ -151,12 +184,18 @@ def test_same_seed_same_results_and_the_report(tmp_path):
         == 0
     )
     assert (tmp_path / "a/results.jsonl").read_bytes() == (tmp_path / "b/results.jsonl").read_bytes()
+    for line in (tmp_path / "a/results.jsonl").read_text().splitlines():  # within the Gen3's limits
+        motion = json.loads(line)["motion"]
+        assert 0 < motion["speed_of_limit"] <= 1.0
+        assert 0 < motion["acceleration_of_limit"] <= 1.0
     summary = json.loads((tmp_path / "b/summary.json").read_text())
     assert summary["success_rate"] == a["success_rate"]
     assert set(summary["per_class"]) == {"apple"}
     assert set(summary["per_clutter"]) == {"1"}
     html = (tmp_path / "a/report.html").read_text()
     assert "Success rate per class" in html
+    assert "an ad hoc run" in html  # not "suite None"
+    assert "weights" not in a["provenance"]  # the oracle reads labels, no weights
     assert (tmp_path / "a/images/trial0000_camera.png").exists()
 
 
@@ -300,6 +339,3 @@ def test_a_report_records_the_commit_and_the_weights_it_used(tmp_path):
     lo, hi = summary["overall"]["ci95"]
     assert f"[{lo:.2f}, {hi:.2f}] n=1" in index
     assert sha[:12] in index
-    ad_hoc = run_benchmark(dataclasses.replace(cfg, planner="oracle", suite=None), tmp_path / "o", progress=False)
-    assert "weights" not in ad_hoc["provenance"]  # the oracle reads labels, no weights
-    assert "suite None" not in (tmp_path / "o" / "report.html").read_text()
