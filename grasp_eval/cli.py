@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, parse, run, use_catalogue
+from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, numbers, parse, run, use_catalogue
 from graspkit.errors import UserError, gl_error
 
 
@@ -54,10 +54,7 @@ def _config(args: argparse.Namespace, planner: str):
     if args.suite == "nightly":  # its objects and distractors are pinned with its version
         cfg = nightly_config(planner)
         return dataclasses.replace(cfg, grasp_weights=args.grasp_weights, detector_weights=args.detector_weights)
-    try:
-        clutter = tuple(int(v) for v in args.clutter.split(","))
-    except ValueError:
-        raise UserError(f"--clutter must be whole numbers like 0,3,6, got {args.clutter!r}") from None
+    clutter = numbers(args.clutter, "--clutter", "whole numbers", "0,3,6", int)
     return RunConfig(
         planner=planner,
         objects=names(args.objects, "--objects"),

@@ -7,7 +7,6 @@ the upper bound that the perception planners (DG-BCM, issue 6) plug in beside.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar, Protocol
@@ -21,9 +20,7 @@ if TYPE_CHECKING:
     from perception.dgbcm import Detection
     from scenegen.scene import Scene
 
-#: Failure causes a planner may give.
-NO_DETECTION = "no detection"
-NO_GRASP_IN_BOX = "no grasp in box"
+from perception.dgbcm import NO_DETECTION, NO_GRASP_IN_BOX  # failure causes a planner may give
 
 
 @dataclass(frozen=True)
@@ -165,21 +162,9 @@ class DgbcmPlanner:
 
     def plan(self, obs: Observation, target: str) -> Plan:
         """Detections and grasp candidates of the frame, matched by DG-BCM; timings and detections in ``info``."""
-        from perception.dgbcm import match
-
-        t0 = time.perf_counter()
-        detections = ground_truth_detections(obs.truth) if self.detector == "truth" else self._dgbcm.detector(obs.rgb)
-        t1 = time.perf_counter()
-        grasps = self._dgbcm.grasps(obs.rgb, obs.depth)
-        t2 = time.perf_counter()
-        m = match(detections, grasps, assets.class_of(target), self.rule)  # the detector names classes
-        info = {
-            "detections": [(d.label, round(d.score, 3)) for d in detections],
-            "detection_objects": detections,  # for the report's pictures; not written to results.jsonl
-            "candidates": len(grasps),
-            "detect_s": round(t1 - t0, 4),
-            "grasp_net_s": round(t2 - t1, 4),
-        }
+        truth = ground_truth_detections(obs.truth) if self.detector == "truth" else None
+        info: dict = {}  # "detection_objects" is for the report's pictures, not written to results.jsonl
+        m = self._dgbcm.plan(obs.rgb, obs.depth, assets.class_of(target), truth, info)  # the detector names classes
         if not m.found:
             return Plan(None, cause=m.cause, info=info)
         return Plan(m.grasp, m.quality, None, info={"detection": m.detection.label, **info})

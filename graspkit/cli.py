@@ -122,6 +122,18 @@ def names(text: str, flag: str) -> tuple[str, ...]:
     return out
 
 
+def numbers(text: str, flag: str, what: str, example: str, kind: type = float, count: int | None = None) -> tuple:
+    """A comma-separated list of numbers of type ``kind`` (``count`` of them, when given); otherwise a
+    one-line error: "``flag`` must be ``what`` like ``example``"."""
+    try:
+        out = tuple(kind(v) for v in text.split(","))
+    except ValueError:
+        out = ()
+    if not out or (count is not None and len(out) != count):
+        raise UserError(f"{flag} must be {what} like {example}, got {text!r}")
+    return out
+
+
 def catalogue_args(p: argparse.ArgumentParser, distractors: bool = True) -> None:
     """``--assets DIR`` (repeatable: more catalogue roots) and ``--distractors NAMES``."""
     p.add_argument(

@@ -111,6 +111,22 @@ def replace_dir(tmp: Path, out: Path, marker: bool = True) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def staged_dir(out: Path, marker: bool = True) -> Iterator[Path]:
+    """Yield a new temporary folder beside ``out``; on success it becomes ``out`` (:func:`replace_dir`: an
+    old ``out`` goes only once the new one is in place), on any error it is removed. No checks of ``out``
+    (:func:`graspkit.provenance.atomic_output_dir` checks first)."""
+    out = Path(out)
+    out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.absolute().parent))
+    try:
+        yield tmp
+        replace_dir(tmp, out, marker=marker)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`write_bytes`)."""
     write_bytes(path, text.encode("utf-8"))

@@ -9,9 +9,7 @@ import hashlib
 import json
 import os
 import platform
-import shutil
 import subprocess
-import tempfile
 from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
@@ -133,14 +131,8 @@ def atomic_output_dir(out: Path, overwrite: bool = False) -> Iterator[Path]:
     It is checked first (:func:`graspkit.files.check_output_dir`): an existing non-empty ``out`` is
     replaced only with ``overwrite=True``, and only when graspkit wrote it.
     """
-    from graspkit.files import check_output_dir, replace_dir
+    from graspkit.files import check_output_dir, staged_dir
 
     out = check_output_dir(Path(out), overwrite=overwrite)
-    out.absolute().parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.absolute().parent))
-    try:
+    with staged_dir(out) as tmp:
         yield tmp
-        replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, debug_flag, parse, run
+from graspkit.cli import OneLineParser, debug_flag, numbers, parse, run
 from graspkit.errors import UserError
 from graspkit.files import check_creatable, check_input_dir, check_output_file, write_text
 from graspkit.provenance import provenance
@@ -149,10 +149,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _pair(text: str, flag: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise UserError(f"{flag} must be two numbers LO,HI like 0.75,1.33, got {text!r}") from None
+    lo, hi = numbers(text, flag, "two numbers LO,HI", "0.75,1.33", count=2)
     return lo, hi
 
 

@@ -12,6 +12,7 @@ masks (H, W) bool.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -141,6 +142,25 @@ class DGBCM:
             )
         return out
 
-    def plan(self, rgb: np.ndarray, depth: np.ndarray, target: str) -> Match:
-        """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``."""
-        return match(self.detector(rgb), self.grasps(rgb, depth), target, self.rule)
+    def plan(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        target: str,
+        detections: list[Detection] | None = None,
+        info: dict | None = None,
+    ) -> Match:
+        """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``.
+        ``detections``: use these instead of the detector's (the ground truth); ``info``, when given,
+        receives the detections, the number of grasp candidates and each stage's wall seconds."""
+        t0 = time.perf_counter()
+        found = self.detector(rgb) if detections is None else detections
+        t1 = time.perf_counter()
+        grasps = self.grasps(rgb, depth)
+        t2 = time.perf_counter()
+        if info is not None:
+            info["detections"] = [(d.label, round(d.score, 3)) for d in found]
+            info["detection_objects"] = found
+            info["candidates"] = len(grasps)
+            info["detect_s"], info["grasp_net_s"] = round(t1 - t0, 4), round(t2 - t1, 4)
+        return match(found, grasps, target, self.rule)

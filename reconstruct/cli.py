@@ -14,7 +14,7 @@ import argparse
 import os
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, debug_flag, parse, run
+from graspkit.cli import OneLineParser, debug_flag, numbers, parse, run
 from graspkit.errors import gl_error
 
 
@@ -100,14 +100,8 @@ def _capture(args: argparse.Namespace) -> int:
         import mujoco  # noqa: F401  (sets up OpenGL on import)
     except (ImportError, AttributeError, OSError) as exc:
         raise gl_error(exc) from None
-    from graspkit.errors import UserError
 
-    try:
-        offset = tuple(float(v) for v in args.offset.split(","))
-    except ValueError:
-        offset = ()
-    if len(offset) != 2:
-        raise UserError(f"--offset must be X,Y in metres, e.g. 0.02,-0.01; got {args.offset!r}")
+    offset = numbers(args.offset, "--offset", "X,Y in metres", "0.02,-0.01", count=2)
     cfg = CaptureConfig(
         seed=args.seed,
         width=args.width,

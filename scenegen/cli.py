@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, parse, run, use_catalogue
+from graspkit.cli import OneLineParser, catalogue_args, debug_flag, names, numbers, parse, run, use_catalogue
 from graspkit.errors import UserError, gl_error
 
 
@@ -84,10 +84,7 @@ def _range(text: str, name: str) -> tuple[int, int]:
 def _dataset(args: argparse.Namespace) -> int:
     from scenegen.dataset import DatasetConfig, build_dataset
 
-    try:
-        split = tuple(float(v) for v in args.split.split(","))
-    except ValueError:
-        raise UserError(f"--split must be three fractions like 0.8,0.1,0.1, got {args.split!r}") from None
+    split = numbers(args.split, "--split", "three fractions", "0.8,0.1,0.1", count=3)
     distractors = use_catalogue(args)
     cfg = DatasetConfig(
         objects=names(args.objects, "--objects"),

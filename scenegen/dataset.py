@@ -25,7 +25,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -36,7 +35,7 @@ import numpy as np
 
 import assets
 from graspkit.errors import EnvironmentFaultError, UserError
-from graspkit.files import check_output_dir, imwrite, read_json, write_text
+from graspkit.files import check_output_dir, imwrite, read_json, staged_dir, write_text
 from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
 from graspkit.formats.grasp import GraspRect, cornell_text
 from graspkit.provenance import dumps, provenance, source, versions, write_json
@@ -177,9 +176,7 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress: Any = None) -> 
     final = shard_dir(out, j)
     if shard_complete(out, j):
         return final
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
-    try:
+    with staged_dir(final, marker=False) as tmp:
         scenes, retries = [], []
         for i in cfg.shard_scenes(j):
             for retry in range(MAX_RETRIES + 1):
@@ -220,11 +217,6 @@ def build_shard(cfg: DatasetConfig, j: int, out: Path, progress: Any = None) -> 
                 "versions": versions(),
             },
         )
-        os.chmod(tmp, 0o755)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final
 
 
@@ -257,8 +249,7 @@ def _link(src: Path, dst: Path) -> None:
 
 def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> dict:
     """Write ``out/split`` from the shards (atomically). Returns the split's statistics."""
-    tmp = Path(tempfile.mkdtemp(prefix=f".{split}.tmp-", dir=out))
-    try:
+    with staged_dir(out / split, marker=False) as tmp:
         images = tmp / "images"
         images.mkdir()
         coco = {
@@ -311,14 +302,6 @@ def merge_split(cfg: DatasetConfig, out: Path, split: str, ids: list[int]) -> di
         if cfg.cornell_items != "per-image":
             record |= {"cornell_items": cfg.cornell_items, "cornell_instances": cornell_instances}
         write_json(tmp / "split.json", record)
-        os.chmod(tmp, 0o755)
-        final = out / split
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return {"scenes": len(ids), "annotations": ann_id}
 
 

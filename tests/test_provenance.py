@@ -61,3 +61,25 @@ def test_a_resumed_dataset_credits_each_shard_to_the_run_that_built_it(tmp_path:
     _record_builder(tmp_path, [0, 1])  # rebuilt here (say after their folders were removed): all four are ours
     runs = json.loads((tmp_path / "provenance.json").read_text())["built_by"]
     assert [r["shards"] for r in runs] == [[0, 1, 2, 3]]
+
+
+def test_a_staged_folder_is_complete_or_absent(tmp_path: Path):
+    from graspkit.files import MARKER, staged_dir
+
+    out = tmp_path / "out"
+
+    def fail() -> None:
+        with staged_dir(out) as tmp:
+            (tmp / "half.txt").write_text("half")
+            raise RuntimeError("the work failed")
+
+    with pytest.raises(RuntimeError):
+        fail()
+    assert list(tmp_path.iterdir()) == []  # neither the output nor its temporary folder
+    with staged_dir(out) as tmp:
+        (tmp / "a.txt").write_text("first")
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "a.txt"]
+    with staged_dir(out, marker=False) as tmp:
+        (tmp / "b.txt").write_text("second")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]  # replaced whole; no marker asked for
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
