@@ -8,9 +8,11 @@ SOLOv2 (improved and original, the shipped CPU configuration): the network alone
 one training step at batch 4 and 320x256 (bf16).
 
 Grasp network (improved and original, channel size 32): one forward pass at 224x224 and at 320x240
-(the half-scale frame DG-BCM feeds it), fp32 and bf16 autocast + channels_last; DG-BCM end to end on a
-generated 640x480 frame: resize, grasp network, post-processing, peak search and matching (detections
-from the ground truth: the detector's own cost is the SOLOv2 issue's).
+(the half-scale frame DG-BCM feeds it), fp32 and bf16 autocast + channels_last. DG-BCM end to end on a
+generated 640x480 frame with the shipped weights (or ``--weights``): SOLOv2, resize, grasp network,
+post-processing, peak search and matching, with each network's share; with the ground truth's detections
+(the grasp side alone); the networks one after the other on 2 threads, and side by side on one thread
+each (``DGBCM``'s default on 2 threads).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
 
     from perception.dgbcm import DGBCM, match, solov2_detector
     from perception.grasp_net import GraspNet, GraspNetConfig
-    from perception.inference import SHIPPED_DETECTOR
+    from perception.inference import SHIPPED_DETECTOR, SHIPPED_GRASP
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--weights", default=None)
@@ -108,29 +110,39 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
     from scenegen.scene import make_scene
 
     scene = make_scene(SceneConfig(objects=("cola", "cup", "apple"), clutter=3, seed=0, grasp_trials=0))
+    grasp_file = args.weights or (SHIPPED_GRASP if SHIPPED_GRASP.exists() else None)
     model = (
-        load_grasp_net(args.weights)
-        if args.weights
+        load_grasp_net(grasp_file)
+        if grasp_file
         else GraspNet(GraspNetConfig()).eval().to(memory_format=torch.channels_last)
     )
-    for rule in ("box", "mask"):
-        d = DGBCM(lambda _r: [], model, rule=rule)
-        dets = ground_truth_detections(scene)
-        out[f"dgbcm_{rule}_frame_ms_truth_detections"] = timed(
-            lambda d=d, dets=dets, rule=rule: match(dets, d.grasps(scene.frame.rgb, scene.noisy_depth), "cola", rule)
-        )
-        if shipped_detector is not None:
-            full = DGBCM(solov2_detector(shipped_detector), model, rule=rule)
-            out[f"dgbcm_{rule}_frame_ms"] = timed(
-                lambda full=full: full.plan(scene.frame.rgb, scene.noisy_depth, "cola")
-            )
+    rgb, depth = scene.frame.rgb, scene.noisy_depth
     if shipped_detector is not None:
-        out["solov2_ms"]["detect_640x480_frame_shipped"] = timed(lambda: detect(shipped_detector, scene.frame.rgb))
+        out["solov2_ms"]["detect_640x480_frame_shipped"] = timed(lambda: detect(shipped_detector, rgb))
+    dets = ground_truth_detections(scene)
+    # One after the other on 2 threads each, then side by side on one thread each (DGBCM's default on 2).
+    for threads, suffix in ((1, "_one_after_the_other"), (2, "")):
+        torch.set_num_threads(2)
+        for rule in ("box", "mask"):
+            if threads == 1:  # the grasp side alone, on 2 threads
+                d = DGBCM(lambda _r: [], model, rule=rule, threads=1)
+                out[f"dgbcm_{rule}_frame_ms_truth_detections"] = timed(
+                    lambda d=d, rule=rule: match(dets, d.grasps(rgb, depth), "cola", rule)
+                )
+            if shipped_detector is None:
+                continue
+            full = DGBCM(solov2_detector(shipped_detector), model, rule=rule, threads=threads)
+            stages: list[dict] = []
+            out[f"dgbcm_{rule}_frame_ms{suffix}"] = timed(
+                lambda full=full, stages=stages: full.plan(rgb, depth, "cola", info=stages.append({}) or stages[-1])
+            )
+            out[f"dgbcm_{rule}_stages_ms{suffix}"] = {
+                k: round(1000 * float(np.median([st[k] for st in stages])), 2) for k in ("detect_s", "grasp_net_s")
+            }
     from graspkit.provenance import provenance
 
     detector = args.detector_weights or (SHIPPED_DETECTOR if SHIPPED_DETECTOR.exists() else None)
-    # no --weights: the grasp network is untrained (its speed does not depend on its weights)
-    out["provenance"] = provenance({"grasp": args.weights, "detector": detector}, ("torch",))
+    out["provenance"] = provenance({"grasp": grasp_file, "detector": detector}, ("torch",))
     print(json.dumps(out, indent=2))
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -103,7 +104,12 @@ class DGBCM:
 
     ``detector(rgb) -> [Detection]`` (the SOLOv2 inference API); ``grasp_model`` a GraspNet; the grasp
     network sees the frame at ``scale`` (rectangles are mapped back to full-resolution pixels) and gives
-    up to ``candidates`` quality peaks ``min_distance`` apart."""
+    up to ``candidates`` quality peaks ``min_distance`` apart.
+
+    ``threads`` >= 2: the two networks run side by side, each on ``threads // 2`` of torch's threads (this
+    sets torch's thread count); on 2 cores that halves a frame's time, as these small networks gain little
+    from a second thread each (docs/results-perception.md). ``threads`` 1: one after the other, on torch's
+    threads as they are set."""
 
     def __init__(
         self,
@@ -114,9 +120,19 @@ class DGBCM:
         candidates: int = 60,
         min_distance: int = 4,
         bf16: bool = True,
+        threads: int = 2,
     ):
         self.detector, self.model, self.rule = detector, grasp_model, rule
         self.scale, self.candidates, self.min_distance, self.bf16 = scale, candidates, min_distance, bf16
+        self._pool = None
+        if threads >= 2:
+            import torch
+
+            each = threads // 2
+            torch.set_num_threads(each)
+            self._pool = ThreadPoolExecutor(
+                1, thread_name_prefix="dgbcm-detector", initializer=torch.set_num_threads, initargs=(each,)
+            )
 
     def grasps(self, rgb: np.ndarray, depth: np.ndarray) -> list[tuple[GraspRect, float]]:
         """Grasp candidates (rectangle in pixels, quality) of a frame: RGB (H, W, 3) uint8, depth (H, W) metres."""
@@ -153,14 +169,18 @@ class DGBCM:
         """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``.
         ``detections``: use these instead of the detector's (the ground truth); ``info``, when given,
         receives the detections, the number of grasp candidates and each stage's wall seconds."""
-        t0 = time.perf_counter()
-        found = self.detector(rgb) if detections is None else detections
-        t1 = time.perf_counter()
-        grasps = self.grasps(rgb, depth)
-        t2 = time.perf_counter()
+        timed = lambda fn, *a: (time.perf_counter(), fn(*a), time.perf_counter())  # noqa: E731
+        if detections is not None:
+            side = (0.0, detections, 0.0)
+        elif self._pool is not None:  # the detector beside the grasp network
+            side = self._pool.submit(timed, self.detector, rgb)
+        else:
+            side = timed(self.detector, rgb)
+        g0, grasps, g1 = timed(self.grasps, rgb, depth)
+        d0, found, d1 = side.result() if hasattr(side, "result") else side
         if info is not None:
             info["detections"] = [(d.label, round(d.score, 3)) for d in found]
             info["detection_objects"] = found
             info["candidates"] = len(grasps)
-            info["detect_s"], info["grasp_net_s"] = round(t1 - t0, 4), round(t2 - t1, 4)
+            info["detect_s"], info["grasp_net_s"] = round(d1 - d0, 4), round(g1 - g0, 4)
         return match(found, grasps, target, self.rule)

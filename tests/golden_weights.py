@@ -25,8 +25,9 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def figures() -> dict:
-    """Detections above MIN_SCORE and DG-BCM's chosen grasp (box and mask rules) for each target."""
+def figures(threads: int = 2) -> dict:
+    """Detections above MIN_SCORE and DG-BCM's chosen grasp (box and mask rules) for each target; ``threads``
+    as DGBCM takes it (2: the networks side by side, 1: one after the other)."""
     import torch
 
     from perception.dgbcm import DGBCM, solov2_detector
@@ -35,6 +36,7 @@ def figures() -> dict:
     from scenegen.scene import make_scene
 
     torch.manual_seed(0)
+    torch.set_num_threads(2)
     scene = make_scene(SceneConfig(**SCENE))
     rgb, depth = scene.frame.rgb, scene.frame.depth
     detector = load_detector(SHIPPED["detector"])
@@ -46,7 +48,7 @@ def figures() -> dict:
     ]
     plans = {}
     for rule in ("box", "mask"):
-        planner = DGBCM(solov2_detector(detector), grasp_net, rule=rule)
+        planner = DGBCM(solov2_detector(detector), grasp_net, rule=rule, threads=threads)
         for target in TARGETS:
             m = planner.plan(rgb, depth, target)
             g = m.grasp

@@ -44,8 +44,11 @@ def test_shipped_detector_finds_the_golden_objects(now):
         assert best["score"] == pytest.approx(g["score"], abs=0.03), g
 
 
-def test_dgbcm_with_the_shipped_weights_picks_the_golden_grasps(now):
+@pytest.mark.parametrize("threads", [2, 1], ids=["side-by-side", "one-after-the-other"])
+def test_dgbcm_with_the_shipped_weights_picks_the_golden_grasps(now, threads):
     golden = json.loads(GOLDEN.read_text())["plans"]
+    if threads == 1:
+        now = figures(threads=1)
     assert set(now["plans"]) == set(golden)
     for key, g in golden.items():
         p = now["plans"][key]
