@@ -22,7 +22,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="oracle (ground-truth grasps); dgbcm-box, dgbcm-mask (SOLOv2 + grasp network, matched by box or "
         "mask); dgbcm-box-gt, dgbcm-mask-gt (ground-truth detections + grasp network); several, comma-separated, "
-        "run side by side (default: oracle; with --suite nightly: oracle,dgbcm-box,dgbcm-mask)",
+        "run side by side (default: oracle; with --suite: oracle,dgbcm-box,dgbcm-mask)",
     )
     r.add_argument("--grasp-weights", default=None, help="DG-BCM: grasp-network weights (default: the shipped ones)")
     r.add_argument("--detector-weights", default=None, help="DG-BCM: SOLOv2 weights (default: the shipped ones)")
@@ -36,7 +36,12 @@ def _parser() -> argparse.ArgumentParser:
         default="true",
         help="T_rc: the true one or estimated from board views",
     )
-    r.add_argument("--suite", choices=("nightly",), default=None, help="the fixed, versioned nightly suite")
+    r.add_argument(
+        "--suite",
+        choices=("nightly", "heldout"),
+        default=None,
+        help="a fixed, versioned suite: nightly (60 trials a planner) or heldout (300, a seed no tuning looked at)",
+    )
     r.add_argument(
         "--history", type=Path, default=None, help="history file for --suite (default reports/history.jsonl)"
     )
@@ -48,11 +53,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def _config(args: argparse.Namespace, planner: str):
     from grasp_eval.benchmark import RunConfig
-    from grasp_eval.report import nightly_config
+    from grasp_eval.report import suite_config
 
     distractors = use_catalogue(args)
-    if args.suite == "nightly":  # its objects and distractors are pinned with its version
-        cfg = nightly_config(planner)
+    if args.suite:  # its objects and distractors are pinned with its version
+        cfg = suite_config(args.suite, planner)
         return dataclasses.replace(cfg, grasp_weights=args.grasp_weights, detector_weights=args.detector_weights)
     clutter = numbers(args.clutter, "--clutter", "whole numbers", "0,3,6", int)
     return RunConfig(
@@ -76,11 +81,11 @@ def _run(args: argparse.Namespace) -> int:
             raise UserError("Pinocchio is not installed; pip install 'graspkit[grasp]'") from None
         raise gl_error(exc) from None
     from grasp_eval.planners import make_planner
-    from grasp_eval.report import NIGHTLY, read_history
+    from grasp_eval.report import SUITES, read_history
     from graspkit.files import check_creatable, check_output_dir
     from graspkit.provenance import atomic_output_dir
 
-    default = ",".join(NIGHTLY["planners"]) if args.suite == "nightly" else "oracle"
+    default = ",".join(SUITES[args.suite]["planners"]) if args.suite else "oracle"
     planners = list(names(args.planner or default, "--planner"))
     if len(set(planners)) != len(planners):
         raise UserError("a planner is named twice in --planner")

@@ -34,16 +34,34 @@ NIGHTLY = {
 }
 
 
+#: The held-out suite: the nightly's planners, objects and clutter levels, 20 trials each (300 a planner), on a
+#: seed no development run or tuning choice has used. Fixed and versioned like the nightly.
+HELDOUT = {
+    "version": 1,
+    "planners": NIGHTLY["planners"],
+    "objects": NIGHTLY["objects"],
+    "clutter": NIGHTLY["clutter"],
+    "trials": 20,
+    "seed": 104729,
+}
+SUITES = {"nightly": NIGHTLY, "heldout": HELDOUT}
+
+
 def nightly_config(planner: str) -> RunConfig:
     """The nightly suite's RunConfig for ``planner`` (fixed objects, clutter levels, trials and seed; versioned)."""
-    n = NIGHTLY
+    return suite_config("nightly", planner)
+
+
+def suite_config(suite: str, planner: str) -> RunConfig:
+    """The RunConfig of the fixed, versioned suite ``suite`` (a key of :data:`SUITES`) for ``planner``."""
+    n = SUITES[suite]
     return RunConfig(
         planner=planner,
         objects=n["objects"],
         clutter=n["clutter"],
         trials=n["trials"],
         seed=n["seed"],
-        suite=f"nightly-v{n['version']}",
+        suite=f"{suite}-v{n['version']}",
     )
 
 

@@ -339,3 +339,15 @@ def test_a_report_records_the_commit_and_the_weights_it_used(tmp_path):
     lo, hi = summary["overall"]["ci95"]
     assert f"[{lo:.2f}, {hi:.2f}] n=1" in index
     assert sha[:12] in index
+
+
+def test_the_heldout_suite_is_300_trials_a_planner_on_a_seed_of_its_own():
+    from grasp_eval.report import suite_config
+
+    nightly, heldout = suite_config("nightly", "oracle"), suite_config("heldout", "dgbcm-mask")
+    assert len(heldout.trial_keys()) == 300
+    assert heldout.suite == "heldout-v1"
+    assert heldout.seed != nightly.seed
+    assert not {heldout.scene_seed(*k) for k in heldout.trial_keys()} & {
+        nightly.scene_seed(*k) for k in nightly.trial_keys()
+    }
