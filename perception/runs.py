@@ -55,8 +55,23 @@ def save_fp16(model: torch.nn.Module, path: Path, key: str, model_cfg: Any, info
     }
     tmp = path.with_suffix(".tmp")
     save_file(tensors, str(tmp), metadata={key: json.dumps(dataclasses.asdict(model_cfg)), "info": json.dumps(info)})
+    _sort_header(tmp)
     tmp.replace(path)
     write_json(path.with_suffix(".json"), {key: model_cfg, **info, "provenance": provenance(extra=("torch",))})
+
+
+def _sort_header(path: Path) -> None:
+    """Rewrite a safetensors file's JSON header with its keys sorted, in place. safetensors writes the
+    metadata in hash-map order, which differs from run to run: the same weights gave other bytes. The
+    header keeps its length (the same keys and values, padded as before), so the tensor offsets hold."""
+    with open(path, "r+b") as f:
+        n = int.from_bytes(f.read(8), "little")
+        header = json.loads(f.read(n))
+        text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+        if len(text) > n:  # cannot happen: the same content, compact as safetensors writes it
+            raise RuntimeError(f"{path}: the sorted safetensors header is longer than the original")
+        f.seek(8)
+        f.write(text.ljust(n, b" "))
 
 
 def load_fp16(path: Path, key: str, what: str) -> tuple[dict, dict]:
