@@ -263,6 +263,7 @@ def _readme(spec: AssetSpec, facts: dict, steps: list[str]) -> str:
         "",
         f"{spec.description}.",
         "",
+        *(["## Warnings", "", *[f"- **{w}**" for w in facts["warnings"]], ""] if facts.get("warnings") else []),
         "## Provenance",
         "",
         *[f"{i}. {s}" for i, s in enumerate(steps, 1)],

@@ -189,6 +189,8 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 "photos": facts["reconstruction"]["photos"],
                 "run_wall_s": round(wall, 1),
                 "stage_s": facts["reconstruction"]["seconds"],
+                "surface_check": facts["reconstruction"].get("surface_check"),
+                "warnings": facts.get("warnings", []),
             }
             if turned is not None:
                 side = facts["reconstruction"]["turned_over"]

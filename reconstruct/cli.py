@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from graspkit.cli import OneLineParser, debug_flag, numbers, parse, run
@@ -170,6 +171,8 @@ def _run(args: argparse.Namespace) -> int:
         verbose=args.verbose,
     )
     print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
+    for w in facts.get("warnings", []):
+        print(f"reconstruct: WARNING: {w} (also in {args.out / 'README.md'})", file=sys.stderr)
     print("  " + json.dumps(facts["reconstruction"]))
     if "quality_vs_reference" in facts:
         q = facts["quality_vs_reference"]

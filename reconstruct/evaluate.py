@@ -97,6 +97,36 @@ def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: Eval
     return {k: float(v) if isinstance(v, np.floating) else v for k, v in out.items()}
 
 
+def stereo_agreement(
+    points: np.ndarray, solid: trimesh.Trimesh, tol: float = 0.003, samples: int = 20_000, seed: int = 0
+) -> dict:
+    """How well the final solid agrees with the fused stereo surface it was carved with, with no reference:
+    ``points`` (N, 3) the stereo surface of the object and ``solid`` in one frame, metres.
+
+    ``stereo_off_surface``: the fraction of stereo points farther than ``tol`` from the solid's surface
+    (stereo saw surface where the solid has none: a part lost, or a wall carved too deep);
+    ``surface_unsupported``: the fraction of the solid's surface (``samples`` points, seeded) with no
+    stereo point within ``tol`` (that surface comes from the silhouettes alone: concavities are filled,
+    plain walls are where the silhouettes put them); median distances each way in mm."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, float)
+    if len(points) == 0:
+        return {"stereo_points": 0, "stereo_off_surface": None, "surface_unsupported": 1.0}
+    d_ps = _distances(solid, points)
+    s, _ = trimesh.sample.sample_surface(solid, samples, seed=seed)
+    d_sp = cKDTree(points).query(s, workers=1)[0]
+    return {
+        "stereo_points": len(points),
+        "tolerance_mm": 1000 * tol,
+        "stereo_off_surface": round(float(np.mean(d_ps > tol)), 4),
+        "surface_unsupported": round(float(np.mean(d_sp > tol)), 4),
+        "median_stereo_to_surface_mm": round(1000 * float(np.median(d_ps)), 3),
+        "median_surface_to_stereo_mm": round(1000 * float(np.median(d_sp)), 3),
+    }
+
+
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
     """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
     metrics = compare_meshes(load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference)), cfg)

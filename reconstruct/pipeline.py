@@ -68,6 +68,10 @@ class ReconstructConfig:
     # 0.08 px and a 0.1% focal change; a cereal box that hid most of the board gave 6.0 px and 9%.
     max_corner_error_px: float = 1.0
     max_focal_change: float = 0.05
+    # The surface's agreement with the stereo it was carved with (reconstruct.evaluate.stereo_agreement):
+    # above these the asset is written with a warning in its README and asset.json.
+    max_stereo_off_surface: float = 0.10
+    max_surface_unsupported: float = 0.60
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
@@ -395,6 +399,7 @@ class _Surface:
     silhouettes: int = 0
     registration: object = None  # reconstruct.sides registration of the second set, if any
     height: object = None  # reconstruct.sides height/turn refinement of the second set, if any
+    agreement: dict | None = None  # the solid against the stereo surfaces (reconstruct.evaluate.stereo_agreement)
 
 
 def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
@@ -425,10 +430,16 @@ def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
     raise failure
 
 
+def _apply_pose(pose: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+    """(N, 3) points mapped by a (4, 4) pose (None: as they are)."""
+    return points if pose is None else points @ pose[:3, :3].T + pose[:3, 3]
+
+
 def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: DenseConfig) -> _Surface:
     """The visual hull of every photo's silhouette, carved by the stereo free space, closed on the board."""
     from reconstruct.clean import finish, object_part
     from reconstruct.dense import fuse
+    from reconstruct.evaluate import stereo_agreement
     from reconstruct.hull import PhotoSet, carve_sets, seeds_from_others, set_silhouettes
 
     photo_sets = [
@@ -454,7 +465,10 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
             set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k)) for k, ps in enumerate(photo_sets)
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
-    return _Surface(finish(hull, cfg.clean), dense, len(stereo[0]), silhouettes, registration, height)
+    solid = finish(hull, cfg.clean)
+    stereo_points = np.concatenate([_apply_pose(ps.world_from_set, ps.object_points) for ps in photo_sets])
+    agreement = stereo_agreement(stereo_points, solid)
+    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement)
 
 
 def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
@@ -493,6 +507,29 @@ def _texture(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface):
     )
 
 
+def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str]:
+    """What the surface's agreement with its stereo (:func:`reconstruct.evaluate.stereo_agreement`) says is
+    likely wrong, one sentence each; none when it is within ``cfg``'s bounds."""
+    if not agreement:
+        return []
+    out = []
+    off, bare = agreement.get("stereo_off_surface"), agreement.get("surface_unsupported")
+    tol = agreement.get("tolerance_mm", 3.0)
+    if off is None or off > cfg.max_stereo_off_surface:
+        share = "no" if off is None else f"{100 * off:.0f}% of the"
+        out.append(
+            f"{share} stereo surface points lie more than {tol:g} mm from the mesh (bound "
+            f"{100 * cfg.max_stereo_off_surface:.0f}%): part of the object is likely missing or carved too deep"
+        )
+    if bare > cfg.max_surface_unsupported:
+        out.append(
+            f"{100 * bare:.0f}% of the mesh has no stereo point within {tol:g} mm (bound "
+            f"{100 * cfg.max_surface_unsupported:.0f}%): that surface comes from the silhouettes alone, so "
+            "concavities are filled and plain walls may be off; photograph it with more texture or light"
+        )
+    return out
+
+
 def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, colour, times: dict) -> dict:
     """asset.json's record of the reconstruction."""
     first = sets[0]
@@ -520,8 +557,12 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
             "colour_rgb": [round(c, 4) for c in colour],
             "texture_px": cfg.texture.size,
             "texture_seen_fraction": round(textured.seen_fraction, 4),
+            "surface_check": surface.agreement,
         },
     }
+    warnings = surface_warnings(surface.agreement, cfg)
+    if warnings:
+        facts["warnings"] = warnings
     if surface.registration is not None:
         second, registration, height = sets[1], surface.registration, surface.height
         facts["reconstruction"]["turned_over"] = {

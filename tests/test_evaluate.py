@@ -91,3 +91,28 @@ def test_a_box_of_twelve_triangles_is_measured():
     m = compare_meshes(bigger, box, CFG)
     assert m["chamfer_mm"] == pytest.approx(0.3, abs=0.02)  # faces 0.3 mm out
     assert m["volume_error"] == pytest.approx(1.01**3 - 1, rel=1e-6)
+
+
+def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
+    """No reference: the solid against the stereo surface it was carved with (issue 19, point 5)."""
+    import trimesh
+
+    from reconstruct.evaluate import stereo_agreement
+    from reconstruct.pipeline import ReconstructConfig, surface_warnings
+
+    cfg = ReconstructConfig(name="ball")
+    solid = trimesh.creation.icosphere(subdivisions=4, radius=0.04)
+    seen, _ = trimesh.sample.sample_surface(solid, 30_000, seed=1)
+    good = stereo_agreement(seen, solid)
+    assert good["stereo_off_surface"] < 0.01
+    assert good["surface_unsupported"] < 0.05
+    assert surface_warnings(good, cfg) == []
+    # Carved 6 mm too deep all round: stereo saw the surface where the mesh has none.
+    deep = stereo_agreement(seen, trimesh.creation.icosphere(subdivisions=4, radius=0.034))
+    assert deep["stereo_off_surface"] > 0.95
+    assert "missing or carved too deep" in surface_warnings(deep, cfg)[0]
+    # Stereo on the upper fifth only (a plain object): the rest comes from the silhouettes.
+    cap = stereo_agreement(seen[seen[:, 2] > 0.024], solid)
+    assert cap["stereo_off_surface"] < 0.01
+    assert cap["surface_unsupported"] > 0.7
+    assert any("silhouettes alone" in w for w in surface_warnings(cap, cfg))
