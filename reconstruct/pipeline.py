@@ -519,7 +519,8 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str
         share = "no" if off is None else f"{100 * off:.0f}% of the"
         out.append(
             f"{share} stereo surface points lie more than {tol:g} mm from the mesh (bound "
-            f"{100 * cfg.max_stereo_off_surface:.0f}%): part of the object is likely missing or carved too deep"
+            f"{100 * cfg.max_stereo_off_surface:.0f}%): the mesh and its stereo disagree, so part of the object "
+            "may be missing or carved too deep (or gloss misled the stereo); compare the mesh with the photos"
         )
     if bare > cfg.max_surface_unsupported:
         out.append(
