@@ -522,6 +522,7 @@ def test_signal_stops_the_workers_and_says_how_to_resume(tmp_path, sig, code, wo
     assert _all_gone(kids, 5.0), [p for p in kids if alive(p)]
 
 
+@pytest.mark.slow  # the edit loop (make test-fast) leaves it to make test
 def test_kill_9_of_the_job_takes_its_workers_with_it(tmp_path):
     out = tmp_path / "d"
     proc, kids = _start_dataset(out)

@@ -44,6 +44,7 @@ def test_robust_similarity_ignores_a_flipped_board_pose():
     assert keep.sum() >= 46
 
 
+@pytest.mark.slow  # the edit loop (make test-fast) leaves it to make test
 def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
     cfg = CaptureConfig(width=640, height=480, elevations_deg=(30.0, 50.0), views_per_ring=8, seed=1)
     photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")
@@ -107,6 +108,7 @@ def test_a_camera_model_that_does_not_fit_the_board_is_refused(tmp_path):
         check_board_fit(focal_only, cfg, tmp_path)
 
 
+@pytest.mark.slow  # the edit loop (make test-fast) leaves it to make test
 def test_portrait_stored_and_tagged_photos_register_with_the_rest(tmp_path):
     """Issue 19: COLMAP dropped photos of another orientation (CAMERA_SINGLE_DIM_ERROR) without a word;
     OpenCV and COLMAP disagree on EXIF-tagged ones. Prepared, all 16 register and see the board."""

@@ -172,6 +172,7 @@ def test_upsample_masks_matches_bilinear_interpolation_of_the_whole_frame():
     torch.testing.assert_close(same, probs > 0.5)
 
 
+@pytest.mark.slow  # the edit loop (make test-fast) leaves it to make test
 def test_tiny_overfit_recovers_the_masks():
     """One image with two coloured squares: the loss falls and inference finds both, with their classes."""
     torch.manual_seed(0)
