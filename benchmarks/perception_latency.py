@@ -132,10 +132,13 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
             if shipped_detector is None:
                 continue
             full = DGBCM(solov2_detector(shipped_detector), model, rule=rule, threads=threads)
-            stages: list[dict] = []
-            out[f"dgbcm_{rule}_frame_ms{suffix}"] = timed(
-                lambda full=full, stages=stages: full.plan(rgb, depth, "cola", info=stages.append({}) or stages[-1])
-            )
+            stages: list[dict] = []  # each timed call's stage seconds (DGBCM.plan's info)
+
+            def plan(full=full, stages=stages) -> None:
+                stages.append({})
+                full.plan(rgb, depth, "cola", info=stages[-1])
+
+            out[f"dgbcm_{rule}_frame_ms{suffix}"] = timed(plan)
             out[f"dgbcm_{rule}_stages_ms{suffix}"] = {
                 k: round(1000 * float(np.median([st[k] for st in stages])), 2) for k in ("detect_s", "grasp_net_s")
             }

@@ -269,7 +269,6 @@ class Executor:
 
         transit = self._timed([np.array(HOME), q_pre], cfg.limit_fraction)
         near = self._timed([q_pre, *approach], cfg.limit_fraction * cfg.approach_fraction)
-        up = self._timed([approach[-1], *lift], cfg.limit_fraction * cfg.approach_fraction)
         if cfg.check_path and (hit := self._path_contact(np.concatenate([transit, near]), targets)):
             return result("collision", f"planned path: {hit} (not executed)")
         watch = lambda: self._bad_contact(targets)  # noqa: E731
@@ -280,7 +279,7 @@ class Executor:
         if frames:
             out["grasp"] = self.render("side")
         self._hold(approach[-1], cfg.close_time, GRIPPER_CLOSED)
-        self._play(up, GRIPPER_CLOSED)
+        self._play(self._timed([approach[-1], *lift], cfg.limit_fraction * cfg.approach_fraction), GRIPPER_CLOSED)
         h_lift = self.heights()
         self._hold(lift[-1], cfg.hold_time, GRIPPER_CLOSED)
         if frames:

@@ -15,12 +15,11 @@ import numpy as np
 
 import assets
 from graspkit.formats.grasp import GraspRect
+from perception.dgbcm import NO_DETECTION, NO_GRASP_IN_BOX  # failure causes a planner may give
 
 if TYPE_CHECKING:
     from perception.dgbcm import Detection
     from scenegen.scene import Scene
-
-from perception.dgbcm import NO_DETECTION, NO_GRASP_IN_BOX  # failure causes a planner may give
 
 
 @dataclass(frozen=True)
@@ -158,7 +157,9 @@ class DgbcmPlanner:
             find = solov2_detector(load_detector(detector_file, "--detector-weights"), min_score)
         elif detector != "truth":
             raise ValueError(f"detector must be solov2 or truth, got {detector!r}")
-        self._dgbcm = DGBCM(find, load_grasp_net(grasp, "--grasp-weights"), rule=rule)
+        # With the true instances there is no detector to run beside the grasp network: it keeps both threads.
+        threads = 2 if detector == "solov2" else 1
+        self._dgbcm = DGBCM(find, load_grasp_net(grasp, "--grasp-weights"), rule=rule, threads=threads)
 
     def plan(self, obs: Observation, target: str) -> Plan:
         """Detections and grasp candidates of the frame, matched by DG-BCM; timings and detections in ``info``."""

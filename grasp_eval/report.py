@@ -90,7 +90,7 @@ def run_benchmark(
         (tmp / "results.jsonl").write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
         write_json(tmp / "timing.json", {"trials": timings})
         summary = summarise(cfg, records, timings)
-        summary["provenance"] = provenance(getattr(planner, "weights", {}), ("pin", "torch"))
+        summary["provenance"] = provenance(planner.weights, ("pin", "torch"))
         write_json(tmp / "summary.json", summary)
         write_json(tmp / "config.json", {"config": cfg, "provenance": summary["provenance"]})
         trend = []

@@ -170,14 +170,16 @@ class DGBCM:
         ``detections``: use these instead of the detector's (the ground truth); ``info``, when given,
         receives the detections, the number of grasp candidates and each stage's wall seconds."""
         timed = lambda fn, *a: (time.perf_counter(), fn(*a), time.perf_counter())  # noqa: E731
+        beside = None
         if detections is not None:
-            side = (0.0, detections, 0.0)
+            d0, found, d1 = 0.0, detections, 0.0
         elif self._pool is not None:  # the detector beside the grasp network
-            side = self._pool.submit(timed, self.detector, rgb)
+            beside = self._pool.submit(timed, self.detector, rgb)
         else:
-            side = timed(self.detector, rgb)
+            d0, found, d1 = timed(self.detector, rgb)
         g0, grasps, g1 = timed(self.grasps, rgb, depth)
-        d0, found, d1 = side.result() if hasattr(side, "result") else side
+        if beside is not None:
+            d0, found, d1 = beside.result()
         if info is not None:
             info["detections"] = [(d.label, round(d.score, 3)) for d in found]
             info["detection_objects"] = found

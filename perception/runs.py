@@ -244,9 +244,10 @@ def train_loop(
                 log.append(
                     {"epoch": epoch, "step": step, **columns, "seconds": round(time.perf_counter() - t_start, 1)}
                 )
-            if step % s.checkpoint_every == 0 or (max_steps is not None and step >= max_steps):
+            stop = max_steps is not None and step >= max_steps
+            if step % s.checkpoint_every == 0 or stop:
                 ckpt.save(epoch, b + 1, step, best)
-            if max_steps is not None and step >= max_steps:
+            if stop:
                 return {"steps": step}
         start_batch = 0
         epoch += 1

@@ -113,7 +113,7 @@ def stereo_agreement(
 
     points = np.asarray(points, float)
     if len(points) == 0:
-        return {"stereo_points": 0, "stereo_off_surface": None, "surface_unsupported": 1.0}
+        return {"stereo_points": 0, "tolerance_mm": 1000 * tol, "stereo_off_surface": None, "surface_unsupported": 1.0}
     d_ps = _distances(solid, points)
     s, _ = trimesh.sample.sample_surface(solid, samples, seed=seed)
     d_sp = cKDTree(points).query(s, workers=1)[0]

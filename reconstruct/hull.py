@@ -235,6 +235,10 @@ class PhotoSet:
     board: BoardConfig | None = None
     world_from_set: np.ndarray = field(default_factory=lambda: np.eye(4))
 
+    def world_points(self) -> np.ndarray:
+        """``object_points`` (N, 3) in the first set's object frame (by ``world_from_set``)."""
+        return _apply(self.world_from_set, self.object_points)
+
 
 def _apply(tf: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ tf[:3, :3].T + tf[:3, 3]
@@ -331,7 +335,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 f"stereo found too little of the object{f' in photo set {k + 1}' if k else ''} to carve it; "
                 "capture sharper or more textured photos"
             )
-    points = np.concatenate([_apply(ps.world_from_set, ps.object_points) for ps in sets])
+    points = np.concatenate([ps.world_points() for ps in sets])
     points = points[points[:, 2] > 0]
     lo = np.array([*(points[:, :2].min(axis=0) - cfg.margin), 0.0])
     hi = points.max(axis=0) + cfg.margin

@@ -430,11 +430,6 @@ def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
     raise failure
 
 
-def _apply_pose(pose: np.ndarray | None, points: np.ndarray) -> np.ndarray:
-    """(N, 3) points mapped by a (4, 4) pose (None: as they are)."""
-    return points if pose is None else points @ pose[:3, :3].T + pose[:3, 3]
-
-
 def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: DenseConfig) -> _Surface:
     """The visual hull of every photo's silhouette, carved by the stereo free space, closed on the board."""
     from reconstruct.clean import finish, object_part
@@ -466,8 +461,7 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
     solid = finish(hull, cfg.clean)
-    stereo_points = np.concatenate([_apply_pose(ps.world_from_set, ps.object_points) for ps in photo_sets])
-    agreement = stereo_agreement(stereo_points, solid)
+    agreement = stereo_agreement(np.concatenate([ps.world_points() for ps in photo_sets]), solid)
     return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement)
 
 
@@ -513,8 +507,7 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str
     if not agreement:
         return []
     out = []
-    off, bare = agreement.get("stereo_off_surface"), agreement.get("surface_unsupported")
-    tol = agreement.get("tolerance_mm", 3.0)
+    off, bare, tol = agreement["stereo_off_surface"], agreement["surface_unsupported"], agreement["tolerance_mm"]
     if off is None or off > cfg.max_stereo_off_surface:
         share = "no" if off is None else f"{100 * off:.0f}% of the"
         out.append(

@@ -230,13 +230,12 @@ def _record_builder(out: Path, todo: list[int]) -> None:
     me, claimed = provenance(), set(todo)
     for run in runs:
         run["shards"] = sorted(set(run["shards"]) - claimed)
-    mine = next((r for r in runs if {k: r[k] for k in ("commit", "dirty", "versions")} == me), None)
-    if mine is None and claimed:
+    mine = next((r for r in runs if {k: r[k] for k in me} == me), None)
+    if mine is None:
         mine = {**me, "shards": []}
         runs.append(mine)
-    if mine is not None:
-        mine["shards"] = sorted({*mine["shards"], *claimed})
-    write_text(path, dumps({"built_by": [r for r in runs if r["shards"]]}))
+    mine["shards"] = sorted({*mine["shards"], *claimed})
+    write_text(path, dumps({"built_by": [r for r in runs if r["shards"]]}))  # a run that built nothing: none
 
 
 def _link(src: Path, dst: Path) -> None:
