@@ -42,6 +42,7 @@ class RunConfig:
     grasp_weights: str | None = None  # DG-BCM planners: grasp-network weights (default: the shipped ones)
     detector_weights: str | None = None  # DG-BCM planners: SOLOv2 weights (default: the shipped ones)
     distractors: tuple[str, ...] = ()  # catalogue objects the clutter is drawn from (default: the paper's five)
+    grasp_choice: str = "footprint"  # DG-BCM planners: "footprint" (the open gripper must fit) or "best" (the paper's)
 
     def __post_init__(self) -> None:
         from graspkit.errors import UserError
@@ -56,6 +57,8 @@ class RunConfig:
             raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {self.clutter}")
         if self.seed < 0:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
+        if self.grasp_choice not in ("footprint", "best"):
+            raise UserError(f"--grasp-choice must be footprint or best, got {self.grasp_choice!r}")
         if self.hand_eye not in ("true", "calibrated"):
             raise UserError(f"--hand-eye must be true or calibrated, got {self.hand_eye!r}")
 
@@ -111,6 +114,8 @@ def run_trial(
     timing.update({k: plan.info[k] for k in ("detect_s", "grasp_net_s") if k in plan.info})
     if "detections" in plan.info:  # DG-BCM: what the detector saw (label, score)
         record["detections"] = plan.info["detections"]
+    if "footprint" in plan.info:  # DG-BCM: which candidate was taken, and whether the open gripper fits there
+        record["footprint"] = plan.info["footprint"]
     out = TrialResult(record, timing)
     if pictures:
         out.pictures["camera"] = scene.frame.rgb

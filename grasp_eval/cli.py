@@ -26,6 +26,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--grasp-weights", default=None, help="DG-BCM: grasp-network weights (default: the shipped ones)")
     r.add_argument("--detector-weights", default=None, help="DG-BCM: SOLOv2 weights (default: the shipped ones)")
+    r.add_argument(
+        "--grasp-choice",
+        choices=("footprint", "best"),
+        default="footprint",
+        help="DG-BCM: among the 10 best grasps in the target, the first where the open gripper fits in the depth "
+        "image (footprint, the default), or the best one as the paper (best)",
+    )
     r.add_argument("--objects", default="cola,cup,handset,apple,pear", help="target classes, comma-separated")
     r.add_argument("--trials", type=int, default=10, help="trials per class and clutter level (default 10)")
     r.add_argument("--clutter", default="0,3,6", help="distractor counts, comma-separated (default 0,3,6)")
@@ -58,7 +65,12 @@ def _config(args: argparse.Namespace, planner: str):
     distractors = use_catalogue(args)
     if args.suite:  # its objects and distractors are pinned with its version
         cfg = suite_config(args.suite, planner)
-        return dataclasses.replace(cfg, grasp_weights=args.grasp_weights, detector_weights=args.detector_weights)
+        return dataclasses.replace(
+            cfg,
+            grasp_weights=args.grasp_weights,
+            detector_weights=args.detector_weights,
+            grasp_choice=args.grasp_choice,
+        )
     clutter = numbers(args.clutter, "--clutter", "whole numbers", "0,3,6", int)
     return RunConfig(
         planner=planner,
@@ -70,6 +82,7 @@ def _config(args: argparse.Namespace, planner: str):
         grasp_weights=args.grasp_weights,
         detector_weights=args.detector_weights,
         distractors=distractors,
+        grasp_choice=args.grasp_choice,
     )
 
 

@@ -133,7 +133,13 @@ class DgbcmPlanner:
 
     ``detector="solov2"``: the SOLOv2 model (the shipped improved one, or ``detector_weights``);
     ``detector="truth"``: the scene's visible instances, a perfect detector that isolates the grasp
-    network's share of the failures."""
+    network's share of the failures.
+
+    ``choice="footprint"``: of the 10 best grasps in the target, the first where the open gripper fits
+    (``grasp_eval.footprint``: no surface in the fingers' or palm's way in the depth image), else the best
+    turned by up to 90 degrees where that fits, else the best as it is; taken as deep as the gripper has
+    room for (up to the pads' length below the surface);
+    ``choice="best"``: the best, as the paper does, 15 mm below the surface."""
 
     def __init__(
         self,
@@ -142,12 +148,15 @@ class DgbcmPlanner:
         detector: str = "solov2",
         detector_weights: str | None = None,
         min_score: float = 0.3,
+        choice: str = "footprint",
     ):
         from perception.dgbcm import DGBCM, solov2_detector
         from perception.inference import load_detector, load_grasp_net, weights_or_shipped
 
+        if choice not in GRASP_CHOICES:
+            raise ValueError(f"choice must be one of {', '.join(GRASP_CHOICES)}, got {choice!r}")
         grasp = weights_or_shipped(grasp_weights, "grasp", "--grasp-weights")
-        self.rule, self.detector = rule, detector
+        self.rule, self.detector, self.choice = rule, detector, choice
         self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
         find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
         self.weights = {"grasp": grasp}
@@ -165,11 +174,45 @@ class DgbcmPlanner:
         """Detections and grasp candidates of the frame, matched by DG-BCM; timings and detections in ``info``."""
         truth = ground_truth_detections(obs.truth) if self.detector == "truth" else None
         info: dict = {}  # "detection_objects" is for the report's pictures, not written to results.jsonl
-        m = self._dgbcm.plan(obs.rgb, obs.depth, assets.class_of(target), truth, info)  # the detector names classes
+        check = None
+        if self.choice == "footprint":
+            from grasp_eval.footprint import FootprintCheck
+
+            check = FootprintCheck(obs.depth, obs.K)
+        accept = check.clear if check is not None else None
+        m = self._dgbcm.plan(
+            obs.rgb, obs.depth, assets.class_of(target), truth, info, accept
+        )  # the detector names classes
         if not m.found:
             return Plan(None, cause=m.cause, info=info)
-        return Plan(m.grasp, m.quality, None, info={"detection": m.detection.label, **info})
+        grasp, depth = m.grasp, None  # depth None: from the depth image, in grasp_pose
+        if check is not None:
+            turn = 0.0
+            if not m.accepted:  # no candidate fits: the best one turned about its centre, if that fits
+                turn, grasp = next(((t, g) for t, g in _turned(m.grasp) if check.clear(g)), (0.0, m.grasp))
+            depth = check.grasp_depth(grasp)  # as deep as the open gripper has room for
+            info["footprint"] = {
+                "rank": m.checked,
+                "clear": bool(m.accepted or turn),
+                "turned_deg": round(float(np.degrees(turn))),
+                "depth_m": round(depth, 4),
+            }
+        return Plan(grasp, m.quality, depth, info={"detection": m.detection.label, **info})
 
+
+def _turned(rect: GraspRect):
+    """(turn, rect) for the rectangle turned about its centre by 30, 60 and 90 degrees either way."""
+    import dataclasses
+
+    from graspkit.formats.grasp import wrap_angle
+
+    for deg in (30, -30, 60, -60, 90):
+        t = float(np.radians(deg))
+        yield t, dataclasses.replace(rect, angle=wrap_angle(rect.angle + t))
+
+
+#: How DG-BCM picks among the grasps in the target: "footprint" (the open gripper must fit), "best" (the paper's).
+GRASP_CHOICES = ("footprint", "best")
 
 #: planner name -> (matching rule, detector); the oracle has neither.
 PLANNERS = {
@@ -181,8 +224,11 @@ PLANNERS = {
 }
 
 
-def make_planner(name: str, grasp_weights: str | None = None, detector_weights: str | None = None) -> Planner:
-    """The planner called ``name`` (oracle, dgbcm-box, dgbcm-mask and their -gt variants) with the given or shipped weights."""
+def make_planner(
+    name: str, grasp_weights: str | None = None, detector_weights: str | None = None, choice: str = "footprint"
+) -> Planner:
+    """The planner called ``name`` (oracle, dgbcm-box, dgbcm-mask and their -gt variants) with the given or
+    shipped weights; DG-BCM's ``choice`` among its grasps (:data:`GRASP_CHOICES`)."""
     from graspkit.errors import UserError
 
     if name not in PLANNERS:
@@ -190,4 +236,4 @@ def make_planner(name: str, grasp_weights: str | None = None, detector_weights: 
     if PLANNERS[name] is None:
         return OraclePlanner()
     rule, detector = PLANNERS[name]
-    return DgbcmPlanner(rule, grasp_weights, detector, detector_weights)
+    return DgbcmPlanner(rule, grasp_weights, detector, detector_weights, choice=choice)

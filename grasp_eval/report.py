@@ -71,7 +71,7 @@ def run_benchmark(
     """Run every trial of ``cfg`` and write the report folder ``out`` atomically. Returns the summary."""
     from tqdm import tqdm
 
-    planner = make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights)
+    planner = make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights, cfg.grasp_choice)
     keys = cfg.trial_keys()
     picture_keys = set(keys[:: max(1, len(keys) // max(cfg.pictures, 1))][: cfg.pictures])
     with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:

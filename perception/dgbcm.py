@@ -55,6 +55,8 @@ class Match:
     quality: float = 0.0
     detection: Detection | None = None
     cause: str | None = None  # NO_DETECTION or NO_GRASP_IN_BOX when grasp is None
+    checked: int = 0  # candidates in the target that ``accept`` looked at
+    accepted: bool | None = None  # whether ``accept`` passed the grasp (None: no ``accept`` given)
 
     @property
     def found(self) -> bool:
@@ -70,18 +72,39 @@ def by_label(detections: list[Detection]) -> dict[str, list[Detection]]:
     return out
 
 
-def match(detections: list[Detection], grasps: list[tuple[GraspRect, float]], target: str, rule: str = "box") -> Match:
-    """The highest-quality grasp whose centre lies in a detection of ``target`` (``rule`` box or mask)."""
+def match(
+    detections: list[Detection],
+    grasps: list[tuple[GraspRect, float]],
+    target: str,
+    rule: str = "box",
+    accept: Callable[[GraspRect], bool] | None = None,
+    top_k: int = 10,
+) -> Match:
+    """The highest-quality grasp whose centre lies in a detection of ``target`` (``rule`` box or mask).
+
+    With ``accept`` (e.g. a check that the open gripper fits there), the first of the ``top_k`` best such
+    grasps that ``accept`` passes; when none does, the best one, flagged ``accepted=False``."""
     if rule not in ("box", "mask"):
         raise ValueError(f"rule must be box or mask, got {rule!r}")
     boxes = by_label(detections).get(target, [])
     if not boxes:
         return Match(None, cause=NO_DETECTION)
+    first, checked = None, 0
     for g, q in sorted(grasps, key=lambda gq: -gq[1]):
-        for d in boxes:
-            if d.contains(g.x, g.y, rule):
-                return Match(g, q, d)
-    return Match(None, cause=NO_GRASP_IN_BOX)
+        d = next((d for d in boxes if d.contains(g.x, g.y, rule)), None)
+        if d is None:
+            continue
+        if accept is None:
+            return Match(g, q, d)
+        first = first or (g, q, d)
+        checked += 1
+        if accept(g):
+            return Match(g, q, d, checked=checked, accepted=True)
+        if checked >= top_k:
+            break
+    if first is None:
+        return Match(None, cause=NO_GRASP_IN_BOX)
+    return Match(*first, checked=checked, accepted=False)
 
 
 Detector = Callable[[np.ndarray], list[Detection]]
@@ -165,10 +188,12 @@ class DGBCM:
         target: str,
         detections: list[Detection] | None = None,
         info: dict | None = None,
+        accept: Callable[[GraspRect], bool] | None = None,
     ) -> Match:
         """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``.
         ``detections``: use these instead of the detector's (the ground truth); ``info``, when given,
-        receives the detections, the number of grasp candidates and each stage's wall seconds."""
+        receives the detections, the number of grasp candidates and each stage's wall seconds;
+        ``accept``: a check each candidate must pass (:func:`match`)."""
         timed = lambda fn, *a: (time.perf_counter(), fn(*a), time.perf_counter())  # noqa: E731
         beside = None
         if detections is not None:
@@ -185,4 +210,8 @@ class DGBCM:
             info["detection_objects"] = found
             info["candidates"] = len(grasps)
             info["detect_s"], info["grasp_net_s"] = round(d1 - d0, 4), round(g1 - g0, 4)
-        return match(found, grasps, target, self.rule)
+        m0 = time.perf_counter()
+        out = match(found, grasps, target, self.rule, accept)
+        if info is not None:
+            info["match_s"] = round(time.perf_counter() - m0, 4)
+        return out
