@@ -203,10 +203,12 @@ def write_asset(
     extra_facts: dict | None = None,
     coacd_seed: int = 0,
     license_text: str | None = None,
+    extra_files: dict[str, dict] | None = None,
 ) -> Path:
     """Write the asset folder ``out_dir`` (replaced atomically). Returns the path of ``<name>.xml``.
 
-    ``visual_parts``: (mesh name, vertices (V, 3), faces (F, 3), uv (V, 2), material name).
+    ``visual_parts``: (mesh name, vertices (V, 3), faces (F, 3), uv (V, 2), material name);
+    ``extra_files``: file name -> JSON content, written beside ``asset.json`` (e.g. a run's ``timing.json``).
     """
     if not watertight.is_watertight:
         raise ValueError(f"{spec.name}: the mesh for mass, inertia and collision must be watertight")
@@ -252,6 +254,8 @@ def write_asset(
             "provenance": provenance(),
         }
         write_json(tmp / "asset.json", facts)
+        for name, content in (extra_files or {}).items():
+            write_json(tmp / name, content)
         (tmp / "README.md").write_text(_readme(spec, facts, provenance_steps))
     return out_dir / f"{spec.name}.xml"
 

@@ -107,11 +107,14 @@ def table_plane(points: np.ndarray, rng: np.random.Generator, tol: float = 0.003
 
 class FootprintCheck:
     """Built once per frame from its depth (H, W) metres (0 = no reading) and intrinsics ``K``; then
-    :meth:`hits`, :meth:`clear` and :meth:`grasp_depth` for any number of grasp rectangles.
+    :meth:`hits` and :meth:`clear` for any number of grasp rectangles.
 
-    Depths are along the optical axis from the near surface under the rectangle (``rect_depth``), where
-    ``grasp_pose`` puts the pinch site ``depth_offset`` below. The pads are 37 mm long: ``max_offset``
-    (33 mm) puts their whole length below that surface, where they hold the most of a wall or a body."""
+    The pinch site goes where ``grasp_pose`` puts it: ``depth_offset`` below the near surface under the
+    rectangle (``rect_depth``), along the rectangle centre's ray.
+
+    Not done: going deeper where the gripper has room (up to the pads' length, 33 mm). On a development
+    seed it lost 3 pear trials of 12 (the palm on the stem, which the sensor model drops out as an edge,
+    and a slip lower on the body) and gained none; see docs/results-grasp-eval.md."""
 
     def __init__(
         self,
@@ -122,11 +125,10 @@ class FootprintCheck:
         table_margin: float = 0.005,
         table_clearance: float = 0.002,
         depth_offset: float = 0.015,
-        max_offset: float = 0.033,
         seed: int = 0,
     ):
         self.K, self.margin, self.min_hits, self.table_clearance = K, margin, min_hits, table_clearance
-        self.depth_offset, self.max_offset = depth_offset, max_offset
+        self.depth_offset = depth_offset
         self.depth = depth
         v, u = np.nonzero(depth > 0)
         z = depth[v, u].astype(np.float64)
@@ -143,44 +145,29 @@ class FootprintCheck:
         self.points = pts
         self.map = gripper_reach_map()
 
-    def hits(self, rect: GraspRect, offsets: np.ndarray | float | None = None) -> np.ndarray | int:
-        """Surface points in the open gripper's way (deeper than ``margin``) with the pinch site ``offsets``
-        metres below the near surface under ``rect`` along its ray, as ``grasp_pose`` places it (default
-        ``depth_offset``). An array of counts for an array of offsets."""
+    def hits(self, rect: GraspRect, offset: float | None = None) -> int:
+        """Surface points in the open gripper's way (deeper than ``margin``) with the pinch site ``offset``
+        metres (default ``depth_offset``) below the near surface under ``rect``, along its ray as
+        ``grasp_pose`` places it; ``min_hits`` when the gripper comes within ``table_clearance`` of the table."""
         from grasp_eval.grasp_pose import rect_depth
 
         m = self.map
         ray = np.linalg.solve(self.K, np.array([rect.x, rect.y, 1.0]))
-        z = rect_depth(self.depth, rect)
-        one = offsets is None or np.isscalar(offsets)
-        offsets = np.atleast_1d(self.depth_offset if offsets is None else offsets)
-        near = self.points[np.abs(self.points[:, :2] - z * ray[:2]).max(axis=1) < np.hypot(m.half_x, m.half_y) + 0.02]
+        pinch = (rect_depth(self.depth, rect) + (self.depth_offset if offset is None else offset)) * ray
+        near = self.points[np.abs(self.points[:, :2] - pinch[:2]).max(axis=1) < np.hypot(m.half_x, m.half_y)]
         closing = np.array([np.cos(rect.angle), np.sin(rect.angle), 0.0])
         frame = np.column_stack([np.cross(closing, [0.0, 0.0, 1.0]), closing, [0.0, 0.0, 1.0]])  # tool axes
-        out = []
-        for dz in offsets:
-            q = (near - (z + dz) * ray) @ frame
-            ix = np.floor((q[:, 0] + m.half_x) / m.cell).astype(int)
-            iy = np.floor((q[:, 1] + m.half_y) / m.cell).astype(int)
-            ok = (ix >= 0) & (ix < m.reach.shape[1]) & (iy >= 0) & (iy < m.reach.shape[0])
-            n = int((q[ok, 2] < m.reach[iy[ok], ix[ok]] - self.margin).sum())
-            if self.table is not None:  # the open gripper within table_clearance of the table: blocked outright
-                low = (z + dz) * ray + self._cells @ frame.T
-                if (low @ self.table[:3] + self.table[3] < self.table_clearance).any():
-                    n = max(n, self.min_hits)
-            out.append(n)
-        return out[0] if one else np.array(out)
+        q = (near - pinch) @ frame
+        ix = np.floor((q[:, 0] + m.half_x) / m.cell).astype(int)
+        iy = np.floor((q[:, 1] + m.half_y) / m.cell).astype(int)
+        ok = (ix >= 0) & (ix < m.reach.shape[1]) & (iy >= 0) & (iy < m.reach.shape[0])
+        n = int((q[ok, 2] < m.reach[iy[ok], ix[ok]] - self.margin).sum())
+        if self.table is not None:  # the open gripper within table_clearance of the table: blocked outright
+            low = pinch + self._cells @ frame.T
+            if (low @ self.table[:3] + self.table[3] < self.table_clearance).any():
+                n = max(n, self.min_hits)
+        return n
 
     def clear(self, rect: GraspRect) -> bool:
         """Whether the open gripper comes down to ``depth_offset`` below the near surface at ``rect``."""
         return self.hits(rect) < self.min_hits
-
-    def grasp_depth(self, rect: GraspRect, step: float = 0.003) -> float:
-        """Metres along the optical axis for the pinch site: as deep below the near surface under ``rect``
-        as the open gripper has room for on its way down (in ``step`` s), from ``depth_offset`` to ``max_offset``."""
-        from grasp_eval.grasp_pose import rect_depth
-
-        offsets = np.arange(self.depth_offset, self.max_offset + 1e-9, step)
-        blocked = np.flatnonzero(self.hits(rect, offsets) >= self.min_hits)
-        deepest = offsets[-1] if len(blocked) == 0 else offsets[max(blocked[0] - 1, 0)]
-        return rect_depth(self.depth, rect) + float(deepest)

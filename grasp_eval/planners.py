@@ -137,9 +137,8 @@ class DgbcmPlanner:
 
     ``choice="footprint"``: of the 10 best grasps in the target, the first where the open gripper fits
     (``grasp_eval.footprint``: no surface in the fingers' or palm's way in the depth image), else the best
-    turned by up to 90 degrees where that fits, else the best as it is; taken as deep as the gripper has
-    room for (up to the pads' length below the surface);
-    ``choice="best"``: the best, as the paper does, 15 mm below the surface."""
+    turned by up to 90 degrees where that fits, else the best as it is;
+    ``choice="best"``: the best, as the paper does."""
 
     def __init__(
         self,
@@ -185,19 +184,17 @@ class DgbcmPlanner:
         )  # the detector names classes
         if not m.found:
             return Plan(None, cause=m.cause, info=info)
-        grasp, depth = m.grasp, None  # depth None: from the depth image, in grasp_pose
+        grasp = m.grasp
         if check is not None:
             turn = 0.0
             if not m.accepted:  # no candidate fits: the best one turned about its centre, if that fits
                 turn, grasp = next(((t, g) for t, g in _turned(m.grasp) if check.clear(g)), (0.0, m.grasp))
-            depth = check.grasp_depth(grasp)  # as deep as the open gripper has room for
             info["footprint"] = {
                 "rank": m.checked,
                 "clear": bool(m.accepted or turn),
                 "turned_deg": round(float(np.degrees(turn))),
-                "depth_m": round(depth, 4),
             }
-        return Plan(grasp, m.quality, depth, info={"detection": m.detection.label, **info})
+        return Plan(grasp, m.quality, None, info={"detection": m.detection.label, **info})
 
 
 def _turned(rect: GraspRect):

@@ -678,5 +678,7 @@ def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         {cfg.name: material},
         out,
         steps,
-        extra_facts=facts,
+        # The stage times differ from run to run: beside asset.json, which the same photos make the same.
+        extra_facts={**facts, "reconstruction": {k: v for k, v in facts["reconstruction"].items() if k != "seconds"}},
+        extra_files={"timing.json": {"seconds": facts["reconstruction"]["seconds"]}},
     )

@@ -7,7 +7,7 @@ import pytest
 
 from grasp_eval.execute import Executor
 from grasp_eval.footprint import FootprintCheck, gripper_reach_map
-from grasp_eval.grasp_pose import grasp_pose, rect_depth
+from grasp_eval.grasp_pose import grasp_pose
 from grasp_eval.planners import _turned
 from grasp_eval.robot import RobotConfig
 from graspkit.formats.grasp import GraspRect
@@ -67,17 +67,10 @@ def test_the_check_refuses_fingers_on_a_neighbour_as_mujoco_does(apple_beside_co
     outcomes = {}
     for name, turn in (("towards the cola", 0.0), ("turned a quarter", np.pi / 2)):
         rect = _rect_towards(frame, apple_id, cola_id, turn)
-        depth = check.grasp_depth(rect)
-        pose = grasp_pose(rect, frame.depth, layout.camera.K, robot_from_camera, table_z, depth)
+        pose = grasp_pose(rect, frame.depth, layout.camera.K, robot_from_camera, table_z)
         result = ex.execute(pose.alternatives, "apple", np.random.default_rng(0))
-        outcomes[name] = (
-            check.hits(rect),
-            check.clear(rect),
-            depth - rect_depth(frame.depth, rect),
-            result.outcome,
-            result.detail,
-        )
-    hits, clear, _, outcome, detail = outcomes["towards the cola"]
+        outcomes[name] = (check.hits(rect), check.clear(rect), result.outcome, result.detail)
+    hits, clear, outcome, detail = outcomes["towards the cola"]
     assert not clear, outcomes
     assert hits > 100, outcomes
     assert outcome == "collision", outcomes
@@ -85,9 +78,8 @@ def test_the_check_refuses_fingers_on_a_neighbour_as_mujoco_does(apple_beside_co
     # The planner's fallback when no candidate fits: the best one turned about its centre.
     towards = _rect_towards(frame, apple_id, cola_id, 0.0)
     assert any(check.clear(g) for _, g in _turned(towards))
-    hits, clear, below, outcome, detail = outcomes["turned a quarter"]
+    hits, clear, outcome, detail = outcomes["turned a quarter"]
     assert clear, outcomes
-    assert below == pytest.approx(check.max_offset), outcomes  # nothing beside the apple: the pads' whole length
     assert check.hits(_rect_towards(frame, apple_id, cola_id, np.pi / 2), 0.066) >= check.min_hits  # the table
     assert outcome == "success", outcomes
 
