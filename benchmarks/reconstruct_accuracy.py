@@ -5,6 +5,7 @@ reconstruction beside its reference.
         [--views-per-ring 24] [--elevations 25,50] [--turned-over cola,handset] [--picture benchmarks/results/reconstruct.png]
     python benchmarks/reconstruct_objects.py --out data/rec_objects      # issue 19's objects nobody tuned for
     python benchmarks/reconstruct_accuracy.py --library data/rec_objects  # all of them, the default capture
+    python benchmarks/reconstruct_accuracy.py --library data/rec_objects --realistic  # closer to real photos
 
 The summary says which objects meet issue 19's targets (Chamfer <= 1 mm, F@2mm >= 0.90, volume error <= 5%),
 what each of the others misses, the median and the worst.
@@ -99,6 +100,12 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     ap.add_argument("--picture", type=Path, default=None)
     ap.add_argument("--keep", type=Path, default=None, help="copy each reconstructed asset folder into KEEP/<name>")
     ap.add_argument(
+        "--realistic",
+        action="store_true",
+        help="captures closer to real photos (CaptureConfig.realistic(): exposure, white balance, lens distortion, "
+        "JPEG, a textured table and things around the board)",
+    )
+    ap.add_argument(
         "--library",
         type=Path,
         default=None,
@@ -119,6 +126,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
             "views_per_ring": args.views_per_ring,
             "elevations_deg": elevations,
             "seed": 2,
+            "realistic": args.realistic,
             "turned_over": {"objects": args.turned_over, "seed": 3, "yaw_deg": 35.0, "offset_m": [0.015, -0.01]},
         },
         "objects": {},
@@ -134,7 +142,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 meta = json.loads((assets.ROOT / name / "asset.json").read_text())
                 visual = assets.ROOT / name / "meshes" / f"{name}.obj"
                 ref = assets.ROOT / name / "meshes" / f"{name}_watertight.obj"
-            upright = CaptureConfig(
+            upright = (CaptureConfig.realistic if args.realistic else CaptureConfig)(
                 width=args.width,
                 height=args.height,
                 elevations_deg=elevations,

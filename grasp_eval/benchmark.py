@@ -212,10 +212,22 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
         else "true transform"
     )
     wall = [t["wall_s"] for t in timings]
+    chose = [r["footprint"] for r in records if "footprint" in r]
+    footprint = (
+        {
+            "not_the_best": sum(f["rank"] > 1 and f["clear"] for f in chose),  # a lower candidate fitted
+            "turned": sum(bool(f["turned_deg"]) for f in chose),
+            "none_fits": sum(not f["clear"] for f in chose),
+        }
+        if chose
+        else None
+    )
     return {
         "planner": cfg.planner,
         "suite": cfg.suite,
         "seed": cfg.seed,
+        "grasp_choice": cfg.grasp_choice if cfg.planner.startswith("dgbcm") else None,
+        "footprint": footprint,
         "success_rate": overall["success_rate"],
         "overall": overall,
         "per_class": per_class,

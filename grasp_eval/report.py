@@ -100,6 +100,19 @@ def run_benchmark(
     return summary
 
 
+def _choice(summary: dict) -> str:
+    """The report's sentence on how a DG-BCM planner chose its grasp (none for the oracle)."""
+    if summary.get("grasp_choice") == "best":
+        return " Grasp choice: the best in the target (the paper's)."
+    f = summary.get("footprint")
+    if not f:
+        return ""
+    return (
+        " Grasp choice: the first of the 10 best in the target where the open gripper fits in the depth image"
+        f" (a lower one in {f['not_the_best']} trials, the best turned in {f['turned']}, none fitted in {f['none_fits']})."
+    )
+
+
 def _save_pictures(folder: Path, n: int, res) -> dict:
     from graspkit.drawing import draw_rect
 
@@ -256,7 +269,7 @@ def _html(cfg: RunConfig, summary: dict, records: list[dict], shown: list[dict],
 <style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}
 figure{{display:inline-block;margin:6px}}</style></head><body>
 <h1>Grasp benchmark: planner {e(cfg.planner)}</h1>
-<p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; {_suite(cfg)}.
+<p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; {_suite(cfg)}.{_choice(summary)}
 Success: an instance of the named class at least {cfg.execution.success_height} m above where it lay after the lift
 and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
 <h2>Overall: {o["success_rate"]:.3f} [{o["ci95"][0]:.3f}, {o["ci95"][1]:.3f}] ({o["successes"]}/{o["trials"]})</h2>

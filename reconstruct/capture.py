@@ -3,7 +3,7 @@
 ``capture(cfg, mesh, out)`` writes::
 
     images/view_NNN.png   RGB photos (rings of views around the object, lighting varied per view,
-                          optional Gaussian blur and sensor noise)
+                          optional Gaussian blur and sensor noise); ``view_NNN.jpg`` with ``jpeg_quality``
     cameras.json          K and world_from_camera (OpenCV frame) of every view, and world_from_object
                           (where the mesh stands): the ground truth
     board.json            the board (squares, sizes, dictionary) for `reconstruct run --board`
@@ -14,6 +14,11 @@ origin (its footprint centre) stands at the origin, or, for the second photo set
 side the board hid: ``turned_over``), the mesh stands upside down (turned 180 deg about the world x
 axis, then ``yaw_deg`` about the vertical), its lowest point on the board, at ``offset``.
 Units: metres; pixels (x, y).
+
+Closer to real photos (``CaptureConfig.realistic()``, ``reconstruct capture --realistic``): exposure and white
+balance drawn per photo, radial lens distortion (COLMAP's SIMPLE_RADIAL model, the true k1 in cameras.json),
+JPEG compression, a textured table and other objects around the board. All off by default: the benchmark's
+default capture stays what it was measured on.
 """
 
 from __future__ import annotations
@@ -58,8 +63,30 @@ class CaptureConfig:
     turned_over: bool = False  # the object stands upside down (the photos of its other side)
     yaw_deg: float = 0.0  # the object's turn about the vertical
     offset: tuple[float, float] = (0.0, 0.0)  # metres: where on the board the object stands
+    # Closer to real photos (all off by default; ``realistic()`` turns them on):
+    exposure: tuple[float, float] = (1.0, 1.0)  # gain on the whole photo, drawn per photo
+    white_balance: float = 0.0  # each channel's gain drawn from 1 +- this, per photo
+    radial_k1: float = 0.0  # lens distortion x_d = x (1 + k1 r^2), normalised coordinates (COLMAP's SIMPLE_RADIAL)
+    jpeg_quality: int = 0  # 0: PNG; else JPEG of this quality
+    clutter: int = 0  # things standing around the board (boxes and cylinders, textured)
+    table_texture: bool = False  # a wood-like noise texture on the table instead of a plain colour
+
+    @staticmethod
+    def realistic(**overrides) -> CaptureConfig:
+        """The capture closer to real photos: exposure 0.7-1.3, white balance +-6%, k1 -0.08 (a phone's main
+        camera is of this order, barrel), JPEG quality 85, 6 things around the board, a textured table."""
+        values = {"exposure": (0.7, 1.3), "white_balance": 0.06, "radial_k1": -0.08, "jpeg_quality": 85}
+        return CaptureConfig(**{**values, "clutter": 6, "table_texture": True, **overrides})
 
     def __post_init__(self) -> None:
+        if not 0 < self.exposure[0] <= self.exposure[1]:
+            raise UserError("exposure must be a range (low, high) of gains with 0 < low <= high")
+        if not 0 <= self.white_balance < 0.5 or not -0.5 < self.radial_k1 < 0.5:
+            raise UserError("white balance must lie in [0, 0.5) and the radial distortion k1 in (-0.5, 0.5)")
+        if not (self.jpeg_quality == 0 or 10 <= self.jpeg_quality <= 100):
+            raise UserError("JPEG quality must be 0 (PNG) or 10-100")
+        if not 0 <= self.clutter <= 20:
+            raise UserError("clutter must be 0-20 things around the board")
         if self.views_per_ring < 1 or not self.elevations_deg:
             raise UserError("a capture needs at least one ring with one view")
         if not all(0 < e < 90 for e in self.elevations_deg):
@@ -138,9 +165,11 @@ def _scene_xml(
     board_png: Path,
     cfg: CaptureConfig,
     world_from_object: np.ndarray,
+    clutter: tuple[str, str] = ("", ""),
 ) -> str:
     import mujoco
 
+    clutter_assets, clutter_geoms = clutter
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, world_from_object[:3, :3].ravel())
     pose = f'pos="{" ".join(f"{x:.9g}" for x in world_from_object[:3, 3])}" quat="{" ".join(f"{q:.9g}" for q in quat)}"'
@@ -150,6 +179,12 @@ def _scene_xml(
         if texture
         else f'<material name="obj" rgba="{" ".join(f"{c:.4g}" for c in look.rgba)}" {shine}/>'
     )
+    table, plane = "", 'rgba="0.45 0.42 0.38 1"'
+    if cfg.table_texture:
+        table = (
+            '<texture name="table" type="2d" file="table.png"/><material name="table" texture="table" texrepeat="4 4"/>'
+        )
+        plane = 'material="table"'
     return f"""<mujoco model="capture">
   <visual>
     <global offwidth="{max(cfg.width, 640)}" offheight="{max(cfg.height, 480)}"/>
@@ -161,19 +196,80 @@ def _scene_xml(
     <texture name="board" type="2d" file="{board_png}"/>
     <material name="board" texture="board" specular="0.05"/>
     {obj_material}
+    {table}
+    {clutter_assets}
     <mesh name="board" file="{board_obj}"/>
     <mesh name="obj" file="{mesh}"/>
   </asset>
   <worldbody>
     <light name="key" pos="0.6 -0.4 1.2" dir="-0.6 0.4 -1.2" diffuse="0.7 0.7 0.7" castshadow="false"/>
     <light name="fill" pos="-0.5 0.6 0.9" dir="0.5 -0.6 -0.9" diffuse="0.3 0.3 0.3" castshadow="false"/>
-    <geom type="plane" size="2 2 0.1" pos="0 0 -0.002" rgba="0.45 0.42 0.38 1"/>
+    <geom type="plane" size="2 2 0.1" pos="0 0 -0.002" {plane}/>
+    {clutter_geoms}
     <geom type="mesh" mesh="board" material="board" contype="0" conaffinity="0"/>
     <body name="obj" {pose}><geom type="mesh" mesh="obj" material="obj" contype="0" conaffinity="0"/></body>
     <camera name="cam" pos="0 0 1" fovy="{cfg.fovy_deg}"/>
   </worldbody>
 </mujoco>
 """
+
+
+def _clutter(cfg: CaptureConfig, rng: np.random.Generator) -> tuple[str, str]:
+    """(assets, geoms) of ``cfg.clutter`` boxes and cylinders, 25-80 mm, standing 0.21-0.32 m from the board's
+    centre (beyond its corners), each with its own checker-and-speckle texture, as MJCF fragments."""
+    assets, geoms = [], []
+    for k in range(cfg.clutter):
+        a = 2 * np.pi * (k + rng.uniform(0.2, 0.8)) / cfg.clutter
+        r = rng.uniform(0.21, 0.32)
+        w, h = rng.uniform(0.025, 0.08), rng.uniform(0.025, 0.08)
+        c1, c2 = rng.uniform(0.1, 0.9, 3), rng.uniform(0.1, 0.9, 3)
+        rgb = lambda c: " ".join(f"{v:.3f}" for v in c)  # noqa: E731
+        assets.append(
+            f'<texture name="clutter{k}" type="cube" builtin="checker" rgb1="{rgb(c1)}" rgb2="{rgb(c2)}" '
+            f'mark="random" random="0.3" markrgb="{rgb(1 - c1)}" width="64" height="64"/>'
+            f'<material name="clutter{k}" texture="clutter{k}"/>'
+        )
+        kind = "box" if k % 2 == 0 else "cylinder"
+        size = f"{w / 2:.4f} {w / 2:.4f} {h / 2:.4f}" if kind == "box" else f"{w / 2:.4f} {h / 2:.4f}"
+        geoms.append(
+            f'<geom type="{kind}" size="{size}" pos="{r * np.cos(a):.4f} {r * np.sin(a):.4f} {h / 2:.4f}" '
+            f'euler="0 0 {rng.uniform(0, 180):.1f}" material="clutter{k}" contype="0" conaffinity="0"/>'
+        )
+    return "".join(assets), "\n    ".join(geoms)
+
+
+def _table_texture(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """(size, size, 3) uint8 BGR: a wood-like table top (streaks along x and fine grain), seeded."""
+    # Filtered in the Fourier domain, so the texture tiles without seams (texrepeat on the table).
+    fy, fx = np.meshgrid(np.fft.fftfreq(size), np.fft.fftfreq(size), indexing="ij")
+    blur = np.exp(-2 * np.pi**2 * ((12.0 * fx) ** 2 + (0.8 * fy) ** 2))
+    grain = np.real(np.fft.ifft2(np.fft.fft2(rng.normal(0.0, 1.0, (size, size))) * blur)).astype(np.float32)
+    fine = rng.normal(0.0, 0.25, (size, size)).astype(np.float32)
+    v = np.clip(0.5 + 0.18 * grain / max(float(grain.std()), 1e-6) + 0.05 * fine, 0, 1)
+    wood = np.array([40, 85, 140], np.float32)  # BGR
+    return np.clip(v[..., None] * wood * 1.6, 0, 255).astype(np.uint8)
+
+
+def distortion_maps(K: np.ndarray, k1: float, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap maps that turn an ideal pinhole image into one with radial distortion k1 (SIMPLE_RADIAL:
+    x_d = x (1 + k1 r^2) in normalised coordinates): for each distorted pixel, where it lies undistorted."""
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    xd, yd = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
+    x, y = xd.copy(), yd.copy()
+    for _ in range(20):  # fixed point: x = x_d / (1 + k1 |x|^2)
+        f = 1 + k1 * (x * x + y * y)
+        x, y = xd / f, yd / f
+    return (x * K[0, 0] + K[0, 2]).astype(np.float32), (y * K[1, 1] + K[1, 2]).astype(np.float32)
+
+
+def _as_photographed(img: np.ndarray, cfg: CaptureConfig, rng: np.random.Generator, maps) -> np.ndarray:
+    """The exposure and white balance of one photo, then the lens distortion (uint8 RGB in and out)."""
+    if cfg.exposure != (1.0, 1.0) or cfg.white_balance:
+        gain = rng.uniform(*cfg.exposure) * rng.uniform(1 - cfg.white_balance, 1 + cfg.white_balance, 3)
+        img = np.clip(img.astype(np.float32) * gain.astype(np.float32), 0, 255).astype(np.uint8)
+    if maps is not None:
+        img = cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return img
 
 
 def camera_poses(cfg: CaptureConfig, rng: np.random.Generator) -> list[Camera]:
@@ -233,15 +329,22 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         imwrite(board_png, cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
         write_board_mesh(work / "board.obj", cfg.board)
         world_from_object = cfg.world_from_object(load_mesh(mesh, process=False).vertices)
-        model = mujoco.MjModel.from_xml_string(
-            _scene_xml(mesh, texture, look, work / "board.obj", board_png, cfg, world_from_object)
+        # Its own generator: the realism options leave the views and the lighting of a seed as they were.
+        scene_rng = np.random.default_rng([cfg.seed, 1])
+        if cfg.table_texture:
+            imwrite(work / "table.png", _table_texture(scene_rng))
+        xml = _scene_xml(
+            mesh, texture, look, work / "board.obj", board_png, cfg, world_from_object, _clutter(cfg, scene_rng)
         )
+        (work / "scene.xml").write_text(xml)  # beside table.png, which it names relative to itself
+        model = mujoco.MjModel.from_xml_path(str(work / "scene.xml"))
         data = mujoco.MjData(model)
         cams = camera_poses(cfg, rng)
         images = tmp / "images"
         images.mkdir()
         base_diffuse = model.light_diffuse.copy()
         records = []
+        maps = distortion_maps(cams[0].K, cfg.radial_k1, cfg.width, cfg.height) if cfg.radial_k1 else None
         with mujoco.Renderer(model, cfg.height, cfg.width) as renderer:
             for k, cam in enumerate(cams):
                 rot_mj = cam.world_from_camera[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # MuJoCo camera: y up, z back
@@ -256,9 +359,18 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
                 if sigma > 0.05:
                     img = cv2.GaussianBlur(img, (0, 0), sigma)
                 img = np.clip(img + rng.normal(0.0, cfg.noise_sigma, img.shape), 0, 255).astype(np.uint8)
-                name = f"view_{k:03d}.png"
-                imwrite(images / name, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-                records.append({"image": f"images/{name}", "K": cam.K, "world_from_camera": cam.world_from_camera})
+                img = _as_photographed(img, cfg, scene_rng, maps)
+                name = f"view_{k:03d}." + ("jpg" if cfg.jpeg_quality else "png")
+                params = (cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality) if cfg.jpeg_quality else ()
+                imwrite(images / name, cv2.cvtColor(img, cv2.COLOR_RGB2BGR), params)
+                records.append(
+                    {
+                        "image": f"images/{name}",
+                        "K": cam.K,
+                        "radial_k1": cfg.radial_k1,
+                        "world_from_camera": cam.world_from_camera,
+                    }
+                )
         shutil.rmtree(work)
         write_json(
             tmp / "cameras.json",

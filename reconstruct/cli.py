@@ -38,6 +38,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--turned-over", action="store_true", help="the object upside down: the photos of its underside")
     c.add_argument("--yaw", type=float, default=0.0, help="the object's turn about the vertical, degrees")
     c.add_argument("--offset", default="0,0", help="X,Y metres: where on the board the object stands")
+    c.add_argument(
+        "--realistic",
+        action="store_true",
+        help="closer to real photos: exposure and white balance per photo, lens distortion, JPEG, a textured table "
+        "and things around the board",
+    )
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     r = sub.add_parser("run", help="photos of an object on a ChArUco board -> a MuJoCo asset folder")
     r.add_argument("photos", type=Path, help="folder of photos (or a capture folder holding images/)")
@@ -103,7 +109,8 @@ def _capture(args: argparse.Namespace) -> int:
         raise gl_error(exc) from None
 
     offset = numbers(args.offset, "--offset", "X,Y in metres", "0.02,-0.01", count=2)
-    cfg = CaptureConfig(
+    make = CaptureConfig.realistic if args.realistic else CaptureConfig
+    cfg = make(
         seed=args.seed,
         width=args.width,
         height=args.height,

@@ -28,6 +28,7 @@ def sha256(path: Path) -> str:
 def figures(threads: int = 2) -> dict:
     """Detections above MIN_SCORE and DG-BCM's chosen grasp (box and mask rules) for each target; ``threads``
     as DGBCM takes it (2: the networks side by side, 1: one after the other)."""
+    import cv2
     import torch
 
     from perception.dgbcm import DGBCM, solov2_detector
@@ -62,14 +63,27 @@ def figures(threads: int = 2) -> dict:
                     "quality": round(m.quality, 4),
                 }
             )
+    # The grasp network's angle map (the frame at the network's scale): where a peak moved by a pixel or two,
+    # the test reads the angle at the golden pixel (on a can seen from above every angle holds: the map varies there).
+    from perception.grasp_data import normalise_input
+    from perception.inference import predict_maps
+
+    h, w = depth.shape
+    sh, sw = (round(h * planner.scale) // 4) * 4, (round(w * planner.scale) // 4) * 4
+    small = normalise_input(
+        cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA),
+        cv2.resize(depth, (sw, sh), interpolation=cv2.INTER_NEAREST),
+    )
+    _, angle_map, _ = predict_maps(grasp_net, small, planner.bf16)
     return {
         "scene": {k: list(v) if isinstance(v, tuple) else v for k, v in SCENE.items()},
         "weights_sha256": {k: sha256(SHIPPED[k]) for k in ("detector", "grasp")},
         "detections": dets,
         "plans": plans,
+        "angle_map": (angle_map, w / sw),  # not in the golden file: (map, frame pixels per map pixel)
     }
 
 
 if __name__ == "__main__":
-    GOLDEN.write_text(json.dumps(figures(), indent=1) + "\n")
+    GOLDEN.write_text(json.dumps({k: v for k, v in figures().items() if k != "angle_map"}, indent=1) + "\n")
     print(f"wrote {GOLDEN}")

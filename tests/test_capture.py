@@ -164,3 +164,30 @@ def test_capture_paints_the_texture_the_mtl_names_and_says_when_there_is_none(tm
     assert "notice" not in capfd.readouterr().err
     b, g, r = cv2.imread(str(blue / view["image"]))[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3).mean(0)
     assert b > 2 * max(g, r)  # the MTL's blue
+
+
+def test_a_realistic_capture_has_the_same_views_and_a_distortion_the_true_k1_removes(photos, tmp_path):
+    """Exposure, white balance, k1 -0.08, JPEG, a textured table and clutter: the same cameras as the plain
+    capture of the seed; the board is still found in every photo, and its pose comes back within the plain
+    capture's tolerance once the photo is undistorted with the recorded k1 (and not without)."""
+    real = capture(
+        CaptureConfig.realistic(**{f: getattr(CFG, f) for f in ("elevations_deg", "views_per_ring")}),
+        MESH,
+        tmp_path / "r",
+    )
+    plain_views = json.loads((photos / "cameras.json").read_text())["views"]
+    views = json.loads((real / "cameras.json").read_text())["views"]
+    assert [v["world_from_camera"] for v in views] == [v["world_from_camera"] for v in plain_views]
+    assert all(v["image"].endswith(".jpg") and v["radial_k1"] == -0.08 for v in views)
+    board = BoardConfig.load(real / "board.json")
+    for v, p in zip(views, plain_views, strict=True):
+        img = cv2.cvtColor(cv2.imread(str(real / v["image"])), cv2.COLOR_BGR2RGB)
+        plain = cv2.cvtColor(cv2.imread(str(photos / p["image"])), cv2.COLOR_BGR2RGB)
+        assert np.abs(img.astype(int) - plain.astype(int)).mean() > 5  # not the plain photo
+        K, truth = np.array(v["K"]), np.array(v["world_from_camera"])
+        errors = []
+        for image in (img, cv2.undistort(img, K, np.array([v["radial_k1"], 0, 0, 0]))):
+            ids, _ = detect(board, image)
+            assert len(ids) >= 10, f"{v['image']}: only {len(ids)} board corners seen"
+            errors.append(np.linalg.norm(estimate_pose(board, image, K)[:3, 3] - truth[:3, 3]))
+        assert errors[1] < 2e-3 < errors[0], errors  # the distortion is there, and k1 is its true value

@@ -257,6 +257,8 @@ def test_dgbcm_planners_return_a_grasp_on_the_named_object(two_objects, tmp_path
         plan = make_planner(f"dgbcm-{rule}-gt").plan(obs, "apple")
         assert plan.rect is not None, plan.cause
         assert plan.info["detections"] == [(i.name, 1.0) for i in scene.layout.instances]
+        assert plan.info["footprint"]["rank"] >= 1  # the default choice checks the open gripper's footprint
+        assert "footprint" not in make_planner(f"dgbcm-{rule}-gt", choice="best").plan(obs, "apple").info
         x, y = round(plan.rect.x), round(plan.rect.y)
         if rule == "mask":
             assert m[y, x]
