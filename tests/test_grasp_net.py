@@ -152,6 +152,9 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
         eval_every=75,
         net=net,
         val_images=3,
+        # float32: with bf16 autocast the 150 steps' outcome hung on the CPU's bf16 rounding (2 or 3 of 3 images
+        # learnt on one Xeon, 1 of 3 on an AVX-512 one without BF16); the test is of learning and resuming.
+        bf16=False,
     )
     run = tmp_path / "run"
     assert train_grasp(cfg, run, progress=False, max_steps=50) == {"steps": 50}  # "interrupted"
@@ -164,7 +167,7 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     assert losses[-1] < losses[0] / 2
     model = load_weights(run / "last.safetensors")
     train_files = grasp_files(cfg)[0]
-    metrics = evaluate(model, train_files, 96, 0.5)
+    metrics = evaluate(model, train_files, 96, 0.5, bf16=False)
     assert metrics["accuracy"] >= 2 / 3  # the training images are learnt
     # right against the nearest rectangle implies right against some rectangle
     assert 0 <= metrics["nearest_rect_accuracy"] <= metrics["accuracy"]
