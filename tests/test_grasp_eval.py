@@ -333,6 +333,9 @@ def test_a_report_records_the_commit_and_the_weights_it_used(tmp_path):
     html = (tmp_path / "r" / cfg.planner / "report.html").read_text()
     assert sha in html
     assert "suite t-v1" in html
+    assert "Grasp choice: the first of the 10 best" in html  # how DG-BCM chose, with its counts
+    assert summary["grasp_choice"] == "footprint"
+    assert summary["footprint"]["none_fits"] + summary["footprint"]["turned"] <= summary["overall"]["trials"]
     entry = json.loads(history.read_text().splitlines()[-1])
     assert entry["weights_sha256"] == {"grasp": sha}
     assert entry["commit"] == p["commit"]
