@@ -19,7 +19,7 @@ import numpy as np
 import assets
 from grasp_eval.execute import ExecConfig, Executor
 from grasp_eval.grasp_pose import NoDepthError, grasp_pose
-from grasp_eval.planners import Observation, Planner
+from grasp_eval.planners import GRASP_CHOICES, Observation, Planner
 from grasp_eval.robot import RobotConfig
 from graspkit.formats.categories import CATEGORY_IDS
 
@@ -57,8 +57,8 @@ class RunConfig:
             raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {self.clutter}")
         if self.seed < 0:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
-        if self.grasp_choice not in ("footprint", "best"):
-            raise UserError(f"--grasp-choice must be footprint or best, got {self.grasp_choice!r}")
+        if self.grasp_choice not in GRASP_CHOICES:
+            raise UserError(f"--grasp-choice must be one of {', '.join(GRASP_CHOICES)}, got {self.grasp_choice!r}")
         if self.hand_eye not in ("true", "calibrated"):
             raise UserError(f"--hand-eye must be true or calibrated, got {self.hand_eye!r}")
 

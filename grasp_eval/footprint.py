@@ -33,12 +33,14 @@ _HALF_X, _HALF_Y, _CELL = 0.045, 0.080, 0.001
 class ReachMap:
     """``reach[iy, ix]``: metres along the approach (from the pinch site, + towards the fingertips) that the
     open gripper reaches over the cell (x, y) = (-half_x + (ix + 0.5) cell, -half_y + (iy + 0.5) cell); -inf
-    where it has no geometry (between the open pads)."""
+    where it has no geometry (between the open pads). ``cells`` (N, 3): (x, y, reach) of every cell with
+    geometry, the gripper's lowest points in the tool frame."""
 
     reach: np.ndarray
     half_x: float
     half_y: float
     cell: float
+    cells: np.ndarray
 
 
 @lru_cache(maxsize=1)
@@ -79,7 +81,8 @@ def gripper_reach_map() -> ReachMap:
         if side.any():
             inside &= ((a * gx + b * gy + e)[side] <= 1e-9).all(axis=0)
         reach = np.where(inside, np.maximum(reach, top), reach)
-    return ReachMap(reach, _HALF_X, _HALF_Y, _CELL)
+    iy, ix = np.nonzero(np.isfinite(reach))
+    return ReachMap(reach, _HALF_X, _HALF_Y, _CELL, np.column_stack([xs[ix], ys[iy], reach[iy, ix]]))
 
 
 def table_plane(points: np.ndarray, rng: np.random.Generator, tol: float = 0.003, tries: int = 200) -> np.ndarray:
@@ -136,12 +139,6 @@ class FootprintCheck:
         self.table = table_plane(pts, np.random.default_rng(seed)) if len(pts) >= 3 else None
         if self.table is not None:  # what stands above the table; the table itself is checked as a plane
             pts = pts[pts @ self.table[:3] + self.table[3] > table_margin]
-        m = gripper_reach_map()
-        iy, ix = np.nonzero(np.isfinite(m.reach))
-        # The gripper's lowest points, one a cell of the reach map (tool frame): for the check against the table plane.
-        self._cells = np.column_stack(
-            [-m.half_x + (ix + 0.5) * m.cell, -m.half_y + (iy + 0.5) * m.cell, m.reach[iy, ix]]
-        )
         self.points = pts
         self.map = gripper_reach_map()
 
@@ -163,7 +160,7 @@ class FootprintCheck:
         ok = (ix >= 0) & (ix < m.reach.shape[1]) & (iy >= 0) & (iy < m.reach.shape[0])
         n = int((q[ok, 2] < m.reach[iy[ok], ix[ok]] - self.margin).sum())
         if self.table is not None:  # the open gripper within table_clearance of the table: blocked outright
-            low = pinch + self._cells @ frame.T
+            low = pinch + m.cells @ frame.T
             if (low @ self.table[:3] + self.table[3] < self.table_clearance).any():
                 n = max(n, self.min_hits)
         return n

@@ -179,9 +179,8 @@ class DgbcmPlanner:
 
             check = FootprintCheck(obs.depth, obs.K)
         accept = check.clear if check is not None else None
-        m = self._dgbcm.plan(
-            obs.rgb, obs.depth, assets.class_of(target), truth, info, accept
-        )  # the detector names classes
+        target_class = assets.class_of(target)  # the detector names classes
+        m = self._dgbcm.plan(obs.rgb, obs.depth, target_class, truth, info, accept)
         if not m.found:
             return Plan(None, cause=m.cause, info=info)
         grasp = m.grasp

@@ -210,8 +210,4 @@ class DGBCM:
             info["detection_objects"] = found
             info["candidates"] = len(grasps)
             info["detect_s"], info["grasp_net_s"] = round(d1 - d0, 4), round(g1 - g0, 4)
-        m0 = time.perf_counter()
-        out = match(found, grasps, target, self.rule, accept)
-        if info is not None:
-            info["match_s"] = round(time.perf_counter() - m0, 4)
-        return out
+        return match(found, grasps, target, self.rule, accept)
