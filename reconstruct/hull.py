@@ -77,6 +77,18 @@ class HullConfig:
     print_contrast: float = 0.15
     print_ncc: float = 0.8
     print_tol: float = 0.1
+    # The print hull (board_hull): voxel step, height (metres), the photos through which the print must show to
+    # free a voxel, the photos that must see it over the board, and the core's erosion (voxels). One photo
+    # frees: the print mask never took a pixel of an object for the board. On the benchmark's plain block (48
+    # photos, true poses) the core with 2 was 98.7% inside it (6 mm out at worst), with 1 all inside.
+    board_hull_voxel: float = 0.0025
+    board_hull_height: float = 0.25
+    board_hull_free: int = 1
+    board_hull_views: int = 3
+    board_hull_erode: int = 2
+    # Use the print hull's core where stereo's surface comes within 10 mm of less than this fraction of the
+    # core's outer voxels (0: never). Set before any benchmark run looked at it.
+    board_core_below: float = 0.5
     smooth: float = 1.0  # Gaussian sigma of the occupancy, voxels
     # Taubin iterations on the surface (0: none). 10 iterations on the same carve inputs: the printed-ends can
     # (two sets) F@2 0.964 -> 0.962 and median normal error on its wall 7.9 -> 4.6 deg; the benchmark
@@ -177,6 +189,107 @@ def board_print_mask(
     return cv2.erode(shows.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
 
 
+@dataclass(frozen=True)
+class BoardHull:
+    """What the board's print says of the object, with no help from stereo (:func:`board_hull`).
+
+    ``core`` (M, 3): centres of the voxels (step ``voxel``, metres, the set's board frame) that no two photos
+    see the print through, that every photo seeing them sees over the board, connected to the board and
+    eroded by ``board_hull_erode`` voxels: inside the object, but for the roof that a visual hull leaves over
+    a plain top (no photo sees the board through the space just above it). ``prints``: each photo's
+    :func:`board_print_mask`. ``core`` is empty where it would cover most of the board (the print could not be
+    confirmed: photos too small or blurred to match it)."""
+
+    core: np.ndarray
+    voxel: float
+    prints: dict[str, np.ndarray]
+
+
+def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig()) -> BoardHull | None:
+    """The object from the board alone. A voxel over the board is free when ``board_hull_free`` photos or more
+    see the board's print through it (:func:`board_print_mask`: nothing stands between the camera and the
+    print there). What stays and is seen over the board by every photo that sees it (``board_hull_views`` at
+    least) is the object and the band around it where the print is not confirmed; eroded, the core. Plain
+    objects (a grey block, a black remote) give stereo nothing to fuse; the print still holds them. None when
+    the set has no board or fewer than 3 photos can be read."""
+    from scipy import ndimage
+
+    if ps.board is None:
+        return None
+    bw, bh = ps.board.size
+    step = cfg.board_hull_voxel
+    edge = 0.005  # metres inside the board's edge: beyond it the print is not compared
+    axes = [
+        np.arange(-bw / 2 + edge, bw / 2 - edge, step) + step / 2,
+        np.arange(-bh / 2 + edge, bh / 2 - edge, step) + step / 2,
+        np.arange(0.0, cfg.board_hull_height, step) + step / 2,
+    ]
+    shape = tuple(len(a) for a in axes)
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+    free = np.zeros(len(centres), np.int16)
+    over = np.zeros(len(centres), np.int16)  # photos that see the voxel with the board behind it
+    beside = np.zeros(len(centres), bool)  # seen by a photo with something else behind it
+    prints = {}
+    alive = np.arange(len(centres))  # voxels that may still be the core: only these are projected
+    for name in sorted(ps.poses):
+        image = cv2.imread(str(Path(ps.images) / name))
+        if image is None:
+            continue
+        pose = ps.poses[name]
+        shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
+        prints[name] = shows
+        h, w = shows.shape
+        at = centres[alive]
+        uv = project_points(at, ps.K, dist, pose)
+        inside = np.isfinite(uv).all(axis=1)
+        p = np.where(inside[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
+        inside &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+        c = pose[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = c[2] / (c[2] - at[:, 2])  # the ray from the camera through the voxel meets z = 0 at t
+        hit = c[:2] + t[:, None] * (at[:, :2] - c[:2])
+        on_board = (t > 0) & (np.abs(hit[:, 0]) < bw / 2 - edge) & (np.abs(hit[:, 1]) < bh / 2 - edge)
+        over[alive] += inside & on_board
+        beside[alive] |= inside & ~on_board
+        seen = np.zeros(len(alive), bool)
+        seen[inside] = shows[p[inside, 1], p[inside, 0]]
+        free[alive] += seen
+        alive = alive[(free[alive] < cfg.board_hull_free) & ~beside[alive]]  # the others cannot be the core
+    if len(prints) < 3:
+        return None
+    held = ((free < cfg.board_hull_free) & (over >= cfg.board_hull_views) & ~beside).reshape(shape)
+    labels, _ = ndimage.label(held, structure=np.ones((3, 3, 3)))
+    standing = np.unique(labels[:, :, 0][labels[:, :, 0] > 0])  # parts that stand on the board
+    if len(standing) == 0:
+        return BoardHull(np.zeros((0, 3)), step, prints)
+    sizes = ndimage.sum(held, labels, standing)
+    part = labels == standing[int(np.argmax(sizes))]
+    core = ndimage.binary_erosion(part, np.ones((3, 3, 3)), iterations=cfg.board_hull_erode)
+    if core.any(axis=2).mean() > 0.5:
+        # Over half the board: the print was not confirmed (photos too small, blurred or dim to match it), not
+        # an object (the benchmark's cereal box, which hides much of the board, stands on 5% of it). No core
+        # then, rather than the board for the object.
+        return BoardHull(np.zeros((0, 3)), step, prints)
+    return BoardHull(centres.reshape(*shape, 3)[core], step, prints)
+
+
+def stereo_cover(core: np.ndarray, voxel: float, points: np.ndarray, within: float = 0.01) -> float:
+    """The fraction of the core's outer voxels (those missing a neighbour) that have a point of ``points``
+    (N, 3) within ``within`` metres: how much of the object the stereo surface saw (1 where ``core`` is
+    empty)."""
+    from scipy.spatial import cKDTree
+
+    if not len(core):
+        return 1.0
+    counts = cKDTree(core).query_ball_point(core, 1.75 * voxel, return_length=True)
+    shell = core[counts < 27]
+    if not len(shell) or not len(points):
+        return 0.0 if len(shell) else 1.0
+    gap, _ = cKDTree(points).query(shell, distance_upper_bound=within)
+    return float(np.isfinite(gap).mean())
+
+
 def silhouette(
     image: np.ndarray,
     K: np.ndarray,
@@ -234,10 +347,21 @@ class PhotoSet:
     object_points: np.ndarray
     board: BoardConfig | None = None
     world_from_set: np.ndarray = field(default_factory=lambda: np.eye(4))
+    # (M, 3) voxel centres inside the object for certain by the board's print (BoardHull.core), in this set's
+    # frame, where stereo saw too little of the object (see reconstruct.pipeline): they seed the silhouettes,
+    # give the box and are never carved by a silhouette.
+    board_core: np.ndarray | None = None
 
     def world_points(self) -> np.ndarray:
         """``object_points`` (N, 3) in the first set's object frame (by ``world_from_set``)."""
         return _apply(self.world_from_set, self.object_points)
+
+    def seed_points(self) -> np.ndarray:
+        """The points that seed the silhouettes and give the box: ``object_points`` and ``board_core`` (N, 3),
+        in this set's frame."""
+        if self.board_core is None or not len(self.board_core):
+            return self.object_points
+        return np.concatenate([self.object_points, self.board_core])
 
 
 def _apply(tf: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -279,15 +403,20 @@ def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def set_silhouettes(
-    ps: PhotoSet, cfg: HullConfig = HullConfig(), progress: bool = False, seeds: np.ndarray | None = None
+    ps: PhotoSet,
+    cfg: HullConfig = HullConfig(),
+    progress: bool = False,
+    seeds: np.ndarray | None = None,
+    prints: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Silhouette (H, W) bool of each photo of a set that gave one (see :func:`silhouette`), seeded by the
     set's own surface, board and stereo (its own frame: the masks do not depend on ``world_from_set``)
-    and by ``seeds`` (N, 3), more points of the object in the set's frame (see :func:`seeds_from_others`)."""
+    and by ``seeds`` (N, 3), more points of the object in the set's frame (see :func:`seeds_from_others`);
+    ``prints``: the photos' :func:`board_print_mask`, where already made."""
     from tqdm import tqdm
 
     dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
-    own = ps.object_points if seeds is None else np.concatenate([ps.object_points, seeds])
+    own = ps.seed_points() if seeds is None else np.concatenate([ps.seed_points(), seeds])
     box = (np.array([*(own[:, :2].min(axis=0) - cfg.margin), 0.0]), own.max(axis=0) + cfg.margin)
     board_seen = {s.name: s.world_points() for s in ps.stereo}
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
@@ -295,8 +424,8 @@ def set_silhouettes(
     for name in tqdm(sorted(ps.poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
         image = cv2.imread(str(Path(ps.images) / name))
         pose = ps.poses[name]
-        shows = None
-        if ps.board is not None:
+        shows = None if prints is None else prints.get(name)
+        if shows is None and ps.board is not None:
             shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
         sil = silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shows)
         if sil.any():
@@ -330,12 +459,12 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     from skimage.measure import marching_cubes
 
     for k, ps in enumerate(sets):
-        if len(ps.object_points) < 100:
+        if len(ps.seed_points()) < 100:
             raise UserError(
                 f"stereo found too little of the object{f' in photo set {k + 1}' if k else ''} to carve it; "
                 "capture sharper or more textured photos"
             )
-    points = np.concatenate([ps.world_points() for ps in sets])
+    points = np.concatenate([_apply(ps.world_from_set, ps.seed_points()) for ps in sets])
     points = points[points[:, 2] > 0]
     lo = np.array([*(points[:, :2].min(axis=0) - cfg.margin), 0.0])
     hi = points.max(axis=0) + cfg.margin
@@ -368,6 +497,14 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 z, d = _depth_at(s, in_set[near])
                 behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
         protected[near[behind >= cfg.free_votes]] = True
+    for ps in sets:  # the board's certain core: no silhouette carves it either
+        if ps.board_core is not None and len(ps.board_core):
+            from scipy.spatial import cKDTree
+
+            gap, _ = cKDTree(_apply(ps.world_from_set, ps.board_core)).query(
+                world_centres, distance_upper_bound=0.87 * cfg.board_hull_voxel  # half the cell diagonal
+            )
+            protected |= np.isfinite(gap)
     for ps, in_set, sils in zip(
         sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
     ):

@@ -400,6 +400,7 @@ class _Surface:
     registration: object = None  # reconstruct.sides registration of the second set, if any
     height: object = None  # reconstruct.sides height/turn refinement of the second set, if any
     agreement: dict | None = None  # the solid against the stereo surfaces (reconstruct.evaluate.stereo_agreement)
+    board_hull: list | None = None  # per set: the print hull's core, the stereo's cover of it, whether it was used
 
 
 def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
@@ -435,34 +436,49 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     from reconstruct.clean import finish, object_part
     from reconstruct.dense import fuse
     from reconstruct.evaluate import stereo_agreement
-    from reconstruct.hull import PhotoSet, carve_sets, seeds_from_others, set_silhouettes
+    from reconstruct.hull import PhotoSet, board_hull, carve_sets, seeds_from_others, set_silhouettes, stereo_cover
 
-    photo_sets = [
-        PhotoSet(
-            ph.images,
-            ph.camera.K,
-            ph.camera.radial,
-            ph.poses,
-            depths,
-            np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices),
-            ph.board,
+    photo_sets, prints, board_facts = [], [], []
+    for ph, depths in zip(sets, stereo, strict=True):
+        failure = None
+        try:
+            points = np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices)
+        except UserError as e:
+            points, failure = np.zeros((0, 3)), e
+        ps = PhotoSet(ph.images, ph.camera.K, ph.camera.radial, ph.poses, depths, points, ph.board)
+        # Where stereo saw little of the object (a plain grey block, a black remote), the board's print holds
+        # it: its certain core seeds the silhouettes, sets the box and is never carved by a silhouette.
+        found = board_hull(ps, cfg.hull) if cfg.hull.board_core_below > 0 else None
+        cover = None if found is None else stereo_cover(found.core, found.voxel, points)
+        # Not in place of stereo pairs: a set too sparse to pair is refused (_surface says how to photograph it).
+        paired = len(depths) >= len(ph.names) / 3
+        used = found is not None and paired and len(found.core) >= 100 and cover < cfg.hull.board_core_below
+        if used:
+            ps = dataclasses.replace(ps, board_core=found.core)
+        elif failure is not None:
+            raise failure
+        photo_sets.append(ps)
+        prints.append(None if found is None else found.prints)
+        board_facts.append(
+            None
+            if found is None
+            else {"core_voxels": len(found.core), "stereo_cover": round(cover, 4), "core_used": bool(used)}
         )
-        for ph, depths in zip(sets, stereo, strict=True)
-    ]
     registration = height = None
     if len(photo_sets) == 1:
-        masks = [set_silhouettes(photo_sets[0], cfg.hull)]
+        masks = [set_silhouettes(photo_sets[0], cfg.hull, prints=prints[0])]
     else:
         registration, height = _register_second_set(cfg, photo_sets)
         photo_sets[1] = dataclasses.replace(photo_sets[1], world_from_set=height.first_from_second)
         # ... then every photo's silhouette, seeded by both sets' stereo surfaces.
         masks = [
-            set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k)) for k, ps in enumerate(photo_sets)
+            set_silhouettes(ps, cfg.hull, seeds=seeds_from_others(photo_sets, k), prints=prints[k])
+            for k, ps in enumerate(photo_sets)
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
     solid = finish(hull, cfg.clean)
     agreement = stereo_agreement(np.concatenate([ps.world_points() for ps in photo_sets]), solid)
-    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement)
+    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts)
 
 
 def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
@@ -552,9 +568,17 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
             "texture_px": cfg.texture.size,
             "texture_seen_fraction": round(textured.seen_fraction, 4),
             "surface_check": surface.agreement,
+            "board_hull": surface.board_hull,
         },
     }
     warnings = surface_warnings(surface.agreement, cfg)
+    if surface.board_hull and any(b and b["core_used"] for b in surface.board_hull):
+        cover = min(b["stereo_cover"] for b in surface.board_hull if b and b["core_used"])
+        warnings.append(
+            f"stereo saw only {100 * cover:.0f}% of the object, so its shape comes from the board and the "
+            "silhouettes: a plain top rises to a roof and concavities are filled; photograph it with some texture "
+            "on it (stickers, tape) or add a ring of photos from lower angles"
+        )
     if warnings:
         facts["warnings"] = warnings
     if surface.registration is not None:

@@ -1,0 +1,102 @@
+"""The object from the board's print alone (reconstruct.hull.board_hull): a plain grey block, on which
+stereo finds next to nothing, on a capture with the true camera poses."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from reconstruct.capture import CaptureConfig, capture
+
+pytest.importorskip("open3d")
+
+
+@pytest.fixture(scope="module")
+def block(tmp_path_factory):
+    """(photos, K, poses, reference mesh in the board frame) of a plain grey 50 x 40 x 45 mm block."""
+    root = tmp_path_factory.mktemp("block")
+    mesh = trimesh.creation.box((0.05, 0.04, 0.045))
+    mesh.apply_translation([0, 0, 0.0225])
+    mesh.export(root / "block.obj")
+    cfg = CaptureConfig(width=640, height=480, elevations_deg=(25.0, 50.0), views_per_ring=12, seed=4)
+    photos = capture(cfg, root / "block.obj", root / "photos")
+    data = json.loads((photos / "cameras.json").read_text())
+    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
+    mesh.apply_transform(np.array(data["world_from_object"]))
+    return photos, np.array(data["views"][0]["K"]), poses, mesh
+
+
+def test_the_print_holds_a_plain_block_that_stereo_cannot_see(block):
+    from graspkit.charuco import BoardConfig
+    from reconstruct.hull import HullConfig, PhotoSet, board_hull, stereo_cover
+
+    photos, K, poses, ref = block
+    ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), BoardConfig.load(photos / "board.json"))
+    found = board_hull(ps, HullConfig())
+    assert len(found.prints) == 24
+    core = found.core
+    # Inside the block, but for the roof over its plain top: no photo sees the board through the space just
+    # above the top's middle (the views look down at 25-50 degrees).
+    below_top = core[core[:, 2] < ref.bounds[1, 2] - 0.002]
+    assert len(below_top) > 0.8 * len(core)
+    depth = trimesh.proximity.signed_distance(ref, below_top)  # > 0 inside
+    assert np.mean(depth > 0) > 0.97  # 1.0 here (24 photos; with two photos to free a voxel, 0.90)
+    assert depth.min() > -0.003
+    lo, hi = ref.bounds
+    assert np.all(core[:, :2].min(axis=0) > lo[:2] - 0.006)
+    assert np.all(core[:, :2].max(axis=0) < hi[:2] + 0.006)
+    # It fills the block, not a sliver: its layers 10-30 mm up hold most of the footprint (the erosion
+    # leaves the lowest 5 mm out).
+    for z in (0.01, 0.02, 0.03):
+        layer = core[np.abs(core[:, 2] - z) < found.voxel / 2]
+        assert len(layer) * found.voxel**2 > 0.5 * 0.05 * 0.04, z
+    # Stereo's cover of the core: none without points, all with the block's own surface.
+    assert stereo_cover(core, found.voxel, np.zeros((0, 3))) == 0.0
+    assert stereo_cover(core, found.voxel, ref.sample(20_000, seed=0)) > 0.9  # 0.94: the core stops 10 mm below the top
+    # Nothing stands on an empty board: no core. Photos too small to match the print on (320x240) would
+    # leave the whole board standing: no core either, rather than the board for the object.
+    for size, views_per_ring in (((640, 480), 12), ((320, 240), 8)):
+        empty = capture(
+            CaptureConfig(width=size[0], height=size[1], elevations_deg=(40.0,), views_per_ring=views_per_ring, seed=5),
+            _tiny_mesh(photos.parent),
+            photos.parent / f"empty_{size[0]}",
+        )
+        views = json.loads((empty / "cameras.json").read_text())["views"]
+        poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in views}
+        board = BoardConfig.load(empty / "board.json")
+        none = board_hull(PhotoSet(empty / "images", np.array(views[0]["K"]), 0.0, poses, [], np.zeros((0, 3)), board))
+        assert len(none.core) * none.voxel**3 < 0.05 * 0.05 * 0.04 * 0.045, size
+
+
+def _tiny_mesh(folder: Path) -> Path:
+    """A 3 mm cube: next to nothing on the board (a capture needs a mesh)."""
+    m = trimesh.creation.box((0.003, 0.003, 0.003))
+    m.apply_translation([0, 0, 0.0015])
+    m.export(folder / "tiny.obj")
+    return folder / "tiny.obj"
+
+
+@pytest.mark.slow
+def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(block, tmp_path):
+    """Before the print hull, the benchmark's plain grey block came out as a sliver (F@2mm 0.005, 99% of its
+    volume lost) and nothing said so."""
+    from reconstruct.evaluate import EvalConfig, compare_meshes
+    from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
+
+    photos, _K, _poses, ref = block
+    facts = reconstruct_asset(
+        ReconstructConfig(name="block", density=500.0), photos, tmp_path / "block", known_poses=photos / "cameras.json"
+    )
+    hull = facts["reconstruction"]["board_hull"][0]
+    assert hull["core_used"]
+    assert hull["stereo_cover"] < 0.5
+    assert any("shape comes from the board and the silhouettes" in w for w in facts["warnings"])
+    assert "shape comes from the board and the silhouettes" in (tmp_path / "block" / "README.md").read_text()
+    import trimesh
+
+    solid = trimesh.load(tmp_path / "block" / "meshes" / "block_watertight.obj", force="mesh")
+    q = compare_meshes(solid, ref, EvalConfig(samples=20_000))
+    assert abs(q["volume_error"]) < 0.3
+    assert q["fscore_5mm"] > 0.7
