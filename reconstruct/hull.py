@@ -502,7 +502,8 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             from scipy.spatial import cKDTree
 
             gap, _ = cKDTree(_apply(ps.world_from_set, ps.board_core)).query(
-                world_centres, distance_upper_bound=0.87 * cfg.board_hull_voxel  # half the cell diagonal
+                world_centres,
+                distance_upper_bound=0.87 * cfg.board_hull_voxel,  # half the cell diagonal
             )
             protected |= np.isfinite(gap)
     for ps, in_set, sils in zip(
