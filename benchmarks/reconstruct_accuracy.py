@@ -198,6 +198,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 "run_wall_s": round(wall, 1),
                 "stage_s": facts["reconstruction"]["seconds"],
                 "surface_check": facts["reconstruction"].get("surface_check"),
+                "board_hull": facts["reconstruction"].get("board_hull"),
                 "warnings": facts.get("warnings", []),
             }
             if turned is not None:
