@@ -15,7 +15,8 @@ pytest.importorskip("open3d")
 
 @pytest.fixture(scope="module")
 def block(tmp_path_factory):
-    """(photos, K, poses, reference mesh in the board frame) of a plain grey 50 x 40 x 45 mm block."""
+    """(photos, K, poses, reference mesh in the board frame, the mesh file) of a plain grey 50 x 40 x 45 mm block,
+    two rings of 12 photos."""
     root = tmp_path_factory.mktemp("block")
     mesh = trimesh.creation.box((0.05, 0.04, 0.045))
     mesh.apply_translation([0, 0, 0.0225])
@@ -25,14 +26,14 @@ def block(tmp_path_factory):
     data = json.loads((photos / "cameras.json").read_text())
     poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
     mesh.apply_transform(np.array(data["world_from_object"]))
-    return photos, np.array(data["views"][0]["K"]), poses, mesh
+    return photos, np.array(data["views"][0]["K"]), poses, mesh, root / "block.obj"
 
 
 def test_the_print_holds_a_plain_block_that_stereo_cannot_see(block):
     from graspkit.charuco import BoardConfig
     from reconstruct.hull import HullConfig, PhotoSet, board_hull, stereo_cover
 
-    photos, K, poses, ref = block
+    photos, K, poses, ref, _ = block
     ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), BoardConfig.load(photos / "board.json"))
     found = board_hull(ps, HullConfig())
     assert len(found.prints) == 24
@@ -85,7 +86,9 @@ def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(
     from reconstruct.evaluate import EvalConfig, compare_meshes
     from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
-    photos, _K, _poses, ref = block
+    _photos, _K, _poses, ref, mesh = block
+    # The default capture (two rings of 24): a set too sparse for stereo pairs is refused, print hull or not.
+    photos = capture(CaptureConfig(seed=4), mesh, tmp_path / "photos")
     facts = reconstruct_asset(
         ReconstructConfig(name="block", density=500.0), photos, tmp_path / "block", known_poses=photos / "cameras.json"
     )
