@@ -189,12 +189,24 @@ def board_print_mask(
     return cv2.erode(shows.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
 
 
+def _pixels(
+    points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_from_cam: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) int pixel (x, y) of each point (-1 where it does not project) and (N,) bool: inside the image."""
+    h, w = shape
+    uv = project_points(points, K, dist, world_from_cam)
+    inside = np.isfinite(uv).all(axis=1)
+    p = np.where(inside[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
+    inside &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+    return p, inside
+
+
 @dataclass(frozen=True)
 class BoardHull:
     """What the board's print says of the object, with no help from stereo (:func:`board_hull`).
 
-    ``core`` (M, 3): centres of the voxels (step ``voxel``, metres, the set's board frame) that no two photos
-    see the print through, that every photo seeing them sees over the board, connected to the board and
+    ``core`` (M, 3): centres of the voxels (step ``voxel``, metres, the set's board frame) that fewer than
+    ``board_hull_free`` photos see the print through, that every photo seeing them sees over the board, connected to the board and
     eroded by ``board_hull_erode`` voxels: inside the object, but for the roof that a visual hull leaves over
     a plain top (no photo sees the board through the space just above it). ``prints``: each photo's
     :func:`board_print_mask`. ``core`` is empty where it would cover most of the board (the print could not be
@@ -241,10 +253,7 @@ def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig()) -> BoardHull | None
         prints[name] = shows
         h, w = shows.shape
         at = centres[alive]
-        uv = project_points(at, ps.K, dist, pose)
-        inside = np.isfinite(uv).all(axis=1)
-        p = np.where(inside[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
-        inside &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+        p, inside = _pixels(at, ps.K, dist, pose, (h, w))
         c = pose[:3, 3]
         with np.errstate(divide="ignore", invalid="ignore"):
             t = c[2] / (c[2] - at[:, 2])  # the ray from the camera through the voxel meets z = 0 at t
@@ -513,10 +522,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
         for name, sil in sils.items():
             used += 1
             h, w = sil.shape
-            uv = project_points(in_set[alive], ps.K, dist, ps.poses[name])
-            inside_image = np.isfinite(uv).all(axis=1)
-            p = np.where(inside_image[:, None], np.round(np.nan_to_num(uv)), -1).astype(int)
-            inside_image &= (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+            p, inside_image = _pixels(in_set[alive], ps.K, dist, ps.poses[name], (h, w))
             on = np.zeros(len(alive), bool)
             on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
             misses[alive] += inside_image & ~on & ~protected[alive]
