@@ -163,6 +163,33 @@ def imwrite(path: Path, image: np.ndarray, params: list[int] | tuple[int, ...] =
         )
 
 
+def imencode(ext: str, image: np.ndarray, params: list[int] | tuple[int, ...] = ()) -> bytes:
+    """The bytes ``cv2.imwrite`` would write for a file ending ``ext`` (".png", ".tiff"): an image written
+    to several files is encoded once."""
+    import cv2
+
+    ok, buf = cv2.imencode(ext, image, list(params))
+    if not ok:
+        raise ValueError(f"OpenCV could not encode a {image.dtype} {image.shape} image as {ext}")
+    return buf.tobytes()
+
+
+def write_encoded(path: Path, data: bytes) -> None:
+    """Write encoded image bytes to ``path``, checked as :func:`imwrite` is."""
+    path = Path(path)
+    try:
+        path.write_bytes(data)
+    except OSError as exc:
+        try:
+            free = shutil.disk_usage(_nearest_existing(path)).free / 1e6
+            where = f"{free:.1f} MB free there"
+        except OSError:
+            where = "its folder cannot be read"
+        raise EnvironmentFaultError(
+            f"could not write the image {path} ({exc.strerror or exc}; {where}); free some space or choose another --out"
+        ) from None
+
+
 @contextlib.contextmanager
 def _quiet_stderr() -> Iterator[None]:
     """Silence file descriptor 2 (libpng and libtiff print their own lines on a corrupt file)."""

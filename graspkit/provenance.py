@@ -92,8 +92,13 @@ def provenance(weights: dict[str, Path | None] | None = None, extra: tuple[str, 
     return out
 
 
+_PLAIN = frozenset({str, int, float, bool, type(None)})
+
+
 def to_jsonable(obj: Any) -> Any:
     """Dataclasses, tuples, paths and numpy scalars/arrays to plain JSON types."""
+    if type(obj) in _PLAIN:  # most of a label file: answered before the slower checks
+        return obj
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if not _omitted(obj, f)}
     if isinstance(obj, dict):

@@ -7,6 +7,7 @@ camera is ``camera``. Rendering is set up for speed on CPUs: no shadows, no mult
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import mujoco
@@ -30,10 +31,16 @@ def _absolute_asset_files(spec: mujoco.MjSpec, folder: Path) -> None:
     meshdir = folder / (spec.meshdir or "")
     texdir = folder / (spec.texturedir or "")
     for mesh in spec.meshes:
-        mesh.file = str((meshdir / mesh.file).resolve())
+        mesh.file = _resolved(meshdir / mesh.file)
     for tex in spec.textures:
         if tex.file:
-            tex.file = str((texdir / tex.file).resolve())
+            tex.file = _resolved(texdir / tex.file)
+
+
+@functools.lru_cache(maxsize=4096)
+def _resolved(path: Path) -> str:
+    """``path`` made absolute, symbolic links resolved (a scene composes each asset 2-4 times)."""
+    return str(path.resolve())
 
 
 def compose(cfg: SceneConfig, layout: Layout) -> mujoco.MjSpec:

@@ -92,17 +92,28 @@ def _rectangle(centre: np.ndarray, half_u: np.ndarray, half_v: np.ndarray) -> np
     )
 
 
-def _footprint_clear(depth: np.ndarray, px: np.ndarray, tip_depth: float) -> bool:
-    """Is every pixel of the footprint with projected corners ``px`` (4, 2) at least ``tip_depth`` deep?"""
+def _footprints_clear(depth: np.ndarray, px: np.ndarray, tip_depth: np.ndarray) -> np.ndarray:
+    """Is every pixel of each footprint, with projected corners ``px`` (n, 4, 2), at least ``tip_depth`` (n,)
+    deep? -> (n,) bool. A footprint reaching outside the image is not clear; one whose whole bounding box
+    is clear needs no polygon."""
     h, w = depth.shape
-    if np.any(px < 0) or np.any(px[:, 0] > w - 1) or np.any(px[:, 1] > h - 1):
-        return False
-    x0, y0 = np.floor(px.min(axis=0)).astype(int)
-    x1, y1 = np.ceil(px.max(axis=0)).astype(int)
-    patch = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
-    cv2.fillConvexPoly(patch, np.round(px - [x0, y0]).astype(np.int32), 1)
-    region = depth[y0 : y1 + 1, x0 : x1 + 1][patch.astype(bool)]
-    return bool(region.size) and float(region.min()) >= tip_depth
+    lo, hi = px.min(axis=1), px.max(axis=1)
+    ok = (lo[:, 0] >= 0) & (lo[:, 1] >= 0) & (hi[:, 0] <= w - 1) & (hi[:, 1] <= h - 1)
+    out = np.zeros(len(px), bool)
+    k = np.flatnonzero(ok)
+    x0, y0 = np.floor(lo[k]).astype(int).T
+    x1, y1 = np.ceil(hi[k]).astype(int).T
+    corners = np.round(px[k] - np.stack([x0, y0], axis=1)[:, None]).astype(np.int32)
+    for j, i in enumerate(k):
+        box = depth[y0[j] : y1[j] + 1, x0[j] : x1[j] + 1]
+        if box.min() >= tip_depth[i]:  # the whole bounding box is clear, so the polygon inside it is
+            out[i] = True
+            continue
+        patch = np.zeros(box.shape, np.uint8)
+        cv2.fillConvexPoly(patch, corners[j], 1)
+        region = box[patch.astype(bool)]
+        out[i] = bool(region.size) and float(region.min()) >= tip_depth[i]
+    return out
 
 
 def _antipodal(cfg: SceneConfig, mesh: trimesh.Trimesh, caster, rng: np.random.Generator):
@@ -185,19 +196,23 @@ def _image_grasps(cfg: SceneConfig, cam: Camera, depth, instance_mask, iid: int,
     f = cam.K[0, 0]
     kept: list[int] = []
     kx, ky, ka = np.empty(cfg.grasps_max), np.empty(cfg.grasps_max), np.empty(cfg.grasps_max)
-    for k in np.flatnonzero(visible):
+    # The footprints of every visible candidate at once (what a candidate's own check would say):
+    # both fingers free down to the fingertips, and between the jaws nothing higher than finger_reach
+    # above the contacts, or the gripper's linkage hits it before the pads reach the contacts.
+    cand = np.flatnonzero(visible)
+    tip = dep[0, cand] + cfg.finger_depth / 2
+    clear = _footprints_clear(depth, px[3:7, cand].transpose(1, 0, 2), tip)
+    other = np.flatnonzero(clear)
+    clear[other] = _footprints_clear(depth, px[7:11, cand[other]].transpose(1, 0, 2), tip[other])
+    palm = np.flatnonzero(clear)
+    clear[palm] = _footprints_clear(
+        depth, px[11:15, cand[palm]].transpose(1, 0, 2), dep[0, cand[palm]] - cfg.finger_reach
+    )
+    for k in cand[clear]:
         cx, cy, ang = px[0, k, 0], px[0, k, 1], wrap_angle(float(angle[k]))
         m = len(kept)
         if m and np.any((np.hypot(kx[:m] - cx, ky[:m] - cy) < 4.0) & (np.abs(_wrap(ka[:m] - ang)) < np.deg2rad(15))):
             continue  # a near-duplicate of a better grasp
-        dc = float(dep[0, k])
-        tip = dc + cfg.finger_depth / 2
-        if not (_footprint_clear(depth, px[3:7, k], tip) and _footprint_clear(depth, px[7:11, k], tip)):
-            continue
-        # The palm side: between the jaws nothing may stand higher than finger_reach above the contacts,
-        # or the gripper's linkage hits it before the pads reach the contacts.
-        if not _footprint_clear(depth, px[11:15, k], dc - cfg.finger_reach):
-            continue
         kx[m], ky[m], ka[m] = cx, cy, ang
         kept.append(k)
         if len(kept) >= cfg.grasps_max:

@@ -49,14 +49,59 @@ def render(model: mujoco.MjModel, layout: Layout, width: int, height: int) -> Fr
         opt.geomgroup[AMODAL_GROUP] = 1
         saved = model.geom_group.copy()
         try:
-            for inst in layout.instances:
+            # Instances whose image footprints cannot overlap are drawn alone together: one render gives
+            # each its whole silhouette, as rendering it by itself would (2-3 renders instead of one each).
+            for group in _apart(model, data, layout, geom_instance, saved):
                 model.geom_group[:] = saved
-                model.geom_group[(geom_instance == inst.instance_id) & (saved == 2)] = AMODAL_GROUP
+                model.geom_group[np.isin(geom_instance, group) & (saved == 2)] = AMODAL_GROUP
                 r.update_scene(data, camera=CAMERA, scene_option=opt)
-                amodal[inst.instance_id] = _instances(r.render(), geom_instance) == inst.instance_id
+                seg = _instances(r.render(), geom_instance)
+                for iid in group:
+                    amodal[iid] = seg == iid
         finally:
             model.geom_group[:] = saved
-    return Frame(rgb, depth, visible, amodal)
+    return Frame(rgb, depth, visible, {i.instance_id: amodal[i.instance_id] for i in layout.instances})
+
+
+def _apart(
+    model: mujoco.MjModel, data: mujoco.MjData, layout: Layout, geom_instance: np.ndarray, group: np.ndarray
+) -> list[list[int]]:
+    """The instances in groups (in instance order) whose members' image footprints cannot overlap.
+
+    An instance's footprint bound is the pixel rectangle around the projected corners of its visual
+    geoms' bounding boxes, grown by 2 pixels; an instance with a corner behind the camera is alone."""
+    cam = layout.camera
+    boxes: dict[int, tuple[float, float, float, float] | None] = {}
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    for inst in layout.instances:
+        geoms = np.flatnonzero((geom_instance == inst.instance_id) & (group == 2))
+        if len(geoms) == 0:
+            boxes[inst.instance_id] = None
+            continue
+        aabb = model.geom_aabb[geoms]  # (g, 6): centre and half sizes in the geom's frame
+        local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]  # (g, 8, 3)
+        rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
+        world = np.einsum("gij,gkj->gki", rot, local) + data.geom_xpos[geoms][:, None]
+        px, z = cam.project(world.reshape(-1, 3))
+        if np.any(z <= 1e-3):
+            boxes[inst.instance_id] = None
+        else:
+            (x0, y0), (x1, y1) = px.min(axis=0) - 2.0, px.max(axis=0) + 2.0
+            boxes[inst.instance_id] = (x0, y0, x1, y1)
+    groups: list[list[int]] = []
+    for iid, b in boxes.items():
+        for g in groups:
+            if b is not None and all(_disjoint(b, boxes[j]) for j in g):
+                g.append(iid)
+                break
+        else:
+            groups.append([iid])
+    return groups
+
+
+def _disjoint(a, b) -> bool:
+    """Whether pixel rectangles (x0, y0, x1, y1) ``a`` and ``b`` (None: unbounded) do not meet."""
+    return b is not None and (a[2] < b[0] or b[2] < a[0] or a[3] < b[1] or b[3] < a[1])
 
 
 def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:

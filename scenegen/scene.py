@@ -16,6 +16,7 @@ import numpy as np
 
 import assets
 from graspkit.errors import UserError
+from graspkit.files import write_encoded
 from graspkit.formats.categories import category_ids
 from graspkit.provenance import atomic_output_dir, provenance, versions, write_json
 from scenegen.annotate import coco_for_scene, visible_pixels
@@ -30,6 +31,8 @@ from scenegen.settle import settle
 from scenegen.trials import Trial, verify_grasps
 from scenegen.write import (
     CORNELL_SIZE,
+    rgb_png,
+    tiff_bytes,
     write_cornell,
     write_depth,
     write_jacquard,
@@ -146,8 +149,9 @@ def write_scene(
     scene.xml's meshes are copied to (default ``folder/meshes``)."""
     cfg, frame = scene.cfg, scene.frame
     write_scene_xml(scene.spec, folder, meshes)
-    write_rgb(folder / "rgb.png", frame.rgb)
-    write_depth(folder, frame.depth)
+    png, tiff = rgb_png(frame.rgb), tiff_bytes(frame.depth)  # the Cornell files are the same images
+    write_encoded(folder / "rgb.png", png)
+    write_depth(folder, frame.depth, tiff=tiff)
     write_depth(folder, scene.noisy_depth, stem="depth_noisy")
     write_mask(folder / "instance_mask.png", frame.instance_mask)
     write_json(folder / "coco.json", scene.coco)
@@ -161,7 +165,9 @@ def write_scene(
     neg_rects = [g.rect for g in scene.negatives()]
     layouts = {}
     if (cfg.width, cfg.height) == CORNELL_SIZE:
-        layouts["cornell"] = write_cornell(folder / "cornell", index, frame.rgb, frame.depth, rects, neg_rects)
+        layouts["cornell"] = write_cornell(
+            folder / "cornell", index, frame.rgb, frame.depth, rects, neg_rects, encoded=(png, tiff)
+        )
     else:
         layouts["cornell"] = f"skipped: Cornell images are {CORNELL_SIZE[0]}x{CORNELL_SIZE[1]}"
     layouts["jacquard"] = write_jacquard(

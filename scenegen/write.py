@@ -17,7 +17,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from graspkit.files import imwrite
+from graspkit.files import imencode, imwrite, write_encoded
 from graspkit.formats.grasp import GraspRect, cornell_text, jacquard_text
 
 CORNELL_SIZE = (640, 480)
@@ -29,14 +29,24 @@ JACQUARD_SIZE = 1024
 TIFF_UNCOMPRESSED = [cv2.IMWRITE_TIFF_COMPRESSION, 1]
 
 
+def tiff_bytes(image: np.ndarray) -> bytes:
+    """A single-channel float32 TIFF, uncompressed, as bytes."""
+    return imencode(".tiff", image.astype(np.float32), TIFF_UNCOMPRESSED)
+
+
+def rgb_png(rgb: np.ndarray) -> bytes:
+    """(H, W, 3) uint8 RGB as the bytes of an 8-bit PNG."""
+    return imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+
 def write_tiff(path: Path, image: np.ndarray) -> None:
-    """Single-channel float32 TIFF, uncompressed."""
-    imwrite(path, image.astype(np.float32), TIFF_UNCOMPRESSED)
+    """Single-channel float32 TIFF, uncompressed (checked write)."""
+    write_encoded(path, tiff_bytes(image))
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:
     """(H, W, 3) uint8 RGB -> an 8-bit PNG (checked write)."""
-    imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    write_encoded(path, rgb_png(rgb))
 
 
 def write_mask(path: Path, mask: np.ndarray) -> None:
@@ -44,9 +54,10 @@ def write_mask(path: Path, mask: np.ndarray) -> None:
     imwrite(path, mask.astype(np.uint16))
 
 
-def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth") -> None:
-    """``<stem>.tiff`` (float32 metres) and ``<stem>.png`` (uint16 millimetres, 0 = no reading)."""
-    write_tiff(folder / f"{stem}.tiff", depth)
+def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth", tiff: bytes | None = None) -> None:
+    """``<stem>.tiff`` (float32 metres; ``tiff``: its bytes, when already encoded) and ``<stem>.png``
+    (uint16 millimetres, 0 = no reading)."""
+    write_encoded(folder / f"{stem}.tiff", tiff_bytes(depth) if tiff is None else tiff)
     mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
     imwrite(folder / f"{stem}.png", mm)
 
@@ -68,16 +79,25 @@ def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = Non
 
 
 def write_cornell(
-    folder: Path, index: int, rgb: np.ndarray, depth: np.ndarray, pos: list[GraspRect], neg: list[GraspRect]
+    folder: Path,
+    index: int,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    pos: list[GraspRect],
+    neg: list[GraspRect],
+    encoded: tuple[bytes, bytes] | None = None,
 ) -> str:
-    """Cornell files of image ``index`` (100..999: folder NN = index // 100). Returns the file stem."""
+    """Cornell files of image ``index`` (100..999: folder NN = index // 100). Returns the file stem.
+
+    ``encoded``: (PNG, TIFF) bytes of ``rgb`` and ``depth`` when the scene's own files already hold them."""
     if (rgb.shape[1], rgb.shape[0]) != CORNELL_SIZE:
         raise ValueError(f"Cornell images are {CORNELL_SIZE[0]}x{CORNELL_SIZE[1]}")
     sub = folder / f"{index // 100:02d}"
     sub.mkdir(parents=True, exist_ok=True)
     stem = f"pcd{index:04d}"
-    write_rgb(sub / f"{stem}r.png", rgb)
-    write_tiff(sub / f"{stem}d.tiff", depth)
+    png, tiff = (rgb_png(rgb), tiff_bytes(depth)) if encoded is None else encoded
+    write_encoded(sub / f"{stem}r.png", png)
+    write_encoded(sub / f"{stem}d.tiff", tiff)
     (sub / f"{stem}cpos.txt").write_text(cornell_text(pos))
     (sub / f"{stem}cneg.txt").write_text(cornell_text(neg))
     return f"{sub.name}/{stem}"

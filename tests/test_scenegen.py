@@ -322,3 +322,40 @@ def test_object_colour_jitter_reaches_the_materials():
         mat = model.material(f"obj{inst.instance_id}_{inst.name}")
         np.testing.assert_allclose(mat.rgba[:3], tint, rtol=1e-6)
         assert all(cfg.object_tint[0] <= t <= cfg.object_tint[1] for t in tint)
+
+
+def test_amodal_masks_drawn_together_equal_each_instance_drawn_alone():
+    """Instances whose image bounds cannot meet share one amodal render; each mask must be what
+    rendering that instance alone gives (a crowded and a sparse scene, other objects than the golden ones)."""
+    from scenegen.compose import CAMERA, instance_bodies
+    from scenegen.render import AMODAL_GROUP, _apart, _instances, render
+    from scenegen.scene import settle_layout
+
+    renders = instances = 0
+    for clutter, seed in ((6, 21), (1, 22)):
+        cfg = SceneConfig(objects=("handset", "pear"), seed=seed, clutter=clutter)
+        layout, _, _ = settle_layout(cfg)
+        model = compose(cfg, layout).compile()
+        frame = render(model, layout, cfg.width, cfg.height)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        geom_instance = np.zeros(model.ngeom, np.uint16)
+        for iid, b in instance_bodies(model, layout).items():
+            geom_instance[model.geom_bodyid == b] = iid
+        saved = model.geom_group.copy()
+        renders += len(_apart(model, data, layout, geom_instance, saved))
+        instances += len(layout.instances)
+        opt = mujoco.MjvOption()
+        opt.geomgroup[:] = 0
+        opt.geomgroup[AMODAL_GROUP] = 1
+        with mujoco.Renderer(model, cfg.height, cfg.width) as r:
+            r.enable_segmentation_rendering()
+            for inst in layout.instances:
+                model.geom_group[:] = saved
+                model.geom_group[(geom_instance == inst.instance_id) & (saved == 2)] = AMODAL_GROUP
+                r.update_scene(data, camera=CAMERA, scene_option=opt)
+                alone = _instances(r.render(), geom_instance) == inst.instance_id
+                assert alone.any()
+                assert np.array_equal(alone, frame.amodal_masks[inst.instance_id])
+        model.geom_group[:] = saved
+    assert renders < instances  # some were drawn together
