@@ -64,9 +64,6 @@ def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola
     assert q["recall_2mm"] > stereo_only["recall_2mm"] + 0.2  # the plain red paint stereo missed is there
     assert q["chamfer_mm"] < 1.0
     assert q["volume_error"] < 0.05
-    # Without the stereo free space the hull keeps a roof over the recessed lid: taller and worse.
-    roof, _ = carve(photos / "images", K, 0.0, poses, [], seen.vertices, HullConfig())
-    r = compare_meshes(roof, ref, EvalConfig(samples=20_000))
     # GrabCut draws from OpenCV's global RNG: a silhouette must not depend on what ran before it.
     import cv2
 
@@ -78,9 +75,12 @@ def test_visual_hull_carved_by_stereo_closes_the_can_where_stereo_has_holes(cola
     first = silhouette(image, K, np.zeros(5), poses[name], seen.vertices, None, box)
     cv2.randu(np.zeros((100, 100)), 0, 1)
     assert np.array_equal(first, silhouette(image, K, np.zeros(5), poses[name], seen.vertices, None, box))
-    top = [m.ray.intersects_location([[0, 0, 0.3]], [[0, 0, -1.0]])[0][:, 2].max() for m in (hull, roof)]
-    assert top[1] > top[0] + 0.002
-    assert r["chamfer_mm"] > q["chamfer_mm"]
+    # The stereo free space carves the lid's recess, 4 mm below the rim, that the silhouettes roof over.
+    # Measured at 44999ad (the hull, the silhouettes alone, the can): 117.9 / 124.7 / 118.0 mm at the centre,
+    # 117.8 / 121.5 / 118.0 mm at (15, 10) mm; carving without stereo is not repeated here (95 s).
+    for x, y in ((0.0, 0.0), (0.01, 0.0), (0.0, -0.012), (0.015, 0.01)):
+        tops = [m.ray.intersects_location([[x, y, 0.3]], [[0, 0, -1.0]])[0][:, 2].max() for m in (hull, ref)]
+        assert abs(tops[0] - tops[1]) < 0.0015
 
 
 @pytest.mark.slow

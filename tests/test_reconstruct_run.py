@@ -112,10 +112,27 @@ def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
     assert not out.exists()
 
 
+def _hidden_under(mesh, step: float = 0.002, margin: float = 0.003) -> np.ndarray:
+    """Grid points outside ``mesh``, more than ``margin`` from its surface, with the mesh straight above
+    them: the space under the handset's bar that no photo of it lying upright looks into."""
+    import trimesh
+
+    lo, hi = mesh.bounds
+    axes = [np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step), np.arange(lo[2] + step / 2, hi[2], step)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    out = grid[~mesh.contains(grid)]
+    out = out[np.abs(trimesh.proximity.signed_distance(mesh, out)) > margin]
+    return out[mesh.ray.intersects_any(out, np.tile([0.0, 0.0, 1.0], (len(out), 1)))]
+
+
 @pytest.mark.slow
 def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_path):
     """Two photo sets (known poses, so no SfM here): the upright one alone cannot see under the bar;
-    registered to it, the upside-down one carves it."""
+    registered to it, the upside-down one carves it. Measured at 44999ad with the upright set alone:
+    8.0% of that space left filled, volume error 9.2%, F@2mm 0.875; with both sets 0.2%, 3.0%, 0.950
+    (the upright-only run is not repeated here: it doubled the test's 7 min)."""
+    import trimesh
+
     from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
     mesh = assets.ROOT / "handset" / "meshes" / "handset.obj"
@@ -126,7 +143,6 @@ def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_pat
         CaptureConfig(**base, seed=3, turned_over=True, yaw_deg=35.0, offset=(0.015, -0.01)), mesh, tmp_path / "down"
     )
     cfg = ReconstructConfig(name="handset", density=600.0)
-    one = reconstruct_asset(cfg, up, tmp_path / "one", reference=ref, known_poses=up / "cameras.json")
     two = reconstruct_asset(
         cfg,
         up,
@@ -144,10 +160,13 @@ def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_pat
     est = np.array(side["first_from_second"])
     v = assets.watertight_mesh("handset").vertices
     assert np.abs((v @ est[:3, :3].T + est[:3, 3]) - (v @ truth[:3, :3].T + truth[:3, 3])).max() < 0.002
-    q1, q2 = one["quality_vs_reference"], two["quality_vs_reference"]
-    assert q1["volume_error"] > 0.05  # the keel left under the bar
-    assert q2["volume_error"] < 0.04
-    assert q2["fscore_2mm"] > q1["fscore_2mm"] + 0.02
+    hidden = _hidden_under(assets.watertight_mesh("handset"))
+    assert len(hidden) > 5000  # 8572 points: a real space, 2 mm apart
+    solid = trimesh.load(tmp_path / "two" / "meshes" / "handset_watertight.obj", force="mesh")
+    assert solid.contains(hidden).mean() < 0.02  # 0.080 from the upright photos alone
+    q2 = two["quality_vs_reference"]
+    assert q2["volume_error"] < 0.04  # 0.092 from the upright photos alone
+    assert q2["fscore_2mm"] > 0.92  # 0.875 from the upright photos alone
     assert two["reconstruction"]["silhouettes"] == 64
     readme = (tmp_path / "two" / "README.md").read_text()
     assert "upside down" in readme
