@@ -158,10 +158,22 @@ def project_points(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_fr
     """(N, 3) world points -> (N, 2) pixels (x, y) of a photo, lens distortion ``dist`` (OpenCV's order)
     included; NaN for points behind the camera."""
     cam_from_world = np.linalg.inv(world_from_cam)
-    rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
-    uv, _ = cv2.projectPoints(np.asarray(points, np.float64), rvec, cam_from_world[:3, 3], K, dist)
-    uv = uv.reshape(-1, 2)
-    z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+    points = np.asarray(points, np.float64)
+    d = np.zeros(5) if dist is None else np.asarray(dist, np.float64).ravel()
+    if len(d) > 5 or d[2:4].any():  # tangential or rational terms: OpenCV's own projection
+        rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
+        uv, _ = cv2.projectPoints(points, rvec, cam_from_world[:3, 3], K, d)
+        uv = uv.reshape(-1, 2)
+        z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+    else:  # OpenCV's model with k1, k2, k3 only, in numpy: 10x cv2.projectPoints on a carving grid
+        pc = points @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = pc[:, :2] / z[:, None]
+        if len(d) and (d[0] or d[1] or (len(d) > 4 and d[4])):
+            r2 = np.einsum("ij,ij->i", xy, xy)
+            xy = xy * (1 + r2 * (d[0] + r2 * (d[1] + r2 * (d[4] if len(d) > 4 else 0.0))))[:, None]
+        uv = xy * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
     uv[z <= 0] = np.nan
     return uv
 
