@@ -31,6 +31,7 @@ are seeded by both sets' stereo surfaces (:func:`seeds_from_others`). Frames: wo
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -217,13 +218,14 @@ class BoardHull:
     prints: dict[str, np.ndarray]
 
 
-def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig()) -> BoardHull | None:
+def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig(), threads: int = 2) -> BoardHull | None:
     """The object from the board alone. A voxel over the board is free when ``board_hull_free`` photos or more
     see the board's print through it (:func:`board_print_mask`: nothing stands between the camera and the
     print there). What stays and is seen over the board by every photo that sees it (``board_hull_views`` at
     least) is the object and the band around it where the print is not confirmed; eroded, the core. Plain
     objects (a grey block, a black remote) give stereo nothing to fuse; the print still holds them. None when
-    the set has no board or fewer than 3 photos can be read."""
+    the set has no board or fewer than 3 photos can be read. ``threads``: photos whose print is matched at a
+    time (the same result for any count)."""
     from scipy import ndimage
 
     if ps.board is None:
@@ -244,12 +246,20 @@ def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig()) -> BoardHull | None
     beside = np.zeros(len(centres), bool)  # seen by a photo with something else behind it
     prints = {}
     alive = np.arange(len(centres))  # voxels that may still be the core: only these are projected
-    for name in sorted(ps.poses):
+
+    def print_of(name: str) -> np.ndarray | None:
         image = cv2.imread(str(Path(ps.images) / name))
         if image is None:
+            return None
+        return board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, ps.poses[name], ps.board, cfg)
+
+    names = sorted(ps.poses)
+    with ThreadPoolExecutor(max(1, threads)) as pool:  # OpenCV releases the GIL: two photos at a time
+        matched = dict(zip(names, pool.map(print_of, names), strict=True))
+    for name in names:
+        if (shows := matched[name]) is None:
             continue
         pose = ps.poses[name]
-        shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
         prints[name] = shows
         h, w = shows.shape
         at = centres[alive]
@@ -417,11 +427,14 @@ def set_silhouettes(
     progress: bool = False,
     seeds: np.ndarray | None = None,
     prints: dict[str, np.ndarray] | None = None,
+    threads: int = 2,
 ) -> dict[str, np.ndarray]:
     """Silhouette (H, W) bool of each photo of a set that gave one (see :func:`silhouette`), seeded by the
     set's own surface, board and stereo (its own frame: the masks do not depend on ``world_from_set``)
     and by ``seeds`` (N, 3), more points of the object in the set's frame (see :func:`seeds_from_others`);
-    ``prints``: the photos' :func:`board_print_mask`, where already made."""
+    ``prints``: the photos' :func:`board_print_mask`, where already made. ``threads`` photos at a time
+    (GrabCut is single-threaded and releases the GIL; each seeds its own thread's RNG, so the masks do
+    not depend on the count)."""
     from tqdm import tqdm
 
     dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
@@ -429,17 +442,21 @@ def set_silhouettes(
     box = (np.array([*(own[:, :2].min(axis=0) - cfg.margin), 0.0]), own.max(axis=0) + cfg.margin)
     board_seen = {s.name: s.world_points() for s in ps.stereo}
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
-    out = {}
-    for name in tqdm(sorted(ps.poses), desc="silhouettes", unit="photo", disable=not progress, leave=False):
+
+    def one(name: str) -> np.ndarray:
         image = cv2.imread(str(Path(ps.images) / name))
         pose = ps.poses[name]
         shows = None if prints is None else prints.get(name)
         if shows is None and ps.board is not None:
             shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
-        sil = silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shows)
-        if sil.any():
-            out[name] = sil
-    return out
+        return silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shows)
+
+    names = sorted(ps.poses)
+    with ThreadPoolExecutor(max(1, threads)) as pool:
+        sils = tqdm(
+            pool.map(one, names), total=len(names), desc="silhouettes", unit="photo", disable=not progress, leave=False
+        )
+        return {name: sil for name, sil in zip(names, sils, strict=True) if sil.any()}
 
 
 def seeds_from_others(sets: list[PhotoSet], k: int) -> np.ndarray:
