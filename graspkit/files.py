@@ -153,14 +153,7 @@ def imwrite(path: Path, image: np.ndarray, params: list[int] | tuple[int, ...] =
     with _quiet_stderr():  # OpenCV's own lines about the failure; ours below says it in one
         ok = cv2.imwrite(str(path), image, list(params))
     if not ok:
-        try:
-            free = shutil.disk_usage(_nearest_existing(path)).free / 1e6
-            where = f"{free:.1f} MB free there"
-        except OSError:
-            where = "its folder cannot be read"
-        raise EnvironmentFaultError(
-            f"could not write the image {path} ({where}); free some space or choose another --out"
-        )
+        raise _unwritten(path)
 
 
 def imencode(ext: str, image: np.ndarray, params: list[int] | tuple[int, ...] = ()) -> bytes:
@@ -180,14 +173,18 @@ def write_encoded(path: Path, data: bytes) -> None:
     try:
         path.write_bytes(data)
     except OSError as exc:
-        try:
-            free = shutil.disk_usage(_nearest_existing(path)).free / 1e6
-            where = f"{free:.1f} MB free there"
-        except OSError:
-            where = "its folder cannot be read"
-        raise EnvironmentFaultError(
-            f"could not write the image {path} ({exc.strerror or exc}; {where}); free some space or choose another --out"
-        ) from None
+        raise _unwritten(path, exc.strerror or str(exc)) from None
+
+
+def _unwritten(path: Path, why: str = "") -> EnvironmentFaultError:
+    """The one-line error for an image that could not be written: why, and the free space where it was to go."""
+    try:
+        where = f"{shutil.disk_usage(_nearest_existing(path)).free / 1e6:.1f} MB free there"
+    except OSError:
+        where = "its folder cannot be read"
+    return EnvironmentFaultError(
+        f"could not write the image {path} ({why + '; ' if why else ''}{where}); free some space or choose another --out"
+    )
 
 
 @contextlib.contextmanager
