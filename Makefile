@@ -21,13 +21,13 @@ install: $(VENV)/.installed
 demo: install
 	$(VENV)/bin/scenegen build --objects cola,cup --clutter 2 --seed 0 --out out/demo --overwrite
 
-# Two workers (pytest-xdist): the reconstructions are mostly single-threaded, so the slow tests (started
-# first, see tests/conftest.py) run beside the rest; 16.5 min instead of 23.4 on 2 cores.
+# Two workers (pytest-xdist): the slow tests (started first, see tests/conftest.py) run beside the rest.
+# The slowest 15 are listed at the end, so a CI log shows where its time went.
 PYTEST_WORKERS ?= 2
 
 test: install
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal --durations=15
 
 # The edit loop: everything but the tests marked slow.
 test-fast: install
