@@ -98,10 +98,13 @@ def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -
     import pycolmap
 
     database = work / "database.db"
+    # The images enter the database first, in name order, so their ids are fixed before the features are
+    # extracted on several threads: extracting straight into an empty database, images got their ids in the
+    # order the threads finished, and the model differed from run to run (the scale of two runs by 0.05%).
+    pycolmap.Database.open(database).close()  # import_images needs the file
+    pycolmap.import_images(database, images, camera_mode=pycolmap.CameraMode.SINGLE, image_names=names, options=reader)
     extraction = pycolmap.FeatureExtractionOptions()
-    # One extraction thread: with two, images enter the database in the order they finish, their ids
-    # differ from run to run and so does the model (the scale of two runs on one capture by 0.05%).
-    extraction.num_threads = 1
+    extraction.num_threads = num_threads
     pycolmap.extract_features(
         database,
         images,
