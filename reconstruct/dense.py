@@ -159,20 +159,21 @@ def project_points(points: np.ndarray, K: np.ndarray, dist: np.ndarray, world_fr
     included; NaN for points behind the camera."""
     cam_from_world = np.linalg.inv(world_from_cam)
     points = np.asarray(points, np.float64)
-    d = np.zeros(5) if dist is None else np.asarray(dist, np.float64).ravel()
+    d = np.zeros(0) if dist is None else np.asarray(dist, np.float64).ravel()
     if len(d) > 5 or d[2:4].any():  # tangential or rational terms: OpenCV's own projection
         rvec, _ = cv2.Rodrigues(cam_from_world[:3, :3])
         uv, _ = cv2.projectPoints(points, rvec, cam_from_world[:3, 3], K, d)
         uv = uv.reshape(-1, 2)
         z = points @ cam_from_world[2, :3] + cam_from_world[2, 3]
-    else:  # OpenCV's model with k1, k2, k3 only, in numpy: 10x cv2.projectPoints on a carving grid
+    else:  # OpenCV's model with k1, k2, k3 only, in numpy: 4-6x cv2.projectPoints on 1.6M points
+        k1, k2, _, _, k3 = np.pad(d, (0, 5 - len(d)))
         pc = points @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = pc[:, :2] / z[:, None]
-        if len(d) and (d[0] or d[1] or (len(d) > 4 and d[4])):
+        if k1 or k2 or k3:
             r2 = np.einsum("ij,ij->i", xy, xy)
-            xy = xy * (1 + r2 * (d[0] + r2 * (d[1] + r2 * (d[4] if len(d) > 4 else 0.0))))[:, None]
+            xy = xy * (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))[:, None]
         uv = xy * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
     uv[z <= 0] = np.nan
     return uv
