@@ -23,6 +23,7 @@ procedural asset beside its reconstruction (textured from the photos).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -100,6 +101,12 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     ap.add_argument("--picture", type=Path, default=None)
     ap.add_argument("--keep", type=Path, default=None, help="copy each reconstructed asset folder into KEEP/<name>")
     ap.add_argument(
+        "--work",
+        type=Path,
+        default=None,
+        help="keep the photos, assets and cameras in WORK/<name>/ (a new or empty folder) instead of a temporary one",
+    )
+    ap.add_argument(
         "--realistic",
         action="store_true",
         help="captures closer to real photos (CaptureConfig.realistic(): exposure, white balance, lens distortion, "
@@ -132,7 +139,11 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
         "objects": {},
     }
     pictures = []
-    with tempfile.TemporaryDirectory() as tmp:
+    if args.work is not None:
+        if args.work.exists() and any(args.work.iterdir()):
+            raise SystemExit(f"--work {args.work} is not empty: give a new or empty folder")
+        args.work.mkdir(parents=True, exist_ok=True)
+    with contextlib.nullcontext(str(args.work)) if args.work is not None else tempfile.TemporaryDirectory() as tmp:
         for name in args.objects.split(","):
             if args.library is not None:
                 folder = args.library / name
