@@ -35,6 +35,13 @@ class DenseConfig:
     edge_jump: float = 0.02  # metres of depth change (Sobel) that marks a depth edge
     edge_dilate: int = 5  # pixels removed around depth edges
     uniqueness: int = 10
+    # Multi-view agreement (as COLMAP's fusion checks it): an object pixel's depth is dropped where another
+    # depth map holds a depth at its point's projection and fewer than this many maps hold one within
+    # ``agree_tol`` (a fraction of the depth) of it. A repeating pattern (stripes) lets SGBM match one period
+    # off, in one pair and not in others. A depth no other map can check (plain paint leaves holes) is kept.
+    # 0: keep every depth.
+    agree_maps: int = 0
+    agree_tol: float = 0.01
 
 
 def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, str]]:
@@ -197,6 +204,42 @@ def stereo_depths(
         if res is not None:
             depth, colour, Kr, world_from_rect = res
             out.append(StereoDepth(a, depth, colour, Kr, world_from_rect))
+    return out
+
+
+def agreeing(stereo: list[StereoDepth], cfg: DenseConfig) -> list[StereoDepth]:
+    """``stereo`` with each object pixel's depth (see :func:`_mask_object`) dropped where other maps refute
+    it: its point, projected into another map's rectified camera, lands on a depth there, and fewer than
+    ``cfg.agree_maps`` maps hold a depth within ``cfg.agree_tol`` of its own. A depth that no other map
+    can check, and the board's pixels, are kept."""
+    cams = [(np.linalg.inv(s.world_from_cam).astype(np.float32), s.K.astype(np.float32)) for s in stereo]
+    out = []
+    for i, s in enumerate(stereo):
+        v, u = np.nonzero(s.depth > 0)
+        pw = s.world_points()
+        obj = (pw[:, 2] > cfg.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < cfg.radius)
+        v, u, pw = v[obj], u[obj], pw[obj].astype(np.float32)
+        votes = np.zeros(len(pw), np.int32)
+        checked = np.zeros(len(pw), bool)
+        for j, t in enumerate(stereo):
+            if j == i or not len(pw):
+                continue
+            cam_from_world, K = cams[j]
+            pc = pw @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+            z = pc[:, 2]
+            h, w = t.depth.shape
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = np.rint(pc[:, 0] / z * K[0, 0] + K[0, 2])
+                y = np.rint(pc[:, 1] / z * K[1, 1] + K[1, 2])
+            inside = (z > 0) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            d = np.zeros(len(pw), np.float32)
+            d[inside] = t.depth[y[inside].astype(np.intp), x[inside].astype(np.intp)]
+            votes += (d > 0) & (np.abs(d - z) <= cfg.agree_tol * z)
+            checked |= d > 0
+        depth = s.depth.copy()
+        drop = checked & (votes < cfg.agree_maps)
+        depth[v[drop], u[drop]] = 0
+        out.append(StereoDepth(s.name, depth, s.colour, s.K, s.world_from_cam))
     return out
 
 

@@ -55,7 +55,7 @@ class ReconstructConfig:
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
     # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
     # can on average, against 1.35 mm with 5 px blocks and 1.74 mm with 7 px.
-    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3))
+    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3, agree_maps=2))
     surface: str = "hull"  # "hull" (silhouettes + stereo free space) or "poisson" (the stereo alone)
     hull: HullConfig = field(default_factory=HullConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
@@ -434,7 +434,7 @@ def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
 def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: DenseConfig) -> _Surface:
     """The visual hull of every photo's silhouette, carved by the stereo free space, closed on the board."""
     from reconstruct.clean import finish, object_part
-    from reconstruct.dense import fuse
+    from reconstruct.dense import agreeing, fuse
     from reconstruct.evaluate import stereo_agreement
     from reconstruct.hull import PhotoSet, board_hull, carve_sets, seeds_from_others, set_silhouettes, stereo_cover
 
@@ -445,7 +445,11 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
             points = np.asarray(object_part(fuse(depths, dense), cfg.clean).vertices)
         except UserError as e:
             points, failure = np.zeros((0, 3)), e
-        ps = PhotoSet(ph.images, ph.camera.K, ph.camera.radial, ph.poses, depths, points, ph.board)
+        # The free space and the stereo-held voxels come from the depths that other maps do not refute (a
+        # striped can's depths one stripe off carved a quarter of it away); the seeds from all of them (the
+        # silhouettes of a glossy bottle held its neck by its few, rough stereo points).
+        carving = agreeing(depths, dense) if dense.agree_maps > 0 else depths
+        ps = PhotoSet(ph.images, ph.camera.K, ph.camera.radial, ph.poses, carving, points, ph.board)
         # Where stereo saw little of the object (a plain grey block, a black remote), the board's print holds
         # it: its certain core seeds the silhouettes, sets the box and is never carved by a silhouette.
         found = board_hull(ps, cfg.hull) if cfg.hull.board_core_below > 0 else None
@@ -576,7 +580,7 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         cover = min(b["stereo_cover"] for b in surface.board_hull if b and b["core_used"])
         warnings.append(
             f"stereo saw only {100 * cover:.0f}% of the object, so its shape comes from the board and the "
-            "silhouettes: a plain top rises to a roof and concavities are filled; photograph it with some texture "
+            "silhouettes: a plain top may rise to a roof and concavities are filled; photograph it with some texture "
             "on it (stickers, tape) or add a ring of photos from lower angles"
         )
     if warnings:

@@ -157,3 +157,52 @@ def test_object_part_joins_the_pieces_of_one_object_and_drops_what_stands_apart(
     assert len(part.faces) == len(body.faces) + len(lid.faces)
     assert part.bounds[1, 2] == pytest.approx(0.0865)
     assert part.bounds[1, 0] < 0.031
+
+
+def test_multi_view_agreement_drops_a_map_matched_off_and_keeps_what_the_others_confirm(cola_stereo):
+    """A repeating print lets SGBM match one period off in one pair: such depths have no other map that sees
+    the same point, so the agreement check drops them, keeps the board and makes the rest more precise."""
+    import dataclasses
+
+    import trimesh
+
+    from reconstruct.dense import DenseConfig, StereoDepth, agreeing
+
+    _photos, _K, _poses, stereo, _mesh = cola_stereo
+    cfg = DenseConfig(baseline=(0.05, 0.20), block=3, agree_maps=2)
+
+    def object_pixels(s):
+        pw = s.world_points()
+        return (pw[:, 2] > cfg.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < cfg.radius)
+
+    wrong = stereo[0]
+    v, u = np.nonzero(wrong.depth > 0)
+    on = object_pixels(wrong)
+    depth = wrong.depth.copy()
+    depth[v[on], u[on]] *= 1.04  # 2-3 cm behind the can: what a one-period mismatch does
+    maps = [dataclasses.replace(wrong, depth=depth), *stereo[1:]]
+    kept = agreeing(maps, cfg)
+    assert len(kept) == len(maps)
+    # The wrong map keeps next to none of its depths that lie off the can (a shifted depth near the can's
+    # outline slides along its side and stays on it), and every board depth.
+    ref = trimesh.proximity.ProximityQuery(assets.watertight_mesh("cola"))
+    shifted = maps[0].world_points()[on]
+    # (Shifted below the board, a point agrees with the board's depth in the other maps: fusion drops it.)
+    off = (ref.on_surface(shifted)[1] > 0.005) & (shifted[:, 2] > 0.005)
+    assert off.mean() > 0.5
+    still = kept[0].depth[v[on], u[on]] > 0
+    assert still[off].mean() < 0.02
+    assert still.mean() < 0.2
+    assert np.array_equal(kept[0].depth[v[~on], u[~on]], depth[v[~on], u[~on]])
+    # The right maps keep most of theirs, and what they keep lies on the can more often than before.
+
+    def points(ss):
+        return np.concatenate([s.world_points()[object_pixels(s)] for s in ss])
+
+    before, after = points(stereo[1:]), points(kept[1:])
+    assert len(after) > 0.5 * len(before)
+    rng = np.random.default_rng(0)
+    near = [(ref.on_surface(p[rng.choice(len(p), 20_000, replace=False)])[1] < 0.002).mean() for p in (before, after)]
+    assert near[1] > near[0]
+    assert isinstance(kept[1], StereoDepth)
+    assert kept[1].depth.dtype == stereo[1].depth.dtype
