@@ -55,7 +55,10 @@ class ReconstructConfig:
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
     # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
     # can on average, against 1.35 mm with 5 px blocks and 1.74 mm with 7 px.
-    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3, agree_maps=2))
+    # The multi-view agreement check (DenseConfig.agree_maps) is off until it holds on the whole benchmark: with 2
+    # it lifted the striped can, the red ball and the glossy bottle but lost on the fine-textured box and on a
+    # 16-views-a-ring handset (docs/results-reconstruct.md).
+    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3))
     surface: str = "hull"  # "hull" (silhouettes + stereo free space) or "poisson" (the stereo alone)
     hull: HullConfig = field(default_factory=HullConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
