@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from reconstruct.dense import DenseConfig, agreeing, stereo_depths
+from reconstruct.dense import DenseConfig, agreeing, object_region, stereo_depths
 
 
 def main() -> None:
@@ -41,11 +41,7 @@ def main() -> None:
         t0 = time.perf_counter()
         maps = agreeing(stereo, dataclasses.replace(base, agree_maps=m)) if m > 0 else stereo
         seconds = time.perf_counter() - t0
-        pts = []
-        for s in maps:
-            pw = s.world_points()
-            pts.append(pw[(pw[:, 2] > base.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < base.radius)])
-        p = np.concatenate(pts)
+        p = np.concatenate([pw[object_region(pw, base)] for pw in (s.world_points() for s in maps)])
         sample = p[np.random.default_rng(0).choice(len(p), min(len(p), 60_000), replace=False)]
         dist = query.on_surface(sample)[1]
         row = {

@@ -216,8 +216,8 @@ def agreeing(stereo: list[StereoDepth], cfg: DenseConfig) -> list[StereoDepth]:
     out = []
     for i, s in enumerate(stereo):
         v, u = np.nonzero(s.depth > 0)
-        pw = s.world_points()
-        obj = (pw[:, 2] > cfg.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < cfg.radius)
+        pw = s.world_points()  # the same pixels, in the same order
+        obj = object_region(pw, cfg)
         v, u, pw = v[obj], u[obj], pw[obj].astype(np.float32)
         votes = np.zeros(len(pw), np.int32)
         checked = np.zeros(len(pw), bool)
@@ -243,11 +243,16 @@ def agreeing(stereo: list[StereoDepth], cfg: DenseConfig) -> list[StereoDepth]:
     return out
 
 
+def object_region(points: np.ndarray, cfg: DenseConfig) -> np.ndarray:
+    """(N,) bool: world points (N, 3) above the board (``min_height``) within ``radius`` of its centre."""
+    return (points[:, 2] > cfg.min_height) & (np.hypot(points[:, 0], points[:, 1]) < cfg.radius)
+
+
 def _mask_object(s: StereoDepth, cfg: DenseConfig) -> np.ndarray:
     """``s.depth`` where its world point stands above the board (``min_height``) within ``radius``; else 0."""
     v, u = np.nonzero(s.depth > 0)
     pw = s.world_points()  # the same pixels, in the same order
-    keep = (pw[:, 2] > cfg.min_height) & (np.hypot(pw[:, 0], pw[:, 1]) < cfg.radius)
+    keep = object_region(pw, cfg)
     out = np.zeros_like(s.depth, dtype=np.float32)
     out[v[keep], u[keep]] = s.depth[v[keep], u[keep]]
     return out
