@@ -11,7 +11,6 @@ stereo pairs' epipolar lines) and a speckled ball. Deterministic: the same comma
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -19,7 +18,7 @@ import numpy as np
 import trimesh
 
 sys.path.insert(0, str(Path(__file__).parent))
-from reconstruct_objects import _box_uv, _cylinder_uv, _noise, _on_board, _write_obj
+from reconstruct_objects import _box_uv, _cylinder_uv, _noise, _on_board, write_library
 
 
 def _checker(size=1024, cell=48, a=(30, 200, 230), b=(160, 60, 20)) -> np.ndarray:
@@ -38,17 +37,27 @@ def _hstripes(size=1024, period=56) -> np.ndarray:
 
 
 def objects(rng: np.random.Generator) -> dict:
-    """name -> (mesh, uv, texture BGR, density, what it stands for)."""
+    """name -> (mesh, uv, texture BGR, Kd, Ks, Ns, density, what it stands for), as reconstruct_objects.objects."""
     jar = _on_board(trimesh.creation.cylinder(radius=0.040, height=0.100, sections=96))
     box = _on_board(trimesh.creation.box((0.07, 0.055, 0.09)))
     ball = _on_board(trimesh.creation.icosphere(subdivisions=4, radius=0.03))
     ball_uv = np.column_stack(
         [np.arctan2(ball.vertices[:, 1], ball.vertices[:, 0]) / (2 * np.pi) + 0.5, ball.vertices[:, 2] / 0.06]
     )
+    white, ks, ns = (1, 1, 1), 0.1, 50
     return {
-        "jar_checker": (jar, _cylinder_uv(jar.vertices, 0.100), _checker(), 600, "checker print, round"),
-        "box_hstripes": (box, _box_uv(box.vertices, (0.07, 0.055, 0.09)), _hstripes(), 500, "horizontal stripes"),
-        "ball_speckled": (ball, ball_uv, _noise(rng, cell=6), 300, "speckled ball"),
+        "jar_checker": (jar, _cylinder_uv(jar.vertices, 0.1), _checker(), white, ks, ns, 600, "checker print, round"),
+        "box_hstripes": (
+            box,
+            _box_uv(box.vertices, (0.07, 0.055, 0.09)),
+            _hstripes(),
+            white,
+            ks,
+            ns,
+            500,
+            "horizontal stripes",
+        ),
+        "ball_speckled": (ball, ball_uv, _noise(rng, cell=6), white, ks, ns, 300, "speckled ball"),
     }
 
 
@@ -56,14 +65,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    for name, (mesh, uv, image, density, what) in objects(np.random.default_rng(77)).items():
-        assert mesh.is_watertight, name
-        _write_obj(args.out / name, name, mesh, uv, image, (1, 1, 1), 0.1, 50)
-        (args.out / name / "object.json").write_text(
-            json.dumps({"name": name, "density_kg_m3": density, "stands_for": what, "extents_m": mesh.extents.tolist()})
-            + "\n"
-        )
-        print(f"{name}: {what}, {np.round(mesh.extents * 1000).astype(int).tolist()} mm")
+    write_library(args.out, objects(np.random.default_rng(77)))
 
 
 if __name__ == "__main__":

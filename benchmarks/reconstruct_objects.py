@@ -171,21 +171,25 @@ def objects(rng: np.random.Generator) -> dict:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", type=Path, required=True)
-    args = ap.parse_args()
-    rng = np.random.default_rng(19)
-    for name, (mesh, uv, image, kd, ks, ns, density, what) in objects(rng).items():
+def write_library(out: Path, objs: dict) -> None:
+    """Each object of ``objs`` (as :func:`objects` gives them) as ``out/NAME/`` (the files the module names)."""
+    for name, (mesh, uv, image, kd, ks, ns, density, what) in objs.items():
         if uv is not None:  # per-vertex UVs: split nothing, the reference stays the same surface
             assert len(uv) == len(mesh.vertices)
         assert mesh.is_watertight, name
-        _write_obj(args.out / name, name, mesh, uv, image, kd, ks, ns)
-        (args.out / name / "object.json").write_text(
+        _write_obj(out / name, name, mesh, uv, image, kd, ks, ns)
+        (out / name / "object.json").write_text(
             json.dumps({"name": name, "density_kg_m3": density, "stands_for": what, "extents_m": mesh.extents.tolist()})
             + "\n"
         )
         print(f"{name}: {what}, {np.round(mesh.extents * 1000).astype(int).tolist()} mm")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    write_library(args.out, objects(np.random.default_rng(19)))
 
 
 if __name__ == "__main__":
