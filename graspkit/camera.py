@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspkit.formats.grasp import METRE_DECIMALS, PIXEL_DECIMALS, rounded
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -74,8 +76,8 @@ class Camera:
             "width": self.width,
             "height": self.height,
             "fovy_deg": self.fovy_deg,
-            "K": self.K,
-            "world_from_camera": self.world_from_camera,
+            "K": rounded(self.K, PIXEL_DECIMALS),
+            "world_from_camera": rounded(self.world_from_camera, METRE_DECIMALS),
             "frame": "OpenCV: x right, y down, z forward; pixels (x, y), top-left pixel centre at (0, 0)",
             "depth": "metres along the optical axis (z in the camera frame)",
         }

@@ -28,7 +28,7 @@ from trimesh.ray.ray_pyembree import RayMeshIntersector  # Embree (embreex): 20x
 
 import assets
 from graspkit.camera import Camera
-from graspkit.formats.grasp import GraspRect, wrap_angle
+from graspkit.formats.grasp import ANGLE_DECIMALS, METRE_DECIMALS, GraspRect, rounded, wrap_angle
 from scenegen.config import SceneConfig
 from scenegen.layout import Layout, quat_to_matrix
 
@@ -55,12 +55,12 @@ class Grasp:
         return {
             "instance_id": self.instance_id,
             "rect": self.rect.to_json(),
-            "quality": self.quality,
-            "contacts_world": self.contacts,
-            "centre_world": self.centre,
-            "width_m": self.width,
-            "opening_m": self.opening,
-            "depth_m": self.depth,
+            "quality": round(self.quality, ANGLE_DECIMALS),
+            "contacts_world": rounded(self.contacts, METRE_DECIMALS),
+            "centre_world": rounded(self.centre, METRE_DECIMALS),
+            "width_m": round(self.width, METRE_DECIMALS),
+            "opening_m": round(self.opening, METRE_DECIMALS),
+            "depth_m": round(self.depth, METRE_DECIMALS),
             "kind": self.kind,
         }
 
@@ -116,6 +116,12 @@ def _footprints_clear(depth: np.ndarray, px: np.ndarray, tip_depth: np.ndarray) 
     return out
 
 
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Angles (radians) between rows of unit vectors: atan2(|u x v|, u.v), which arccos(u.v) is not, is
+    well conditioned near 0, where a last-bit change of u.v would move arccos by 1e-8."""
+    return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+
+
 def _antipodal(cfg: SceneConfig, mesh: trimesh.Trimesh, caster, rng: np.random.Generator):
     """Antipodal pairs on ``mesh`` (object frame): (p1 (N, 3), p2 (N, 3), a (N, 3) closing direction,
     ang1 (N,), ang2 (N,)), the angles between a and each contact's friction-cone axis (radians)."""
@@ -134,8 +140,7 @@ def _antipodal(cfg: SceneConfig, mesh: trimesh.Trimesh, caster, rng: np.random.G
     k, hit, tri = ray_idx[keep], hits[keep], tri_idx[keep]
     p1, a = pts[k], dirs[k]
     width = np.linalg.norm(hit - p1, axis=1)
-    ang1 = np.arccos(np.clip(np.einsum("ij,ij->i", -normals[k], a), -1, 1))
-    ang2 = np.arccos(np.clip(np.einsum("ij,ij->i", mesh.face_normals[tri], a), -1, 1))
+    ang1, ang2 = _angle(-normals[k], a), _angle(mesh.face_normals[tri], a)
     ok = (width >= 0.004) & (width + 2 * CLEARANCE <= cfg.gripper_max_opening) & (ang2 <= half)
     return p1[ok], hit[ok], a[ok], ang1[ok], ang2[ok]
 

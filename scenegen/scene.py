@@ -18,6 +18,7 @@ import assets
 from graspkit.errors import UserError
 from graspkit.files import write_encoded
 from graspkit.formats.categories import category_ids
+from graspkit.formats.grasp import METRE_DECIMALS, rounded
 from graspkit.provenance import atomic_output_dir, provenance, versions, write_json
 from scenegen.annotate import coco_for_scene, visible_pixels
 from scenegen.compose import compose
@@ -42,7 +43,9 @@ from scenegen.write import (
 )
 
 #: Bump when a change alters the bytes a given config and seed produce.
-SCENE_FORMAT_VERSION = 7  # 7: uncompressed TIFFs; approach checked kinematically until first touch
+# 7: uncompressed TIFFs; approach checked kinematically until first touch. 8: label floats rounded to fixed
+# decimals (graspkit.formats.grasp): the vector code numpy and OpenBLAS pick per CPU does not change them.
+SCENE_FORMAT_VERSION = 8
 
 
 class SceneFailedError(UserError):
@@ -212,8 +215,8 @@ def _meta(scene: Scene, layouts: dict) -> dict:
                 "instance_id": i.instance_id,
                 "name": i.name,
                 "named": i.named,
-                "pos": i.pos,
-                "quat_wxyz": i.quat,
+                "pos": rounded(i.pos, METRE_DECIMALS),
+                "quat_wxyz": rounded(i.quat, METRE_DECIMALS),
                 "visible_pixels": vis.get(i.instance_id, 0),
                 "grasps": per_instance[i.instance_id],
             }

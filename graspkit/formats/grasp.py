@@ -22,6 +22,20 @@ import numpy as np
 
 from graspkit.errors import UserError
 
+# Decimals that label files keep: far finer than any use (a nanometre, a millionth of a pixel), far coarser
+# than the last-bit differences between CPUs (numpy and OpenBLAS pick AVX2 or AVX-512 code at run time),
+# so one seed gives the same bytes on every x86 machine.
+PIXEL_DECIMALS = 6
+ANGLE_DECIMALS = 9
+METRE_DECIMALS = 9
+
+
+def rounded(values, decimals: int):
+    """A float, or a nested tuple/list of floats, rounded to ``decimals`` (as plain floats, nested lists)."""
+    if isinstance(values, (list, tuple, np.ndarray)):
+        return [rounded(v, decimals) for v in values]
+    return round(float(values), decimals)
+
 
 def wrap_angle(a: float) -> float:
     """Wrap to [-pi/2, pi/2): a parallel-jaw grasp is the same after a half turn."""
@@ -58,8 +72,16 @@ class GraspRect:
         )
 
     def to_json(self) -> dict:
-        """x, y (pixels), angle (radians), opening and jaw (pixels) as plain floats."""
-        return {"x": self.x, "y": self.y, "angle": self.angle, "opening": self.opening, "jaw": self.jaw}
+        """x, y (pixels), angle (radians), opening and jaw (pixels) as plain floats, rounded (1e-6 px, 1e-9 rad)
+        below any use, so the last-bit differences of a CPU's vector code do not change the file's bytes."""
+        px = PIXEL_DECIMALS
+        return {
+            "x": round(float(self.x), px),
+            "y": round(float(self.y), px),
+            "angle": round(float(self.angle), ANGLE_DECIMALS),
+            "opening": round(float(self.opening), px),
+            "jaw": round(float(self.jaw), px),
+        }
 
 
 def cornell_text(rects: list[GraspRect]) -> str:
