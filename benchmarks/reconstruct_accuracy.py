@@ -119,7 +119,16 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
         help="objects from a folder `benchmarks/reconstruct_objects.py` wrote (NAME/NAME.obj, NAME_watertight.obj, "
         "object.json) instead of the shipped assets; --objects defaults to all of them, --turned-over to none",
     )
+    ap.add_argument(
+        "--agree-maps",
+        type=int,
+        default=None,
+        help="DenseConfig.agree_maps for every run (the multi-view depth check; default: the pipeline's own)",
+    )
     args = ap.parse_args()
+    run_cfg = ReconstructConfig(name="x")
+    if args.agree_maps is not None:
+        run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, agree_maps=args.agree_maps))
     if args.library is not None:
         if args.objects == "cola,handset":
             args.objects = ",".join(sorted(p.name for p in args.library.iterdir() if (p / "object.json").is_file()))
@@ -136,6 +145,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
             "realistic": args.realistic,
             "turned_over": {"objects": args.turned_over, "seed": 3, "yaw_deg": 35.0, "offset_m": [0.015, -0.01]},
         },
+        "run": {"agree_maps": run_cfg.dense.agree_maps},
         "objects": {},
     }
     pictures = []
@@ -171,7 +181,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
             t0 = time.perf_counter()
             try:
                 facts = reconstruct_asset(
-                    ReconstructConfig(name=name, density=meta["density_kg_m3"]),
+                    dataclasses.replace(run_cfg, name=name, density=meta["density_kg_m3"]),
                     cap,
                     Path(tmp) / name / "asset",
                     reference=ref,
