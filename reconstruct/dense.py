@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from reconstruct.photos import read_photo
+
 if TYPE_CHECKING:
     import trimesh
 
@@ -195,7 +197,7 @@ def stereo_depths(
 
     def load(name):
         if name not in cache:
-            cache[name] = cv2.cvtColor(cv2.imread(str(Path(images) / name)), cv2.COLOR_BGR2RGB)
+            cache[name] = cv2.cvtColor(read_photo(Path(images) / name), cv2.COLOR_BGR2RGB)
         return cache[name]
 
     out = []

@@ -43,6 +43,7 @@ import numpy as np
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
 from reconstruct.dense import StereoDepth, project_points
+from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     import trimesh
@@ -248,9 +249,7 @@ def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig(), threads: int = 2) -
     alive = np.arange(len(centres))  # voxels that may still be the core: only these are projected
 
     def print_of(name: str) -> np.ndarray | None:
-        image = cv2.imread(str(Path(ps.images) / name))
-        if image is None:
-            return None
+        image = read_photo(Path(ps.images) / name)
         return board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, ps.poses[name], ps.board, cfg)
 
     names = sorted(ps.poses)
@@ -444,7 +443,7 @@ def set_silhouettes(
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
 
     def one(name: str) -> np.ndarray:
-        image = cv2.imread(str(Path(ps.images) / name))
+        image = read_photo(Path(ps.images) / name)
         pose = ps.poses[name]
         shows = None if prints is None else prints.get(name)
         if shows is None and ps.board is not None:

@@ -46,6 +46,19 @@ def unreadable_photo(path: Path) -> UserError:
     return UserError(f"cannot read the photo {path} (corrupt or not an image); remove or replace it")
 
 
+def read_photo(path: Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
+    """A photo's pixels (BGR) during a run. The run checked every photo when it began, so one that cannot be
+    read now was moved, deleted or rewritten since: a one-line error, not a crash or a silently smaller set."""
+    path = Path(path)
+    img = cv2.imread(str(path), flags) if path.is_file() else None
+    if img is None:
+        raise UserError(
+            f"the photo {path} {'is gone' if not path.exists() else 'cannot be read'}: it was readable when the run "
+            "began; leave the photo folder alone until the run ends, then run again"
+        )
+    return img
+
+
 def _stored_pixels(path: Path) -> np.ndarray | None:
     """The photo's pixels as stored (the EXIF orientation tag ignored), BGR."""
     return cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)

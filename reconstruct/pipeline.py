@@ -32,7 +32,7 @@ from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
 from reconstruct.hull import HullConfig
-from reconstruct.photos import unreadable_photo
+from reconstruct.photos import read_photo, unreadable_photo
 from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
 
@@ -122,9 +122,7 @@ def _mean_colour(images: Path, poses: dict[str, np.ndarray], K: np.ndarray, mesh
     pts = pts[pts[:, 2] > 0.005]
     colours = []
     for name, world_from_cam in sorted(poses.items())[::4]:
-        img = cv2.imread(str(images / name))
-        if img is None:
-            continue
+        img = read_photo(images / name)
         cam = np.linalg.inv(world_from_cam)
         pc = pts @ cam[:3, :3].T + cam[:3, 3]
         front = pc[:, 2] > 0

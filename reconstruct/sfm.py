@@ -26,6 +26,7 @@ import numpy as np
 
 from graspkit.charuco import BoardConfig, corners_in_world, detect, pose_from_corners
 from graspkit.errors import UserError
+from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator
@@ -76,7 +77,7 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | No
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
     if focal_px is not None:
-        h, w = cv2.imread(str(Path(images) / names[0]), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION).shape[:2]
+        h, w = read_photo(Path(images) / names[0], cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION).shape[:2]
         reader.camera_params = f"{focal_px:.3f},{w / 2:.3f},{h / 2:.3f},0"
     return _sfm(images, work, names, reader, num_threads)
 
@@ -203,9 +204,7 @@ def detect_board(images: Path, names: Iterable[str], board: BoardConfig) -> Dete
     """The board's ChArUco corners in each named photo (those where any are found)."""
     out = {}
     for name in sorted(names):
-        img = cv2.imread(str(Path(images) / name))
-        if img is None:
-            continue
+        img = read_photo(Path(images) / name)
         ids, px = detect(board, cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
         if len(ids):
             out[name] = (ids, px)

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from reconstruct.dense import project_points
+from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     import trimesh
@@ -98,9 +99,7 @@ def bake_texture(  # noqa: PLR0915 (one bake: atlas, visibility, weights, fill; 
         for name, pose in sorted(set_poses.items())
     ]
     for folder, cam_K, dist, name, world_from_cam in views:
-        img = cv2.imread(str(folder / name))
-        if img is None:
-            continue
+        img = read_photo(folder / name)
         h, w = img.shape[:2]
         centre = world_from_cam[:3, 3]
         ray = points - centre

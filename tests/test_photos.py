@@ -80,3 +80,23 @@ def test_photos_of_several_sizes_are_refused(tmp_path):
     cv2.imwrite(str(tmp_path / "b.png"), _texture(rng, 800, 600))
     with pytest.raises(UserError, match=r"several sizes \(.*640x480 \(1\).*800x600 \(1\)|several sizes"):
         prepare_photos(tmp_path, ["a.png", "b.png"], tmp_path / "scratch")
+
+
+def test_a_photo_gone_or_broken_during_a_run_is_a_one_line_error(tmp_path):
+    """The run checks every photo when it begins; one deleted or rewritten after that is named, with what to
+    do, where a step reads it (here the board detection), instead of an AttributeError or a skipped view."""
+    from graspkit.charuco import BoardConfig
+    from reconstruct.photos import read_photo
+    from reconstruct.sfm import detect_board
+
+    rng = np.random.default_rng(3)
+    names = [f"p{k}.png" for k in range(3)]
+    for n in names:
+        cv2.imwrite(str(tmp_path / n), _texture(rng))
+    assert read_photo(tmp_path / "p0.png").shape == (480, 640, 3)
+    (tmp_path / "p1.png").unlink()
+    with pytest.raises(UserError, match=r"p1\.png is gone: it was readable when the run began"):
+        detect_board(tmp_path, names, BoardConfig())
+    (tmp_path / "p2.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
+    with pytest.raises(UserError, match=r"p2\.png cannot be read"):
+        read_photo(tmp_path / "p2.png")
