@@ -369,10 +369,15 @@ class PhotoSet:
     # frame, where stereo saw too little of the object (see reconstruct.pipeline): they seed the silhouettes,
     # give the box and are never carved by a silhouette.
     board_core: np.ndarray | None = None
+    # (K, 3) the fused surface of the depths other maps confirm (DenseConfig.agree_maps), where that check ran:
+    # what the finished mesh is checked against (reconstruct.evaluate.stereo_agreement).
+    confirmed_points: np.ndarray | None = None
 
-    def world_points(self) -> np.ndarray:
-        """``object_points`` (N, 3) in the first set's object frame (by ``world_from_set``)."""
-        return _apply(self.world_from_set, self.object_points)
+    def world_points(self, confirmed: bool = False) -> np.ndarray:
+        """``object_points`` (N, 3), or with ``confirmed`` the ``confirmed_points`` where there are any, in the
+        first set's object frame (by ``world_from_set``)."""
+        pts = self.confirmed_points if confirmed and self.confirmed_points is not None else self.object_points
+        return _apply(self.world_from_set, pts)
 
     def seed_points(self) -> np.ndarray:
         """The points that seed the silhouettes and give the box: ``object_points`` and ``board_core`` (N, 3),

@@ -14,6 +14,7 @@ own visual hull, is registered to the first (``reconstruct.sides``) and carves t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import sys
 import tempfile
@@ -449,8 +450,16 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
         # The free space and the stereo-held voxels come from the depths that other maps do not refute (a
         # striped can's depths one stripe off carved a quarter of it away); the seeds from all of them (the
         # silhouettes of a glossy bottle held its neck by its few, rough stereo points).
-        carving = agreeing(depths, dense) if dense.agree_maps > 0 else depths
-        ps = PhotoSet(ph.images, ph.camera.K, ph.camera.radial, ph.poses, carving, points, ph.board)
+        carving, confirmed = depths, None
+        if dense.agree_maps > 0:
+            carving = agreeing(depths, dense)
+            # The finished mesh is checked against the stereo surface the views confirm: against every depth,
+            # a mesh the check made right (a red ball, F@2mm 0.79 -> 0.93) was called 63% off its stereo.
+            with contextlib.suppress(UserError):
+                confirmed = np.asarray(object_part(fuse(carving, dense), cfg.clean).vertices)
+        ps = PhotoSet(
+            ph.images, ph.camera.K, ph.camera.radial, ph.poses, carving, points, ph.board, confirmed_points=confirmed
+        )
         # Where stereo saw little of the object (a plain grey block, a black remote), the board's print holds
         # it: its certain core seeds the silhouettes, sets the box and is never carved by a silhouette.
         found = board_hull(ps, cfg.hull) if cfg.hull.board_core_below > 0 else None
@@ -482,7 +491,7 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
     solid = finish(hull, cfg.clean)
-    agreement = stereo_agreement(np.concatenate([ps.world_points() for ps in photo_sets]), solid)
+    agreement = stereo_agreement(np.concatenate([ps.world_points(confirmed=True) for ps in photo_sets]), solid)
     return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts)
 
 

@@ -206,3 +206,16 @@ def test_multi_view_agreement_drops_a_map_matched_off_and_keeps_what_the_others_
     assert near[1] > near[0]
     assert isinstance(kept[1], StereoDepth)
     assert kept[1].depth.dtype == stereo[1].depth.dtype
+    # The run checks its finished mesh against the surface fused from the confirmed depths
+    # (reconstruct.pipeline._carve): the true can lies far closer to that one than to the one of every depth.
+    from reconstruct.clean import CleanConfig, object_part
+    from reconstruct.dense import fuse
+    from reconstruct.evaluate import stereo_agreement
+
+    off = [
+        stereo_agreement(np.asarray(object_part(fuse(m, cfg), CleanConfig()).vertices), assets.watertight_mesh("cola"))[
+            "stereo_off_surface"
+        ]
+        for m in (maps, kept)
+    ]
+    assert off[1] < 0.5 * off[0], off
