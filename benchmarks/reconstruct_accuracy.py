@@ -126,6 +126,10 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
         help="DenseConfig.agree_maps for every run (the multi-view depth check; default: the pipeline's own)",
     )
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    # Taken now: a run lasts up to an hour, and a commit made meanwhile is not the code it runs.
+    started = provenance()
     run_cfg = ReconstructConfig(name="x")
     if args.agree_maps is not None:
         run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, agree_maps=args.agree_maps))
@@ -278,9 +282,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     }
     out["targets"] = {k: f"{op} {v}" for k, (op, v) in targets.items()}
     out["summary"] = _summary(out["objects"])
-    from graspkit.provenance import provenance
-
-    out["provenance"] = provenance()  # the commit and tool versions this ran on
+    out["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 
