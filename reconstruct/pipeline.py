@@ -56,10 +56,11 @@ class ReconstructConfig:
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
     # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
     # can on average, against 1.35 mm with 5 px blocks and 1.74 mm with 7 px.
-    # The multi-view agreement check (DenseConfig.agree_maps) is off until it holds on the whole benchmark: with 2
-    # it lifted the striped can, the red ball and the glossy bottle but lost on the fine-textured box and on a
+    # The multi-view depth check at 1 (DenseConfig.agree_maps): on the benchmark's 12 objects it lifted the worst
+    # (the striped can, F@2mm 0.48 -> 0.63) and the red ball (0.79 -> 0.93), and lost at most 0.003 on five; the
+    # three held-out objects all gained. 2 lifted the can further but lost on the fine-textured box and on a
     # 16-views-a-ring handset (docs/results-reconstruct.md).
-    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3))
+    dense: DenseConfig = field(default_factory=lambda: DenseConfig(baseline=(0.05, 0.20), block=3, agree_maps=1))
     surface: str = "hull"  # "hull" (silhouettes + stereo free space) or "poisson" (the stereo alone)
     hull: HullConfig = field(default_factory=HullConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
