@@ -26,6 +26,9 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=12)
     ap.add_argument("--shard-size", type=int, default=3)
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    started = provenance()  # at the start: a commit made during the run is not the code it ran
     cfg = DatasetConfig(
         objects=("cola", "cup", "handset", "apple", "pear"), scenes=args.scenes, shard_size=args.shard_size
     )
@@ -45,9 +48,7 @@ def main() -> None:
             build_dataset(cfg, Path(tmp) / "ds", workers=workers)
             result[f"scenes_per_s_{workers}_workers"] = args.scenes / (time.perf_counter() - t0)
     result["speedup_2_over_1"] = result["scenes_per_s_2_workers"] / result["scenes_per_s_1_workers"]
-    from graspkit.provenance import provenance
-
-    result["provenance"] = provenance()  # the commit and tool versions this ran on
+    result["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(result, indent=2))
 
 

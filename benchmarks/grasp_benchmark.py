@@ -36,6 +36,9 @@ def main() -> None:
     ap.add_argument("--clutter", default="0")
     ap.add_argument("--objects", default="cola,cup,handset,apple,pear")
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    started = provenance()  # at the start: a commit made during the run is not the code it ran
 
     robot = RobotConfig()
     spec = mujoco.MjSpec()
@@ -87,9 +90,7 @@ def main() -> None:
         "median_wall_per_trial_s": s["timing_s"]["median_wall_per_trial"],
         "total_s": round(time.perf_counter() - t0, 1),
     }
-    from graspkit.provenance import provenance
-
-    out["provenance"] = provenance()  # the commit and tool versions this ran on
+    out["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

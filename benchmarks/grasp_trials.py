@@ -35,6 +35,9 @@ def main() -> None:
     ap.add_argument("--clutter", type=int, default=2)
     ap.add_argument("--trials", default="1,3,6")
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    started = provenance()  # at the start: a commit made during the run is not the code it ran
     settings = [int(v) for v in args.trials.split(",")]
     scenes = []
     t0 = time.perf_counter()
@@ -89,9 +92,7 @@ def main() -> None:
                 "analytic_by_quality_rank": {k: rate(by_rank[k]) for k in ("best", "middle", "worst") if k in by_rank},
             }
         )
-    from graspkit.provenance import provenance
-
-    out["provenance"] = provenance()  # the commit and tool versions this ran on
+    out["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

@@ -39,6 +39,9 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.5, help="network input scale (default 0.5, as trained)")
     ap.add_argument("--limit", type=int, default=200, help="images (default 200)")
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    started = provenance()  # at the start: a commit made during the run is not the code it ran
 
     split = CocoSplit(args.data)
     category = [CATEGORY_IDS[c] for c in CLASSES]
@@ -89,9 +92,7 @@ def main() -> None:
             "share_iou_below_0.9": round(float((iou < 0.9).mean()), 4),
             "share_iou_below_0.95": round(float((iou < 0.95).mean()), 4),
         }
-    from graspkit.provenance import provenance
-
-    out["provenance"] = provenance()  # the commit and tool versions this ran on
+    out["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
 
 

@@ -73,6 +73,9 @@ def main() -> None:
     ap.add_argument("--clutter", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0)
     args = ap.parse_args()
+    from graspkit.provenance import provenance
+
+    started = provenance()  # at the start: a commit made during the run is not the code it ran
     objects = tuple(args.objects.split(","))
     make_scene(SceneConfig(objects=objects, seed=10**6, clutter=args.clutter))  # warm-up: imports, mesh caches
     times: dict[str, list[float]] = {"full": [], "analytic": [], "bare": []}
@@ -112,9 +115,7 @@ def main() -> None:
         "stage_s_per_scene": {m: {k: round(v / n, 4) for k, v in s.items()} for m, s in stages.items()},
         "cpu_count": os.cpu_count(),
     }
-    from graspkit.provenance import provenance
-
-    result["provenance"] = provenance()  # the commit and tool versions this ran on
+    result["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(result, indent=2))
 
 
