@@ -557,6 +557,8 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str
 
 def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, colour, times: dict) -> dict:
     """asset.json's record of the reconstruction."""
+    from graspkit.provenance import to_jsonable
+
     first = sets[0]
     sfm, alignment, camera = first.sfm, first.alignment, first.camera
     facts = {
@@ -585,6 +587,7 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
             "surface_check": surface.agreement,
             "board_hull": surface.board_hull,
         },
+        "reconstruct_config": to_jsonable(cfg),  # the resolved ReconstructConfig the run used
     }
     warnings = surface_warnings(surface.agreement, cfg)
     if surface.board_hull and any(b and b["core_used"] for b in surface.board_hull):

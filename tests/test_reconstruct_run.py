@@ -34,6 +34,8 @@ def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_refe
     facts = json.loads((out / "asset.json").read_text())
     rec = facts["reconstruction"]
     assert rec["registered"] == rec["photos"] == 48
+    assert facts["reconstruct_config"]["density"] == 890  # the resolved config is recorded
+    assert facts["reconstruct_config"]["dense"]["agree_maps"] == 1
     # Run-dependent stage times stay out of asset.json (issue 19 bug 5), in timing.json beside it.
     assert "seconds" not in rec
     assert json.loads((out / "timing.json").read_text())["seconds"]["sfm_s"] > 0
