@@ -98,7 +98,12 @@ def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: Eval
 
 
 def stereo_agreement(
-    points: np.ndarray, solid: trimesh.Trimesh, tol: float = 0.003, samples: int = 20_000, seed: int = 0
+    points: np.ndarray,
+    solid: trimesh.Trimesh,
+    tol: float = 0.003,
+    samples: int = 20_000,
+    seed: int = 0,
+    support: np.ndarray | None = None,
 ) -> dict:
     """How well the final solid agrees with the fused stereo surface it was carved with, with no reference:
     ``points`` (N, 3) the stereo surface of the object and ``solid`` in one frame, metres.
@@ -107,7 +112,9 @@ def stereo_agreement(
     (stereo saw surface where the solid has none: a part lost, or a wall carved too deep);
     ``surface_unsupported``: the fraction of the solid's surface (``samples`` points, seeded) with no
     stereo point within ``tol`` (that surface comes from the silhouettes alone: concavities are filled,
-    plain walls are where the silhouettes put them); median distances each way in mm."""
+    plain walls are where the silhouettes put them); median distances each way in mm. ``support`` (M, 3):
+    the stereo points that count for ``surface_unsupported`` where they are not ``points`` (the run checks
+    what stereo saw against its confirmed depths, and counts any depth as support)."""
     import trimesh
     from scipy.spatial import cKDTree
 
@@ -116,7 +123,8 @@ def stereo_agreement(
         return {"stereo_points": 0, "tolerance_mm": 1000 * tol, "stereo_off_surface": None, "surface_unsupported": 1.0}
     d_ps = _distances(solid, points)
     s, _ = trimesh.sample.sample_surface(solid, samples, seed=seed)
-    d_sp = cKDTree(points).query(s, workers=1)[0]
+    held = points if support is None or not len(support) else np.asarray(support, float)
+    d_sp = cKDTree(held).query(s, workers=1)[0]
     return {
         "stereo_points": len(points),
         "tolerance_mm": 1000 * tol,

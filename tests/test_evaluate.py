@@ -116,3 +116,9 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert cap["stereo_off_surface"] < 0.01
     assert cap["surface_unsupported"] > 0.7
     assert any("silhouettes alone" in w for w in surface_warnings(cap, cfg))
+    # The run checks against its confirmed depths (here the cap) and counts every depth as support: the cap's
+    # points then say nothing is off, and the whole surface is held.
+    both = stereo_agreement(seen[seen[:, 2] > 0.024], solid, support=seen)
+    assert both["stereo_off_surface"] < 0.01
+    assert both["surface_unsupported"] < 0.05
+    assert surface_warnings(both, cfg) == []
