@@ -204,17 +204,24 @@ def _quiet_stderr() -> Iterator[None]:
         os.close(saved)
 
 
-def imread(path: Path, flags: int | None = None, what: str = "image") -> np.ndarray:
-    """cv2.imread, checked: a missing, truncated or non-image file is a one-line error naming it."""
+def imread(
+    path: Path,
+    flags: int | None = None,
+    what: str = "image",
+    missing: str = "is missing; regenerate the dataset or fix its labels",
+    broken: str = "is not a readable image (truncated or corrupt); regenerate it",
+) -> np.ndarray:
+    """cv2.imread, checked: a missing, truncated or non-image file is a one-line error naming it
+    ("the {what} {path} {missing}" or "... {broken}")."""
     import cv2
 
     path = Path(path)
     if not path.is_file():
-        raise UserError(f"the {what} {path} is missing; regenerate the dataset or fix its labels")
+        raise UserError(f"the {what} {path} {missing}")
     with _quiet_stderr():
         img = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
     if img is None or img.size == 0:
-        raise UserError(f"the {what} {path} is not a readable image (truncated or corrupt); regenerate it")
+        raise UserError(f"the {what} {path} {broken}")
     return img
 
 

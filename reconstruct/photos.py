@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from graspkit.errors import UserError
-from graspkit.files import imwrite
+from graspkit.files import imread, imwrite
 
 MAX_SIDE = 1600  # px, the long side SfM and stereo get at most
 _EXIF_IFD, _F35, _ORIENTATION = 0x8769, 0xA405, 0x0112
@@ -49,14 +49,8 @@ def unreadable_photo(path: Path) -> UserError:
 def read_photo(path: Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
     """A photo's pixels (BGR) during a run. The run checked every photo when it began, so one that cannot be
     read now was moved, deleted or rewritten since: a one-line error, not a crash or a silently smaller set."""
-    path = Path(path)
-    img = cv2.imread(str(path), flags) if path.is_file() else None
-    if img is None:
-        raise UserError(
-            f"the photo {path} {'is gone' if not path.exists() else 'cannot be read'}: it was readable when the run "
-            "began; leave the photo folder alone until the run ends, then run again"
-        )
-    return img
+    then = "it was readable when the run began; leave the photo folder alone until the run ends, then run again"
+    return imread(path, flags, "photo", missing=f"is gone: {then}", broken=f"cannot be read: {then}")
 
 
 def _stored_pixels(path: Path) -> np.ndarray | None:
