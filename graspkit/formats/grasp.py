@@ -76,11 +76,11 @@ class GraspRect:
         below any use, so the last-bit differences of a CPU's vector code do not change the file's bytes."""
         px = PIXEL_DECIMALS
         return {
-            "x": round(float(self.x), px),
-            "y": round(float(self.y), px),
-            "angle": round(float(self.angle), ANGLE_DECIMALS),
-            "opening": round(float(self.opening), px),
-            "jaw": round(float(self.jaw), px),
+            "x": rounded(self.x, px),
+            "y": rounded(self.y, px),
+            "angle": rounded(self.angle, ANGLE_DECIMALS),
+            "opening": rounded(self.opening, px),
+            "jaw": rounded(self.jaw, px),
         }
 
 
