@@ -10,7 +10,6 @@ stereo pairs' epipolar lines) and a speckled ball. Deterministic: the same comma
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import numpy as np
 import trimesh
 
 sys.path.insert(0, str(Path(__file__).parent))
-from reconstruct_objects import _box_uv, _cylinder_uv, _noise, _on_board, write_library
+from reconstruct_objects import _box_uv, _cylinder_uv, _noise, _on_board, library_cli
 
 
 def _checker(size=1024, cell=48, a=(30, 200, 230), b=(160, 60, 20)) -> np.ndarray:
@@ -62,10 +61,7 @@ def objects(rng: np.random.Generator) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", type=Path, required=True)
-    args = ap.parse_args()
-    write_library(args.out, objects(np.random.default_rng(77)))
+    library_cli(objects, 77)
 
 
 if __name__ == "__main__":

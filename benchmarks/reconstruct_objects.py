@@ -185,11 +185,16 @@ def write_library(out: Path, objs: dict) -> None:
         print(f"{name}: {what}, {np.round(mesh.extents * 1000).astype(int).tolist()} mm")
 
 
-def main() -> None:
+def library_cli(make, seed: int) -> None:
+    """``--out DIR``: :func:`write_library` of ``make(numpy.random.default_rng(seed))`` (this and the held-out set)."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    write_library(args.out, objects(np.random.default_rng(19)))
+    write_library(args.out, make(np.random.default_rng(seed)))
+
+
+def main() -> None:
+    library_cli(objects, 19)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from reconstruct.dense import DenseConfig, agreeing, object_region, stereo_depths
+from reconstruct.dense import agreeing, object_region, stereo_depths
+from reconstruct.pipeline import ReconstructConfig
 
 
 def main() -> None:
@@ -34,7 +35,7 @@ def main() -> None:
     K = np.array(views[0]["K"], float).reshape(3, 3)
     ref = trimesh.load(args.reference, force="mesh")
     ref.apply_transform(np.array(cams.get("world_from_object", np.eye(4)), float).reshape(4, 4))
-    base = DenseConfig(baseline=(0.05, 0.20), block=3)  # as ReconstructConfig sets it
+    base = ReconstructConfig(name="x").dense  # the pipeline's stereo settings; agree_maps set per row below
     stereo = stereo_depths(args.photos / "images", K, float(views[0].get("radial_k1", 0.0)), poses, base)
     query = trimesh.proximity.ProximityQuery(ref)
     for m in (int(x) for x in args.maps.split(",")):
