@@ -54,6 +54,8 @@ class ImportConfig:
             raise UserError(f"--name must be lower-case letters, digits and _ (a letter first), got {self.name!r}")
         if not 10.0 <= self.density <= 25000.0:
             raise UserError(f"--density must be 10 to 25000 kg/m^3 (water is 1000), got {self.density:g}")
+        if not 1 <= self.coacd_max_hulls <= 256:
+            raise UserError(f"--max-hulls must be 1 to 256 convex parts, got {self.coacd_max_hulls}")
         if self.up not in UP_AXES:
             raise UserError(f"--up must be z, y or x, got {self.up!r}")
         if self.scale != "auto":

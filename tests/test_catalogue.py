@@ -178,3 +178,16 @@ def test_unknown_objects_and_roots_are_one_line_errors(tmp_path, capsys):
     )
     assert "--assets" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("hulls", ["0", "-1", "1000"])
+def test_a_max_hulls_coacd_cannot_take_is_refused_before_the_work(tmp_path, capsys, hulls):
+    import trimesh
+
+    trimesh.creation.box(extents=(0.05, 0.05, 0.1)).export(tmp_path / "box.obj")
+    rc = assets_main(
+        ["import", str(tmp_path / "box.obj"), "--name", "box", "--out", str(tmp_path / "lib"), "--max-hulls", hulls]
+    )
+    assert rc == 2
+    assert f"--max-hulls must be 1 to 256 convex parts, got {hulls}" in capsys.readouterr().err
+    assert not (tmp_path / "lib").exists()
