@@ -5,7 +5,7 @@
 For each seed, in one process, one after the other:
 - ``full``: the whole pipeline with the default simulated trials, plus writing every file
   (``make_scene`` + ``write_scene``), with its stage breakdown;
-- ``analytic``: the same with ``--grasp-trials 0 --grasp-turned-trials 0`` (analytic labels only);
+- ``analytic``: the same with ``--grasp-trials 0 --turned-trials 0`` (analytic labels only);
 - ``bare``: the same scene's physics and rendering alone: ``settle_layout`` (every attempt and drop batch:
   compose, compile, simulate), then one compile, one RGB and one depth render with a new renderer, as a
   script that only simulates and renders each scene would.

@@ -123,10 +123,10 @@ class SceneConfig:
             raise UserError("upright_probability must lie in [0, 1]")
         if self.drop_region[0] > self.table_size[0] or self.drop_region[1] > self.table_size[1]:
             raise UserError("drop_region must fit on the table")
-        for name in ("grasp_trials", "grasp_turned_trials"):
+        for name, flag in (("grasp_trials", "--grasp-trials"), ("grasp_turned_trials", "--turned-trials")):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
-                raise UserError(f"--{name.replace('_', '-')} must be a whole number >= 0, got {v}")
+                raise UserError(f"{flag} must be a whole number >= 0, got {v}")
         if self.max_attempts < 1 or self.grasp_candidates < 1 or self.drop_batch < 1:
             raise UserError("max_attempts, drop_batch and grasp_candidates must be >= 1")
 

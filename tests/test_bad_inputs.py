@@ -263,6 +263,7 @@ CASES = [
     ("build-size", "scenegen", lambda e: ["build", "--objects", "cola", "--width", "8", "--out", str(e.tmp / "s")], 2, "image size", False),
     ("build-assets-missing", "scenegen", lambda e: ["build", "--objects", "cola", "--assets", str(e.tmp / "nope"), "--out", str(e.tmp / "s")], 2, "--assets", False),
     ("build-distractor-unknown", "scenegen", lambda e: ["build", "--objects", "cola", "--distractors", "fork", "--out", str(e.tmp / "s")], 2, "unknown object fork in --distractors", False),
+    ("build-turned-trials", "scenegen", lambda e: ["build", "--objects", "cola", "--turned-trials", "-2", "--out", str(e.tmp / "s")], 2, "--turned-trials must be a whole number >= 0, got -2", False),
     ("build-seed", "scenegen", lambda e: ["build", "--objects", "cola", "--seed", "-1", "--out", str(e.tmp / "s")], 2, "--seed must be", False),
     ("build-out-file-overwrite", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("mine.txt", "my notes")), "--overwrite"], 2, "is a file, not a folder", False),
     ("build-out-foreign-overwrite", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.file("theirs/notes.txt", "x").parent), "--overwrite"], 2, "not written by graspkit", False),
