@@ -108,8 +108,8 @@ def _run(args: argparse.Namespace) -> int:
     if history is not None:
         read_history(history)
         check_creatable(history, "--history")
-    for cfg in configs:  # a bad --planner or bad weights fail before any work
-        make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights)
+    for cfg in configs:  # a bad --planner, bad weights or a target the detector cannot name fail before any work
+        make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights).check_targets(cfg.objects)
     if len(configs) == 1:
         return _run_one(configs[0], args.out, history, args.overwrite, single=True)
     summaries = {}

@@ -56,6 +56,10 @@ class Planner(Protocol):
         """One image grasp on an instance of the class ``target`` in ``obs``, or the cause why none."""
         ...
 
+    def check_targets(self, targets) -> None:
+        """Raise UserError, before any trial, for target objects this planner cannot plan for."""
+        ...
+
 
 class OraclePlanner:
     """The best simulation-verified grasp label of an instance of the target class (the most visible
@@ -64,6 +68,9 @@ class OraclePlanner:
     name = "oracle"
     needs_labels = True  # the scene's simulation-verified grasp labels
     weights: ClassVar[dict[str, Path]] = {}  # none: it reads the labels
+
+    def check_targets(self, targets) -> None:
+        """Any object: the oracle reads its labels."""
 
     def plan(self, obs: Observation, target: str) -> Plan:
         """The best tried-successful label of the most visible target instance, else its best untried analytic one."""
@@ -104,6 +111,9 @@ class FixedPlanner:
     def plan(self, obs: Observation, target: str) -> Plan:
         """The plan given at construction, whatever the frame."""
         return self._plan
+
+    def check_targets(self, targets) -> None:
+        """Any object: the plan is fixed."""
 
 
 def ground_truth_detections(scene: Scene) -> list[Detection]:
@@ -159,15 +169,34 @@ class DgbcmPlanner:
         self.name = f"dgbcm-{rule}" + ("-gt" if detector == "truth" else "")
         find = lambda _rgb: []  # noqa: E731 (the ground truth comes with the observation)
         self.weights = {"grasp": grasp}
+        self.classes: tuple[str, ...] | None = None  # what the detector can name (None: the true instances)
         if detector == "solov2":
             detector_file = weights_or_shipped(detector_weights, "detector", "--detector-weights")
             self.weights["detector"] = detector_file
-            find = solov2_detector(load_detector(detector_file, "--detector-weights"), min_score)
+            model = load_detector(detector_file, "--detector-weights")
+            self.classes = tuple(model.cfg.class_names)
+            find = solov2_detector(model, min_score)
         elif detector != "truth":
             raise ValueError(f"detector must be solov2 or truth, got {detector!r}")
         # With the true instances there is no detector to run beside the grasp network: it keeps both threads.
         threads = 2 if detector == "solov2" else 1
         self._dgbcm = DGBCM(find, load_grasp_net(grasp, "--grasp-weights"), rule=rule, threads=threads)
+
+    def check_targets(self, targets) -> None:
+        """Refuse target objects whose class the detector was not trained on: every trial of them would end
+        in 'no detection', a figure about the weights, not about grasping."""
+        from graspkit.errors import UserError
+
+        if self.classes is None:
+            return
+        unknown = sorted({assets.class_of(t) for t in targets} - set(self.classes))
+        if unknown:
+            raise UserError(
+                f"the detector ({self.weights['detector']}) was trained on {', '.join(self.classes)}, not on "
+                f"{', '.join(unknown)}: {self.name} could never find it; train a detector that knows it "
+                f"(`perception train-detector --init {self.weights['detector']}` on a dataset with it) and give it "
+                f"with --detector-weights, or use --planner oracle or {self.name}-gt (the true detections)"
+            )
 
     def plan(self, obs: Observation, target: str) -> Plan:
         """Detections and grasp candidates of the frame, matched by DG-BCM; timings and detections in ``info``."""

@@ -72,6 +72,7 @@ def run_benchmark(
     from tqdm import tqdm
 
     planner = make_planner(cfg.planner, cfg.grasp_weights, cfg.detector_weights, cfg.grasp_choice)
+    planner.check_targets(cfg.objects)
     keys = cfg.trial_keys()
     picture_keys = set(keys[:: max(1, len(keys) // max(cfg.pictures, 1))][: cfg.pictures])
     with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:

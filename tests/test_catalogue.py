@@ -191,3 +191,24 @@ def test_a_max_hulls_coacd_cannot_take_is_refused_before_the_work(tmp_path, caps
     assert rc == 2
     assert f"--max-hulls must be 1 to 256 convex parts, got {hulls}" in capsys.readouterr().err
     assert not (tmp_path / "lib").exists()
+
+
+def test_dgbcm_on_an_object_the_detector_was_not_trained_on_is_refused_before_any_trial(library, tmp_path, capsys):
+    """Every trial would end in 'no detection': a figure about the weights, not about grasping."""
+    import time
+
+    from grasp_eval.cli import main as eval_main
+    from grasp_eval.planners import make_planner
+
+    t0 = time.perf_counter()
+    out = tmp_path / "r"
+    args = ["run", "--objects", "cola,soap", "--trials", "1", "--clutter", "0", "--assets", str(library)]
+    assert eval_main([*args, "--planner", "oracle,dgbcm-box", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "trained on cola, cup, handset, apple, pear, not on soap" in err[0]
+    assert "--planner oracle or dgbcm-box-gt" in err[0]
+    assert not out.exists()  # not even the oracle's half of the report
+    assert time.perf_counter() - t0 < 30
+    make_planner("dgbcm-mask-gt").check_targets(["soap", "cola"])  # the true detections name any class
+    make_planner("oracle").check_targets(["soap"])
