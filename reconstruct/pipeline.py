@@ -538,9 +538,10 @@ def _texture(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface):
     )
 
 
-def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str]:
+def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core: bool = False) -> list[str]:
     """What the surface's agreement with its stereo (:func:`reconstruct.evaluate.stereo_agreement`) says is
-    likely wrong, one sentence each; none when it is within ``cfg``'s bounds."""
+    likely wrong, one sentence each; none when it is within ``cfg``'s bounds. ``board_core``: the board's
+    print held part of the shape (where stereo saw little), which the unsupported surface then comes from."""
     if not agreement:
         return []
     out = []
@@ -553,11 +554,21 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig) -> list[str
             "may be missing or carved too deep (or gloss misled the stereo); compare the mesh with the photos"
         )
     if bare > cfg.max_surface_unsupported:
-        out.append(
+        head = (
             f"{100 * bare:.0f}% of the mesh has no stereo point within {tol:g} mm (bound "
-            f"{100 * cfg.max_surface_unsupported:.0f}%): that surface comes from the silhouettes alone, so "
-            "concavities are filled and plain walls may be off; photograph it with more texture or light"
+            f"{100 * cfg.max_surface_unsupported:.0f}%): "
         )
+        if board_core:
+            out.append(
+                head + "that surface comes from the board's print and the silhouettes alone, so a plain top may "
+                "rise to a roof and concavities are filled; photograph it with some texture on it (stickers, "
+                "tape) or add a ring of photos from lower angles"
+            )
+        else:
+            out.append(
+                head + "that surface comes from the silhouettes alone, so concavities are filled and plain walls "
+                "may be off; photograph it with more texture or light"
+            )
     return out
 
 
@@ -595,14 +606,10 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         },
         "reconstruct_config": to_jsonable(cfg),  # the resolved ReconstructConfig the run used
     }
-    warnings = surface_warnings(surface.agreement, cfg)
-    if surface.board_hull and any(b and b["core_used"] for b in surface.board_hull):
-        cover = min(b["stereo_cover"] for b in surface.board_hull if b and b["core_used"])
-        warnings.append(
-            f"stereo saw only {100 * cover:.0f}% of the object, so its shape comes from the board and the "
-            "silhouettes: a plain top may rise to a roof and concavities are filled; photograph it with some texture "
-            "on it (stickers, tape) or add a ring of photos from lower angles"
-        )
+    # The board's print warns through the final surface check only: a set's own stereo cover (its board core's
+    # shell) said "stereo saw only 5%" of the two-set cola, whose mesh both sets' stereo support (F@2mm 0.98).
+    core = bool(surface.board_hull) and any(b and b["core_used"] for b in surface.board_hull)
+    warnings = surface_warnings(surface.agreement, cfg, board_core=core)
     if warnings:
         facts["warnings"] = warnings
     if surface.registration is not None:

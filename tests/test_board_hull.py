@@ -95,8 +95,8 @@ def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(
     hull = facts["reconstruction"]["board_hull"][0]
     assert hull["core_used"]
     assert hull["stereo_cover"] < 0.5
-    assert any("shape comes from the board and the silhouettes" in w for w in facts["warnings"])
-    assert "shape comes from the board and the silhouettes" in (tmp_path / "block" / "README.md").read_text()
+    assert any("comes from the board's print and the silhouettes alone" in w for w in facts["warnings"])
+    assert "comes from the board's print and the silhouettes alone" in (tmp_path / "block" / "README.md").read_text()
     import trimesh
 
     solid = trimesh.load(tmp_path / "block" / "meshes" / "block_watertight.obj", force="mesh")

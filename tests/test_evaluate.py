@@ -116,6 +116,11 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert cap["stereo_off_surface"] < 0.01
     assert cap["surface_unsupported"] > 0.7
     assert any("silhouettes alone" in w for w in surface_warnings(cap, cfg))
+    # The board's print held the shape: said once, and only where the final surface lacks stereo (the two-set
+    # cola's sets had little stereo each, its mesh has it all round: no warning).
+    (warning,) = [w for w in surface_warnings(cap, cfg, board_core=True) if "no stereo point" in w]
+    assert "board's print and the silhouettes alone" in warning
+    assert surface_warnings(good, cfg, board_core=True) == []
     # The run checks against its confirmed depths (here the cap) and counts every depth as support: the cap's
     # points then say nothing is off, and the whole surface is held.
     both = stereo_agreement(seen[seen[:, 2] > 0.024], solid, support=seen)
