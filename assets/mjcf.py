@@ -57,6 +57,9 @@ class AssetSpec:
     coacd_max_hulls: int = 16
     hull_volume_ratio_max: float = 1.15  # stated bound: sum of hull volumes / mesh volume
     condim: int = 6
+    # > 0: a solid whose convex hull is at most this much larger (0.05: 5%) gets that one hull instead of
+    # CoACD's parts (a reconstructed ball's dents of noise: 16 parts in 117 s, against one in 2 s).
+    single_hull_within: float = 0.0
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
@@ -84,11 +87,20 @@ def mass_properties(mesh: trimesh.Trimesh, density: float) -> dict:
 
 
 def convex_hulls(
-    mesh: trimesh.Trimesh, threshold: float, max_hulls: int, seed: int = 0, max_vertices: int = 256
+    mesh: trimesh.Trimesh,
+    threshold: float,
+    max_hulls: int,
+    seed: int = 0,
+    max_vertices: int = 256,
+    single_within: float = 0.0,
 ) -> list[trimesh.Trimesh]:
     """CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
-    ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256)."""
+    ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256).
+    ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull."""
     import coacd
+
+    if single_within > 0 and mesh.convex_hull.volume <= (1.0 + single_within) * mesh.volume:
+        threshold, max_hulls = 1.0, 1  # no cut: CoACD gives the one hull, decimated as its parts are
 
     coacd.set_log_level("error")
     parts = coacd.run_coacd(
@@ -224,7 +236,9 @@ def write_asset(
         for mesh_name, v, f, uv, _ in visual_parts:
             write_obj(meshes / f"{mesh_name}.obj", v, f, uv)
         write_obj(meshes / f"{spec.name}_watertight.obj", watertight.vertices, watertight.faces)
-        hulls = convex_hulls(watertight, spec.coacd_threshold, spec.coacd_max_hulls, coacd_seed)
+        hulls = convex_hulls(
+            watertight, spec.coacd_threshold, spec.coacd_max_hulls, coacd_seed, single_within=spec.single_hull_within
+        )
         for k, hull in enumerate(hulls):
             write_obj(meshes / f"{spec.name}_collision_{k}.obj", hull.vertices, hull.faces)
         mp = mass_properties(watertight, spec.density)
@@ -249,7 +263,19 @@ def write_asset(
             "hull_count": len(hulls),
             "hull_volume_ratio": hull_volume / mp["volume"],
             "hull_volume_ratio_max": spec.hull_volume_ratio_max,
-            "coacd": {"threshold": spec.coacd_threshold, "max_convex_hull": spec.coacd_max_hulls, "seed": coacd_seed},
+            "coacd": {
+                "threshold": spec.coacd_threshold,
+                "max_convex_hull": spec.coacd_max_hulls,
+                "seed": coacd_seed,
+                **(
+                    {
+                        "single_hull_within": spec.single_hull_within,
+                        "convex_hull_volume_ratio": float(watertight.convex_hull.volume / mp["volume"]),
+                    }
+                    if spec.single_hull_within > 0
+                    else {}
+                ),
+            },
             **(extra_facts or {}),
             "provenance": provenance(),
         }
@@ -258,6 +284,19 @@ def write_asset(
             write_json(tmp / name, content)
         (tmp / "README.md").write_text(_readme(spec, facts, provenance_steps))
     return out_dir / f"{spec.name}.xml"
+
+
+def _hull_row(spec: AssetSpec, facts: dict) -> str:
+    """The README's row on the collision hulls: CoACD's parts, or the one hull of a nearly convex solid."""
+    ratio = facts["coacd"].get("convex_hull_volume_ratio", np.inf)
+    if ratio <= 1.0 + spec.single_hull_within:
+        return (
+            f"| convex hulls | 1: the solid's own convex hull, {100 * (ratio - 1):.1f}% larger than the solid (within "
+            f"{100 * spec.single_hull_within:g}%: no CoACD cut) |"
+        )
+    return (
+        f"| convex hulls (CoACD threshold {spec.coacd_threshold}, max {spec.coacd_max_hulls}) | {facts['hull_count']} |"
+    )
 
 
 def _readme(spec: AssetSpec, facts: dict, steps: list[str]) -> str:
@@ -281,7 +320,7 @@ def _readme(spec: AssetSpec, facts: dict, steps: list[str]) -> str:
         f"| density (stated) | {spec.density:g} kg/m^3 |",
         f"| mass | {facts['mass_kg'] * 1000:.1f} g |",
         f"| friction (sliding, torsional, rolling) | {_fmt(spec.friction)} |",
-        f"| convex hulls (CoACD threshold {spec.coacd_threshold}, max {spec.coacd_max_hulls}) | {facts['hull_count']} |",
+        _hull_row(spec, facts),
         f"| hull volume / mesh volume | {facts['hull_volume_ratio']:.3f} (bound: <= {spec.hull_volume_ratio_max}) |",
         "",
         "Mass and inertia come from the watertight mesh (`meshes/*_watertight.obj`) at the stated density, not",

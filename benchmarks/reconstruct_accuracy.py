@@ -221,7 +221,12 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 "registered": facts["reconstruction"]["registered"],
                 "photos": facts["reconstruction"]["photos"],
                 "run_wall_s": round(wall, 1),
-                "stage_s": facts["reconstruction"]["seconds"],
+                # The run's own stage times, and the rest of the wall time: the asset folder (CoACD's hulls, the
+                # resting-pose drop, the files) and the comparison with the reference (up to 490 s of the can's 660).
+                "stage_s": {
+                    **facts["reconstruction"]["seconds"],
+                    "asset_and_reference_s": round(wall - sum(facts["reconstruction"]["seconds"].values()), 1),
+                },
                 "surface_check": facts["reconstruction"].get("surface_check"),
                 "board_hull": facts["reconstruction"].get("board_hull"),
                 "warnings": facts.get("warnings", []),

@@ -52,6 +52,9 @@ class ReconstructConfig:
     min_registered_fraction: float = 0.6
     coacd_threshold: float = 0.05
     coacd_max_hulls: int = 16
+    # A solid within 5% of its convex hull's volume collides as that one hull (assets.mjcf.AssetSpec): 10 of the
+    # benchmark's 15 reconstructions are (1.004-1.049), their excess the dents of stereo and carving noise.
+    single_hull_within: float = 0.05
     # Neighbour pairs 5-20 cm apart: on 48 views at 640x480 with SfM poses, 5-30 cm kept 13 pairs and the
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
     # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
@@ -88,6 +91,10 @@ class ReconstructConfig:
         if not 0 <= self.board_weight <= 100:
             raise UserError(
                 f"--board-weight must be 0..100 (0: no bundle adjustment with the board), got {self.board_weight}"
+            )
+        if not 0 <= self.single_hull_within <= 0.5:
+            raise UserError(
+                f"single_hull_within must be 0..0.5 (0: always CoACD's parts), got {self.single_hull_within}"
             )
 
 
@@ -724,6 +731,8 @@ def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         # A reconstructed surface is bumpier than a procedural one, and its hulls cover a little more
         # (1.15 on the 48-view test capture of the cola, against 1.03 for the procedural can).
         hull_volume_ratio_max=1.2,
+        # Dents of a few tenths of a millimetre made CoACD cut a reconstructed ball into 16 parts in 117 s.
+        single_hull_within=cfg.single_hull_within,
     )
     material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
     write_asset(

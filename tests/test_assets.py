@@ -1,5 +1,6 @@
 """Every asset folder: Menagerie layout, compiles, steps without warnings, rests upright, sane hulls."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -150,3 +151,42 @@ def test_cola_ends_carry_print_that_stereo_can_match():
             found[end] = len(sift.detect(cv2.cvtColor(renderer.render(), cv2.COLOR_RGB2GRAY), disc))
     assert found["lid"] >= 20, found
     assert found["base"] >= 20, found
+
+
+def test_a_nearly_convex_solid_collides_as_its_one_hull_and_a_concave_one_as_coacd_parts(tmp_path: Path):
+    """Reconstructions carry dents of stereo noise: CoACD cut such a ball into 16 parts in 117 s. Within
+    ``single_hull_within`` of its convex hull a solid gets that hull; a concave solid still gets CoACD's parts."""
+    import time
+
+    from assets.mjcf import AssetSpec, Material, convex_hulls, write_asset
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.04)
+    rng = np.random.default_rng(3)
+    ball.vertices *= 1.0 - 0.03 * rng.random((len(ball.vertices), 1))  # dents of up to 1.2 mm
+    ball.apply_translation([0, 0, 0.04])
+    assert ball.is_watertight
+    assert 1.0 < ball.convex_hull.volume / ball.volume < 1.05
+    spec = AssetSpec("dented", 0, 500.0, (0.8, 0.01, 0.001), "a dented ball", hull_volume_ratio_max=1.2)
+    t0 = time.perf_counter()
+    write_asset(
+        dataclasses.replace(spec, single_hull_within=0.05),
+        ball,
+        [("dented", ball.vertices, ball.faces, None, "dented")],
+        {"dented": Material(rgba=(0.8, 0.2, 0.2, 1.0))},
+        tmp_path / "dented",
+        ["a test"],
+    )
+    assert time.perf_counter() - t0 < 30
+    test_hulls_and_mesh(tmp_path / "dented")  # convex, covering, within the bound
+    facts = json.loads((tmp_path / "dented" / "asset.json").read_text())
+    assert facts["hull_count"] == 1
+    assert facts["coacd"]["single_hull_within"] == 0.05
+    assert "the solid's own convex hull" in (tmp_path / "dented" / "README.md").read_text()
+    test_rests_upright_without_warnings(tmp_path / "dented")
+    # An L-shaped bar: its convex hull is 40% larger, so it is cut, whatever the setting.
+    import shapely
+
+    ell = shapely.Polygon([(0, 0), (0.06, 0), (0.06, 0.02), (0.02, 0.02), (0.02, 0.06), (0, 0.06)])
+    ell = trimesh.creation.extrude_polygon(ell, 0.02)
+    assert ell.convex_hull.volume / ell.volume > 1.2
+    assert len(convex_hulls(ell, 0.05, 16, single_within=0.05)) >= 2
