@@ -100,7 +100,9 @@ def convex_hulls(
     import coacd
 
     if single_within > 0 and mesh.convex_hull.volume <= (1.0 + single_within) * mesh.volume:
-        threshold, max_hulls = 1.0, 1  # no cut: CoACD gives the one hull, decimated as its parts are
+        # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
+        # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096).
+        threshold, max_hulls, max_vertices = 1.0, 1, 4 * max_vertices
 
     coacd.set_log_level("error")
     parts = coacd.run_coacd(
