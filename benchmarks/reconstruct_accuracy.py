@@ -293,6 +293,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
 
 # Issue 19's targets for every object with the default capture; the median F@2mm must reach 0.95.
 TARGETS = {"chamfer_mm": 1.0, "fscore_2mm": 0.90, "volume_error": 0.05}
+SPEED_S = 150  # issue 19 point 6: one set of 36-48 photos on 2 cores (meaningful on an idle machine only)
 
 
 def _summary(objects: dict) -> dict:
@@ -323,7 +324,11 @@ def _summary(objects: dict) -> dict:
         "worst": {"object": worst, "fscore_2mm": rows[worst]["fscore_2mm"], "chamfer_mm": rows[worst]["chamfer_mm"]}
         if worst
         else None,
-        "targets": {**TARGETS, "median_fscore_2mm": 0.95},
+        "targets": {**TARGETS, "median_fscore_2mm": 0.95, "run_wall_s": SPEED_S},
+        # Two-set runs (--turned-over) reconstruct twice the photos: the speed goal is for one set.
+        "over_speed_goal": sorted(
+            n for n, r in rows.items() if "turned_over" not in r and r.get("run_wall_s", 0) > SPEED_S
+        ),
     }
 
 
