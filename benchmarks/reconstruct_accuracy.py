@@ -324,7 +324,8 @@ def _summary(objects: dict) -> dict:
         "worst": {"object": worst, "fscore_2mm": rows[worst]["fscore_2mm"], "chamfer_mm": rows[worst]["chamfer_mm"]}
         if worst
         else None,
-        "targets": {**TARGETS, "median_fscore_2mm": 0.95, "run_wall_s": SPEED_S},
+        "targets": {**TARGETS, "median_fscore_2mm": 0.95},
+        "speed_goal_s": SPEED_S,
         # Two-set runs (--turned-over) reconstruct twice the photos: the speed goal is for one set.
         "over_speed_goal": sorted(
             n for n, r in rows.items() if "turned_over" not in r and r.get("run_wall_s", 0) > SPEED_S
