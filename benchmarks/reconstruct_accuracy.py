@@ -225,7 +225,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 # resting-pose drop, the files) and the comparison with the reference (up to 490 s of the can's 660).
                 "stage_s": {
                     **facts["reconstruction"]["seconds"],
-                    "asset_and_reference_s": round(wall - sum(facts["reconstruction"]["seconds"].values()), 1),
+                    "asset_and_reference_s": round(wall - _staged_s(facts["reconstruction"]["seconds"]), 1),
                 },
                 "surface_check": facts["reconstruction"].get("surface_check"),
                 "board_hull": facts["reconstruction"].get("board_hull"),
@@ -289,6 +289,15 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     out["summary"] = _summary(out["objects"])
     out["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(out, indent=2))
+
+
+def _staged_s(seconds: dict) -> float:
+    """The wall time the run's own stage times cover: the two photo sets are registered side by side, so the
+    longer set's registration counts, then the stages after it."""
+    register = ("prepare_s", "board_detect_s", "sfm_s", "board_s")
+    sets = [sum(seconds.get(p + k, 0.0) for k in register) for p in ("", "turned_over_")]
+    after = sum(v for k, v in seconds.items() if k not in register and not k.startswith("turned_over_"))
+    return max(sets) + after
 
 
 # Issue 19's targets for every object with the default capture; the median F@2mm must reach 0.95.
