@@ -86,6 +86,11 @@ def mass_properties(mesh: trimesh.Trimesh, density: float) -> dict:
     }
 
 
+def nearly_convex(mesh: trimesh.Trimesh, within: float) -> bool:
+    """Whether ``within`` > 0 and the mesh's convex hull is at most that fraction larger than it in volume."""
+    return within > 0 and mesh.convex_hull.volume <= (1.0 + within) * mesh.volume
+
+
 def convex_hulls(
     mesh: trimesh.Trimesh,
     threshold: float,
@@ -99,7 +104,7 @@ def convex_hulls(
     ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull."""
     import coacd
 
-    if single_within > 0 and mesh.convex_hull.volume <= (1.0 + single_within) * mesh.volume:
+    if nearly_convex(mesh, single_within):
         # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
         # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096).
         threshold, max_hulls, max_vertices = 1.0, 1, 4 * max_vertices
@@ -272,6 +277,7 @@ def write_asset(
                 **(
                     {
                         "single_hull_within": spec.single_hull_within,
+                        "one_hull": nearly_convex(watertight, spec.single_hull_within),  # as convex_hulls chose
                         "convex_hull_volume_ratio": float(watertight.convex_hull.volume / mp["volume"]),
                     }
                     if spec.single_hull_within > 0
@@ -290,8 +296,8 @@ def write_asset(
 
 def _hull_row(spec: AssetSpec, facts: dict) -> str:
     """The README's row on the collision hulls: CoACD's parts, or the one hull of a nearly convex solid."""
-    ratio = facts["coacd"].get("convex_hull_volume_ratio", np.inf)
-    if ratio <= 1.0 + spec.single_hull_within:
+    if facts["coacd"].get("one_hull"):
+        ratio = facts["coacd"]["convex_hull_volume_ratio"]
         return (
             f"| convex hulls | 1: the solid's own convex hull, {100 * (ratio - 1):.1f}% larger than the solid (within "
             f"{100 * spec.single_hull_within:g}%: no CoACD cut) |"

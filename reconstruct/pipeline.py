@@ -615,7 +615,7 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
     }
     # The board's print warns through the final surface check only: a set's own stereo cover (its board core's
     # shell) said "stereo saw only 5%" of the two-set cola, whose mesh both sets' stereo support (F@2mm 0.98).
-    core = bool(surface.board_hull) and any(b and b["core_used"] for b in surface.board_hull)
+    core = any(b and b["core_used"] for b in surface.board_hull or [])
     warnings = surface_warnings(surface.agreement, cfg, board_core=core)
     if warnings:
         facts["warnings"] = warnings

@@ -181,6 +181,7 @@ def test_a_nearly_convex_solid_collides_as_its_one_hull_and_a_concave_one_as_coa
     facts = json.loads((tmp_path / "dented" / "asset.json").read_text())
     assert facts["hull_count"] == 1
     assert facts["coacd"]["single_hull_within"] == 0.05
+    assert facts["coacd"]["one_hull"]
     assert "the solid's own convex hull" in (tmp_path / "dented" / "README.md").read_text()
     test_rests_upright_without_warnings(tmp_path / "dented")
     # An L-shaped bar: its convex hull is 40% larger, so it is cut, whatever the setting.
