@@ -5,12 +5,14 @@
 SOLOv2 (improved and original, the shipped CPU configuration): the network alone at 640x480 and
 320x240 input (padded to multiples of 32), fp32 and bf16 autocast + channels_last; ``detect()`` on a
 640x480 frame (what DG-BCM calls: the frame is resized to half, masks are brought back to full size);
-one training step at batch 4 and 320x256 (bf16).
+one training step at batch 4 and 320x256 (in the precision the trainer picks on this CPU). Where the CPU has no
+bf16 kernels, each bf16 row is one pass (they take seconds).
 
 Grasp network (improved and original, channel size 32): one forward pass at 224x224 and at 320x240
 (the half-scale frame DG-BCM feeds it), fp32 and bf16 autocast + channels_last. DG-BCM end to end on a
 generated 640x480 frame with the shipped weights (or ``--weights``): SOLOv2, resize, grasp network,
-post-processing, peak search and matching, with each network's share; with the ground truth's detections
+post-processing, peak search and matching, with each network's share, in the precision DG-BCM picks on this CPU
+(bf16 autocast only where the CPU has bf16 kernels: ``cpu`` and ``dgbcm_precision`` say which); with the ground truth's detections
 (the grasp side alone); the networks one after the other on 2 threads, and side by side on one thread
 each (``DGBCM``'s default on 2 threads).
 """
@@ -41,10 +43,12 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
     args = ap.parse_args()
     torch.set_num_threads(2)
 
-    def timed(fn) -> float:
+    from perception.inference import native_bf16
+
+    def timed(fn, repeats: int | None = None) -> float:
         fn()
         t = []
-        for _ in range(args.repeats):
+        for _ in range(repeats or args.repeats):
             t0 = time.perf_counter()
             fn()
             t.append(time.perf_counter() - t0)
@@ -59,12 +63,21 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
         with torch.no_grad():
             res[f"{prefix}{w}x{h}_fp32"] = timed(lambda: net(x))
             net_cl, x_cl = net.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                res[f"{prefix}{w}x{h}_bf16_channels_last"] = timed(lambda: net_cl(x_cl))
+            with torch.autocast("cpu", dtype=torch.bfloat16):  # without bf16 kernels: seconds a pass, once
+                res[f"{prefix}{w}x{h}_bf16_channels_last"] = timed(lambda: net_cl(x_cl), None if native_bf16() else 1)
         net.to(memory_format=torch.contiguous_format)
         return res
 
-    out = {"threads": 2, "solov2_ms": {}, "grasp_net_ms": {}}
+    # Without oneDNN's bf16 kernels (AVX2 alone) bf16 autocast is many times slower than fp32, and DG-BCM,
+    # detect() and training then run in fp32 (perception.inference.resolve_bf16): the figures say which.
+    cpu = {"capability": torch.backends.cpu.get_cpu_capability(), "native_bf16": native_bf16()}
+    out = {
+        "threads": 2,
+        "cpu": cpu,
+        "dgbcm_precision": "bf16" if native_bf16() else "fp32",
+        "solov2_ms": {},
+        "grasp_net_ms": {},
+    }
     from perception.inference import detect, load_detector
     from perception.solov2 import SOLOv2, SOLOv2Config, solo_loss
 
@@ -85,14 +98,14 @@ def main() -> None:  # noqa: PLR0915 (a benchmark script: set-up, timed loops, o
         labels = [torch.tensor([0, 3]) for _ in range(4)]
 
         def step(train=train, opt=opt, xb=xb, masks=masks, labels=labels) -> None:
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=native_bf16()):  # as the trainer picks
                 outputs = train(xb)
             loss, _ = solo_loss(train, outputs, masks, labels, (256, 320))
             opt.zero_grad()
             loss.backward()
             opt.step()
 
-        res["train_step_batch4_320x256_bf16"] = timed(step)
+        res[f"train_step_batch4_320x256_{'bf16' if native_bf16() else 'fp32'}"] = timed(step, 3)
         out["solov2_ms"][name] = res
     shipped_detector = None
     if args.detector_weights or SHIPPED_DETECTOR.exists():

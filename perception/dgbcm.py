@@ -142,11 +142,14 @@ class DGBCM:
         scale: float = 0.5,
         candidates: int = 60,
         min_distance: int = 4,
-        bf16: bool = True,
+        bf16: bool | None = None,
         threads: int = 2,
     ):
         self.detector, self.model, self.rule = detector, grasp_model, rule
-        self.scale, self.candidates, self.min_distance, self.bf16 = scale, candidates, min_distance, bf16
+        self.scale, self.candidates, self.min_distance = scale, candidates, min_distance
+        from perception.inference import resolve_bf16
+
+        self.bf16 = resolve_bf16(bf16)  # None: bf16 autocast only where the CPU computes it natively
         self._pool = None
         if threads >= 2:
             import torch

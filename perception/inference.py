@@ -7,6 +7,7 @@ network: ``model`` (a SOLOv2 config) for the detector, ``net`` (a GraspNet confi
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -36,6 +37,24 @@ CLASSES = tuple(CATEGORY_IDS)  # the labels of weights that name no classes (all
 #: kind -> (the metadata key naming its network, what the weights are)
 _KINDS = {"detector": ("model", "SOLOv2 detector weights"), "grasp": ("net", "grasp-network weights")}
 _FLAGS = {"detector": "--detector-weights", "grasp": "--grasp-weights"}
+
+
+@functools.cache
+def native_bf16() -> bool:
+    """Whether this CPU has oneDNN's bf16 kernels (AVX-512 or AMX). Without them (AVX2 alone) bf16 autocast
+    runs a reference path: the grasp network's transposed convolutions ~30x and SOLOv2 ~4x slower than
+    float32 (docs/results-perception.md), so there float32 is the faster and the default."""
+    import torch
+
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_bf16(bf16: bool | None) -> bool:
+    """``bf16`` as given, or (None: auto) bf16 autocast only where the CPU computes it natively."""
+    return native_bf16() if bf16 is None else bool(bf16)
 
 
 def weights_or_shipped(given: str | Path | None, kind: str, flag: str) -> Path:
@@ -137,10 +156,10 @@ def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
 
 
 def detect(
-    model: SOLOv2, rgb: np.ndarray, scale: float = 0.5, bf16: bool = True
+    model: SOLOv2, rgb: np.ndarray, scale: float = 0.5, bf16: bool | None = None
 ) -> list[tuple[str, float, tuple, np.ndarray]]:
     """(H, W, 3) uint8 RGB -> [(label, score, box (x0, y0, x1, y1) in pixels, mask (H, W) bool)], highest
-    score first. One image, CPU; the network sees it at ``scale``."""
+    score first. One image, CPU; the network sees it at ``scale``; ``bf16`` None: :func:`resolve_bf16`."""
     import torch
 
     from perception.solov2 import predict
@@ -149,7 +168,7 @@ def detect(
     sh, sw = round(h * scale), round(w * scale)
     small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
     x = torch.from_numpy(small).permute(2, 0, 1).float().div(255.0)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=resolve_bf16(bf16)):
         instances = predict(model, x.contiguous(), valid=(sh, sw), out_size=(h, w))
     names = model.cfg.class_names
     out = []
@@ -163,13 +182,14 @@ def detect(
     return out
 
 
-def predict_maps(model: GraspNet, x: np.ndarray, bf16: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(C, H, W) normalised input -> post-processed (quality, angle in rad, opening in pixels) maps (H, W)."""
+def predict_maps(model: GraspNet, x: np.ndarray, bf16: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, H, W) normalised input -> post-processed (quality, angle in rad, opening in pixels) maps (H, W);
+    ``bf16`` None: :func:`resolve_bf16`."""
     import torch
 
     from perception.grasp_metric import post_process
 
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=resolve_bf16(bf16)):
         t = torch.from_numpy(x[None]).contiguous(memory_format=torch.channels_last)
         q, cos, sin, w = (o.float()[0, 0].numpy() for o in model(t))
     return post_process(q, cos, sin, w)

@@ -3,6 +3,7 @@ weights, the curves picture, and the training loop itself (:func:`train_loop`)."
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -17,6 +18,21 @@ from graspkit.provenance import provenance, write_json
 
 if TYPE_CHECKING:
     import torch
+
+
+def resolve_run_bf16(cfg: Any, out: Path) -> Any:
+    """``cfg`` with ``bf16`` None (auto) made a bool: what the run in ``out`` began with (a resumed run keeps
+    its numerics), else bf16 only where the CPU computes it natively (:func:`perception.inference.native_bf16`)."""
+    if cfg.bf16 is not None:
+        return cfg
+    from perception.inference import native_bf16
+
+    bf16 = native_bf16()
+    cfg_file = Path(out) / "config.json"
+    if cfg_file.is_file():  # open_run says what is wrong with a folder this cannot read
+        with contextlib.suppress(json.JSONDecodeError, KeyError, TypeError, AttributeError, OSError):
+            bf16 = bool(json.loads(cfg_file.read_text())["config"].get("bf16", bf16))
+    return dataclasses.replace(cfg, bf16=bf16)
 
 
 def open_run(out: Path, cfg: Any) -> Path:

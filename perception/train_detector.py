@@ -5,7 +5,7 @@ Data: a ``scenegen dataset`` split's ``coco.json`` (visible RLE masks), read wit
 with ``zoom`` (lo, hi), a random zoom of each image by a log-uniform factor, cropped or padded back to the
 frame size (scale jitter: objects at other sizes than the 480 training scenes show them at).
 Schedule (sec. 4.2.1): SGD, momentum 0.9, weight decay 1e-4, linear warm-up then cosine decay of the
-learning rate over the whole run; bf16 autocast. ``train_detector(cfg, out)`` writes ``config.json``,
+learning rate over the whole run; bf16 autocast where the CPU has bf16 kernels. ``train_detector(cfg, out)`` writes ``config.json``,
 ``last.pt`` (resume: rerun the same command), ``last.safetensors`` / ``best.safetensors`` (fp16),
 ``log.csv`` and ``curves.png``. ``evaluate_detector`` runs pycocotools' COCOeval (segm and bbox) on a
 split at full resolution and reports the paper's Table 1 columns, per-class AP and latency.
@@ -28,7 +28,7 @@ import numpy as np
 from graspkit.errors import UserError
 from graspkit.files import check_input_dir, imread, imwrite, read_json
 from perception.inference import CLASSES, _pad, detect
-from perception.runs import Checkpoint, Schedule, open_run, plot_curves, save_fp16, train_loop
+from perception.runs import Checkpoint, Schedule, open_run, plot_curves, resolve_run_bf16, save_fp16, train_loop
 from perception.solov2 import SOLOv2Config
 
 if TYPE_CHECKING:
@@ -51,7 +51,7 @@ class TrainDetectorConfig:
     warmup_steps: int = 200
     scale: float = 0.5
     seed: int = 0
-    bf16: bool = True
+    bf16: bool | None = None  # None: bf16 autocast where the CPU computes it natively (resolved, recorded)
     threads: int = 2
     flip: bool = True
     zoom: tuple[float, float] = (1.0, 1.0)  # per-image zoom factor range (1, 1: none)
@@ -302,6 +302,7 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
 
     torch.set_num_threads(cfg.threads)
     cfg = with_data_classes(cfg)
+    cfg = resolve_run_bf16(cfg, out)
     out = open_run(out, cfg)
     trainer = _DetectorTrainer(cfg, out)
     ckpt = Checkpoint(out, trainer.model, trainer.opt)

@@ -10,8 +10,8 @@
 
 Adam (lr 1e-3, as GR-ConvNet), constant, or with ``decay_epochs`` > 0 a cosine over the last
 ``decay_epochs`` epochs down to 1% of it (GR-ConvNet keeps it constant; its validation accuracy then swings
-from epoch to epoch, and the best-epoch pick with it); batch 8, bf16 autocast and channels_last (both nearly halve a step on
-an AVX-512-BF16 CPU), one seed for the weights, the order of the images and the augmentation.
+from epoch to epoch, and the best-epoch pick with it); batch 8, channels_last, and bf16 autocast where the CPU has bf16
+kernels (they nearly halve a step on an AVX-512-BF16 CPU; on AVX2 alone bf16 is many times slower), one seed for the weights, the order of the images and the augmentation.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from perception.grasp_data import GraspDataset, cornell, generated_split, jacqua
 from perception.grasp_metric import correct, detect_grasps
 from perception.grasp_net import GraspNetConfig
 from perception.inference import predict_maps
-from perception.runs import Checkpoint, Schedule, open_run, plot_curves, save_fp16, train_loop
+from perception.runs import Checkpoint, Schedule, open_run, plot_curves, resolve_run_bf16, save_fp16, train_loop
 
 if TYPE_CHECKING:
     from perception.grasp_net import GraspNet
@@ -49,7 +49,7 @@ class TrainGraspConfig:
     scale: float = 0.5  # image scale the network works at (our 640x480 scenes -> 320x240)
     seed: int = 0
     augment: bool = True  # GR-ConvNet's rotation and zoom, and a random crop shift
-    bf16: bool = True
+    bf16: bool | None = None  # None: bf16 autocast where the CPU computes it natively (resolved, recorded)
     threads: int = 2
     val_fraction: float = 0.1  # Cornell / Jacquard only (generated data has its val split)
     split_by: str = "image"  # Cornell / Jacquard: "image" or "object"
@@ -105,7 +105,9 @@ def make_model(net: GraspNetConfig) -> GraspNet:
     return GraspNet(net)
 
 
-def evaluate(model: GraspNet, files: list, crop: int, scale: float, bf16: bool = True, channels: str = "rgbd") -> dict:
+def evaluate(
+    model: GraspNet, files: list, crop: int, scale: float, bf16: bool | None = None, channels: str = "rgbd"
+) -> dict:
     """GR-ConvNet's accuracy: the top quality peak of each image against its rectangles (crop at the
     grasps' centre, no augmentation); plus the latency of a forward pass.
 
@@ -145,6 +147,7 @@ def evaluate(model: GraspNet, files: list, crop: int, scale: float, bf16: bool =
 def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_steps: int | None = None) -> dict:
     """Train (or resume) into ``out``. ``max_steps`` stops early (tests). Returns the last evaluation."""
     torch = _torch(cfg.threads)
+    cfg = resolve_run_bf16(cfg, out)
     out = open_run(out, cfg)
     trainer = _GraspTrainer(cfg, out, torch)
     ckpt = Checkpoint(out, trainer.model, trainer.opt)

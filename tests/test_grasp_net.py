@@ -176,6 +176,31 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
         train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3), run, progress=False)
 
 
+def test_auto_precision_is_recorded_and_a_resumed_run_keeps_the_precision_it_began_with(dataset_dir, tmp_path):
+    from perception.inference import native_bf16
+
+    tiny = {
+        "data": str(dataset_dir),
+        "epochs": 3,  # 3 training scenes, batch 3: a step an epoch
+        "batch": 3,
+        "crop": 32,
+        "augment": False,
+        "log_every": 1,
+        "net": GraspNetConfig(channels=4),
+    }
+    fresh = tmp_path / "fresh"
+    train_grasp(TrainGraspConfig(**tiny), fresh, progress=False, max_steps=1)
+    # auto (None) is resolved before the run is written: the folder says what the run computed in
+    assert json.loads((fresh / "config.json").read_text())["config"]["bf16"] is native_bf16()
+    run = tmp_path / "run"
+    train_grasp(TrainGraspConfig(**tiny, bf16=not native_bf16()), run, progress=False, max_steps=1)
+    train_grasp(TrainGraspConfig(**tiny), run, progress=False, max_steps=2)  # auto resumes in the run's own
+    assert json.loads((run / "config.json").read_text())["config"]["bf16"] is (not native_bf16())
+    assert [int(r["step"]) for r in csv.DictReader((run / "log.csv").open()) if r["loss"]][-1] == 2
+    with pytest.raises(UserError, match="another config"):  # asked for the other precision: refused
+        train_grasp(TrainGraspConfig(**tiny, bf16=native_bf16()), run, progress=False, max_steps=3)
+
+
 def test_learning_rate_is_constant_then_decays_over_the_last_epochs():
     from perception.train_grasp import learning_rate
 
