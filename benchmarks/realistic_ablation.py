@@ -1,7 +1,7 @@
 """Which part of the realistic capture costs a reconstruction its accuracy: each part on its own.
 
     python benchmarks/realistic_ablation.py --library data/rec_objects --object box_fine_texture --work DIR
-        [--variants default,realistic,exposure_only,...] [--seed 2]
+        [--variants default,realistic,exposure_only,...] [--seed 2] [--dense contrast_sigma=5,...]
 
 The object (a folder that ``benchmarks/reconstruct_objects.py`` wrote) is photographed once per variant and
 reconstructed with the capture's known poses, so that only the surface stages count (stereo, silhouettes,
@@ -11,6 +11,7 @@ carving). Prints JSON: F@2mm, Chamfer, volume error, the surface check and the w
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -44,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, required=True, help="a new or empty folder for the photos and assets")
     p.add_argument("--variants", default=None, help="comma-separated (default: all)")
     p.add_argument("--seed", type=int, default=2)
+    p.add_argument("--dense", default="", help="DenseConfig fields to change, e.g. contrast_sigma=5,contrast_floor=4")
     args = p.parse_args(argv)
     table = variants(args.seed)
     chosen = args.variants.split(",") if args.variants else list(table)
@@ -55,11 +57,16 @@ def main(argv: list[str] | None = None) -> int:
     folder = args.library / args.object
     meta = json.loads((folder / "object.json").read_text())
     out = {"provenance": provenance(), "object": args.object, "seed": args.seed, "variants": {}}
+    cfg = ReconstructConfig(name=args.object, density=meta["density_kg_m3"])
+    if args.dense:
+        changes = {k: type(getattr(cfg.dense, k))(v) for k, v in (kv.split("=") for kv in args.dense.split(","))}
+        cfg = dataclasses.replace(cfg, dense=dataclasses.replace(cfg.dense, **changes))
+    out["dense"] = dataclasses.asdict(cfg.dense)
     for name in chosen:
         photos = capture(table[name], folder / f"{args.object}.obj", args.work / name / "photos")
         t0 = time.perf_counter()
         facts = reconstruct_asset(
-            ReconstructConfig(name=args.object, density=meta["density_kg_m3"]),
+            cfg,
             photos,
             args.work / name / "asset",
             reference=folder / f"{args.object}_watertight.obj",

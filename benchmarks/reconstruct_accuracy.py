@@ -125,6 +125,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
         default=None,
         help="DenseConfig.agree_maps for every run (the multi-view depth check; default: the pipeline's own)",
     )
+    ap.add_argument("--dense", default="", help="other DenseConfig fields for every run, e.g. contrast_sigma=15")
     args = ap.parse_args()
     from graspkit.provenance import provenance
 
@@ -133,6 +134,10 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     run_cfg = ReconstructConfig(name="x")
     if args.agree_maps is not None:
         run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, agree_maps=args.agree_maps))
+    if args.dense:  # e.g. contrast_sigma=15,contrast_floor=4
+        pairs = (kv.split("=", 1) for kv in args.dense.split(","))
+        changes = {k: type(getattr(run_cfg.dense, k))(v) for k, v in pairs}
+        run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, **changes))
     if args.library is not None:
         if args.objects == "cola,handset":
             args.objects = ",".join(sorted(p.name for p in args.library.iterdir() if (p / "object.json").is_file()))
@@ -149,7 +154,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
             "realistic": args.realistic,
             "turned_over": {"objects": args.turned_over, "seed": 3, "yaw_deg": 35.0, "offset_m": [0.015, -0.01]},
         },
-        "run": {"agree_maps": run_cfg.dense.agree_maps},
+        "run": {"agree_maps": run_cfg.dense.agree_maps, "dense": dataclasses.asdict(run_cfg.dense)},
         "objects": {},
     }
     pictures = []

@@ -44,6 +44,11 @@ class DenseConfig:
     # 0: keep every depth.
     agree_maps: int = 0
     agree_tol: float = 0.01
+    # Local contrast normalisation of both rectified images before SGBM (Gaussian window sigma, px; 0: off):
+    # (g - local mean) / (local std + ``contrast_floor``), which is blind to a gain or offset between the two
+    # photos (a phone's exposure and white balance change from photo to photo).
+    contrast_sigma: float = 0.0
+    contrast_floor: float = 4.0  # grey levels: keeps plain paint and noise from being stretched into texture
 
 
 def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, str]]:
@@ -73,6 +78,16 @@ def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, st
     return out
 
 
+def local_contrast(gray: np.ndarray, sigma: float, floor: float) -> np.ndarray:
+    """(H, W) uint8 -> uint8: each pixel's difference from its Gaussian-weighted neighbourhood mean over that
+    neighbourhood's standard deviation (plus ``floor``), mapped to 128 +- 32 per unit: the same for an image
+    and that image times any gain plus any offset, where the texture is well above ``floor``."""
+    g = gray.astype(np.float32)
+    d = g - cv2.GaussianBlur(g, (0, 0), sigma)
+    sd = np.sqrt(cv2.GaussianBlur(d * d, (0, 0), sigma))
+    return np.clip(128.0 + 32.0 * d / (sd + floor) + 0.5, 0, 255).astype(np.uint8)
+
+
 def pair_depth(
     img_a: np.ndarray,
     img_b: np.ndarray,
@@ -96,6 +111,8 @@ def pair_depth(
     ga = cv2.remap(cv2.cvtColor(img_a, cv2.COLOR_RGB2GRAY), *maps_a, cv2.INTER_LINEAR)
     gb = cv2.remap(cv2.cvtColor(img_b, cv2.COLOR_RGB2GRAY), *maps_b, cv2.INTER_LINEAR)
     ca = cv2.remap(img_a, *maps_a, cv2.INTER_LINEAR)
+    if cfg.contrast_sigma > 0:
+        ga, gb = (local_contrast(g, cfg.contrast_sigma, cfg.contrast_floor) for g in (ga, gb))
     f = P1[0, 0]
     baseline = abs(P2[0, 3] / P2[0, 0])
     swap = P2[0, 3] > 0  # camera b on the left of a: match the other way round

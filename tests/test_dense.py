@@ -219,3 +219,22 @@ def test_multi_view_agreement_drops_a_map_matched_off_and_keeps_what_the_others_
         for m in (maps, kept)
     ]
     assert off[1] < 0.5 * off[0], off
+
+
+def test_local_contrast_is_blind_to_a_gain_and_offset_between_two_photos_of_a_texture():
+    """DenseConfig.contrast_sigma (an option, off by default): the same texture at another exposure gives the
+    same SGBM input, where the raw grey levels differ by a third."""
+    import cv2
+
+    from reconstruct.dense import local_contrast
+
+    rng = np.random.default_rng(0)
+    texture = cv2.GaussianBlur(rng.normal(120, 30, (120, 160)).astype(np.float32), (0, 0), 1.0)
+    brighter = np.clip(texture * 1.3 + 5, 0, 255).astype(np.uint8)
+    texture = np.clip(texture, 0, 255).astype(np.uint8)
+    raw = np.abs(texture.astype(int) - brighter).mean()
+    normalised = np.abs(local_contrast(texture, 15, 4).astype(int) - local_contrast(brighter, 15, 4)).mean()
+    assert raw > 30
+    assert normalised < 2.5
+    plain = np.full((120, 160), 90, np.uint8)  # plain paint stays plain: no texture made of nothing
+    assert np.ptp(local_contrast(plain, 15, 4)) <= 1
