@@ -35,8 +35,10 @@ def variants(seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from graspkit.errors import UserError
     from graspkit.provenance import provenance
     from reconstruct.capture import capture
+    from reconstruct.dense import with_changes
     from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -55,12 +57,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.work.exists() and any(args.work.iterdir()):
         p.error(f"--work {args.work} is not empty")
     folder = args.library / args.object
+    if not (folder / "object.json").is_file():
+        p.error(f"{folder} is not an object of a library (no object.json); see benchmarks/reconstruct_objects.py")
     meta = json.loads((folder / "object.json").read_text())
     out = {"provenance": provenance(), "object": args.object, "seed": args.seed, "variants": {}}
     cfg = ReconstructConfig(name=args.object, density=meta["density_kg_m3"])
     if args.dense:
-        changes = {k: type(getattr(cfg.dense, k))(v) for k, v in (kv.split("=") for kv in args.dense.split(","))}
-        cfg = dataclasses.replace(cfg, dense=dataclasses.replace(cfg.dense, **changes))
+        try:
+            cfg = dataclasses.replace(cfg, dense=with_changes(cfg.dense, args.dense))
+        except UserError as exc:
+            p.error(str(exc))
     out["dense"] = dataclasses.asdict(cfg.dense)
     for name in chosen:
         photos = capture(table[name], folder / f"{args.object}.obj", args.work / name / "photos")

@@ -135,9 +135,13 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     if args.agree_maps is not None:
         run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, agree_maps=args.agree_maps))
     if args.dense:  # e.g. contrast_sigma=15,contrast_floor=4
-        pairs = (kv.split("=", 1) for kv in args.dense.split(","))
-        changes = {k: type(getattr(run_cfg.dense, k))(v) for k, v in pairs}
-        run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, **changes))
+        from graspkit.errors import UserError
+        from reconstruct.dense import with_changes
+
+        try:
+            run_cfg = dataclasses.replace(run_cfg, dense=with_changes(run_cfg.dense, args.dense))
+        except UserError as exc:
+            ap.error(str(exc))
     if args.library is not None:
         if args.objects == "cola,handset":
             args.objects = ",".join(sorted(p.name for p in args.library.iterdir() if (p / "object.json").is_file()))

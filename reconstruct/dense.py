@@ -49,6 +49,36 @@ class DenseConfig:
     # photos (a phone's exposure and white balance change from photo to photo).
     contrast_sigma: float = 0.0
     contrast_floor: float = 4.0  # grey levels: keeps plain paint and noise from being stretched into texture
+    # Match the pair's gain on the points SGBM matched (the same surface in both photos), then match again, where
+    # the two differ by more than 3% (False: one SGBM pass as measured).
+    pair_gain: bool = False
+
+
+def with_changes(cfg: DenseConfig, text: str) -> DenseConfig:
+    """``cfg`` with the fields of ``text`` ("contrast_sigma=15,pair_gain=true") changed: what the benchmarks'
+    ``--dense`` takes. An unknown field or a value of the wrong kind is a one-line error."""
+    import dataclasses
+
+    from graspkit.errors import UserError
+
+    changes = {}
+    for item in filter(None, text.split(",")):
+        key, _, value = item.partition("=")
+        if key not in {f.name for f in dataclasses.fields(cfg)} or not value:
+            raise UserError(f"--dense {item!r}: give FIELD=VALUE with a DenseConfig field")
+        kind = type(getattr(cfg, key))
+        if kind is bool:
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise UserError(f"--dense {item!r}: {key} is true or false")
+            changes[key] = value.lower() in ("true", "1")
+        elif kind in (int, float):
+            try:
+                changes[key] = kind(value)
+            except ValueError:
+                raise UserError(f"--dense {item!r}: {key} is a number ({kind.__name__})") from None
+        else:
+            raise UserError(f"--dense {item!r}: {key} cannot be set from the command line")
+    return dataclasses.replace(cfg, **changes)
 
 
 def _pairs(poses: dict[str, np.ndarray], cfg: DenseConfig) -> list[tuple[str, str]]:
@@ -86,6 +116,18 @@ def local_contrast(gray: np.ndarray, sigma: float, floor: float) -> np.ndarray:
     d = g - cv2.GaussianBlur(g, (0, 0), sigma)
     sd = np.sqrt(cv2.GaussianBlur(d * d, (0, 0), sigma))
     return np.clip(128.0 + 32.0 * d / (sd + floor) + 0.5, 0, 255).astype(np.uint8)
+
+
+def matched_gain(left: np.ndarray, right: np.ndarray, disp: np.ndarray, d_min: float) -> float | None:
+    """The median of left / right grey level over the pixels SGBM matched (neither clipped nor dark): the gain
+    that brings the right photo to the left one's exposure on the same surface; None with under 500 matches."""
+    ys, xs = np.nonzero(disp > d_min)
+    xr = np.round(xs - disp[ys, xs]).astype(int)
+    inside = (xr >= 0) & (xr < right.shape[1])
+    a = left[ys[inside], xs[inside]].astype(np.float32)
+    b = right[ys[inside], xr[inside]].astype(np.float32)
+    usable = (a > 20) & (a < 235) & (b > 20) & (b < 235)
+    return float(np.median(a[usable] / b[usable])) if usable.sum() >= 500 else None
 
 
 def pair_depth(
@@ -140,6 +182,11 @@ def pair_depth(
     disp = sgbm.compute(left, right).astype(np.float32) / 16.0
     if swap:  # disparity was computed for b's rectified image: not usable for a directly
         return None
+    if cfg.pair_gain:
+        gain = matched_gain(left, right, disp, max(d_min, 0.5))
+        if gain is not None and abs(gain - 1.0) > 0.03:
+            right = np.clip(right.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
+            disp = sgbm.compute(left, right).astype(np.float32) / 16.0
     depth = np.where(disp > max(d_min, 0.5), f * baseline / np.maximum(disp, 1e-6), 0).astype(np.float32)
     # Drop depth edges: SGBM fattens foreground at discontinuities, which would smear the silhouette.
     if cfg.edge_jump > 0:

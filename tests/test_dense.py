@@ -238,3 +238,14 @@ def test_local_contrast_is_blind_to_a_gain_and_offset_between_two_photos_of_a_te
     assert normalised < 2.5
     plain = np.full((120, 160), 90, np.uint8)  # plain paint stays plain: no texture made of nothing
     assert np.ptp(local_contrast(plain, 15, 4)) <= 1
+
+
+def test_dense_changes_from_the_command_line_are_typed_and_a_wrong_one_is_one_line():
+    from graspkit.errors import UserError
+    from reconstruct.dense import DenseConfig, with_changes
+
+    cfg = with_changes(DenseConfig(pair_gain=True), "pair_gain=false,contrast_sigma=15,agree_maps=2")
+    assert (cfg.pair_gain, cfg.contrast_sigma, cfg.agree_maps) == (False, 15.0, 2)  # "false" is not truthy
+    for bad, says in (("nope=1", "DenseConfig field"), ("pair_gain=maybe", "true or false"), ("block=x", "number")):
+        with pytest.raises(UserError, match=says):
+            with_changes(DenseConfig(), bad)
