@@ -42,8 +42,8 @@ _FLAGS = {"detector": "--detector-weights", "grasp": "--grasp-weights"}
 @functools.cache
 def native_bf16() -> bool:
     """Whether this CPU has oneDNN's bf16 kernels (AVX-512 or AMX). Without them (AVX2 alone) bf16 autocast
-    runs a reference path: the grasp network's transposed convolutions ~30x and SOLOv2 ~4x slower than
-    float32 (docs/results-perception.md), so there float32 is the faster and the default."""
+    runs a reference path: the grasp network 25-28x and SOLOv2 6x slower than float32 on one AVX2 machine
+    (docs/results-perception.md), so there float32 is the faster and the default."""
     import torch
 
     try:
