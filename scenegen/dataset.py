@@ -539,8 +539,13 @@ def _run_pool(cfg, out, todo, workers, bar) -> None:
             bar.update(q.get())
     except BaseException:
         processes = list((pool._processes or {}).values())  # the executor has no public terminate
+        manager = pool._executor_manager_thread
         pool.shutdown(wait=False, cancel_futures=True)
         stop_processes(processes)
+        # Let the pool's manager thread see its dead workers and close its wakeup pipe before we exit:
+        # Python 3.11's exit hook writes to that pipe unlocked, racing the close (EBADF traceback).
+        if manager is not None:
+            manager.join(timeout=10.0)
         raise
     pool.shutdown(wait=True)
 
