@@ -63,8 +63,9 @@ def _closed_volume(mesh) -> float | None:
     return float(geometry.volume) if geometry.is_watertight else None
 
 
-def _distances(mesh, points: np.ndarray) -> np.ndarray:
-    """(N,) distance of each point to ``mesh``'s surface, metres: Open3D's Embree BVH (float32: about
+def _distances(mesh, points: np.ndarray, signed: bool = False) -> np.ndarray:
+    """(N,) distance of each point to ``mesh``'s surface, metres (``signed``: negative inside a watertight
+    ``mesh``): Open3D's Embree BVH (float32: about
     0.1 um at these sizes), which stays fast however far the points lie; trimesh's closest-point search
     takes every face as a candidate for far points and ran out of memory (and minutes) on a
     reconstruction far off its reference."""
@@ -74,7 +75,10 @@ def _distances(mesh, points: np.ndarray) -> np.ndarray:
     scene.add_triangles(
         o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32))
     )
-    return scene.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(np.float64)
+    query = o3d.core.Tensor(np.asarray(points, np.float32))
+    if signed:
+        return scene.compute_signed_distance(query).numpy().astype(np.float64)
+    return scene.compute_distance(query).numpy().astype(np.float64)
 
 
 def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: EvalConfig = EvalConfig()) -> dict:
@@ -112,7 +116,10 @@ def stereo_agreement(
     (stereo saw surface where the solid has none: a part lost, or a wall carved too deep);
     ``surface_unsupported``: the fraction of the solid's surface (``samples`` points, seeded) with no
     stereo point within ``tol`` (that surface comes from the silhouettes alone: concavities are filled,
-    plain walls are where the silhouettes put them); median distances each way in mm. ``support`` (M, 3):
+    plain walls are where the silhouettes put them); median distances each way in mm;
+    ``median_stereo_depth_inside_mm``: the median depth of the stereo points under the solid's surface
+    (negative: outside it), and ``stereo_inside_1mm`` the fraction more than 1 mm inside (a solid too
+    large all round has its stereo inside it, which the unsigned figures do not tell). ``support`` (M, 3):
     the stereo points that count for ``surface_unsupported`` where they are not ``points`` (the run checks
     what stereo saw against its confirmed depths, and counts any depth as support)."""
     import trimesh
@@ -121,7 +128,8 @@ def stereo_agreement(
     points = np.asarray(points, float)
     if len(points) == 0:
         return {"stereo_points": 0, "tolerance_mm": 1000 * tol, "stereo_off_surface": None, "surface_unsupported": 1.0}
-    d_ps = _distances(solid, points)
+    signed = _distances(solid, points, signed=True)
+    d_ps = np.abs(signed)
     s, _ = trimesh.sample.sample_surface(solid, samples, seed=seed)
     held = points if support is None or not len(support) else np.asarray(support, float)
     d_sp = cKDTree(held).query(s, workers=1)[0]
@@ -132,6 +140,8 @@ def stereo_agreement(
         "surface_unsupported": round(float(np.mean(d_sp > tol)), 4),
         "median_stereo_to_surface_mm": round(1000 * float(np.median(d_ps)), 3),
         "median_surface_to_stereo_mm": round(1000 * float(np.median(d_sp)), 3),
+        "median_stereo_depth_inside_mm": round(-1000 * float(np.median(signed)), 3),
+        "stereo_inside_1mm": round(float(np.mean(signed < -0.001)), 4),
     }
 
 
