@@ -80,6 +80,10 @@ class ReconstructConfig:
     # above these the asset is written with a warning in its README and asset.json.
     max_stereo_off_surface: float = 0.10
     max_surface_unsupported: float = 0.60
+    # Where the stereo otherwise agrees: its median depth under the surface. A fine box 3 mm too large a side
+    # (photos at exposures 0.7-1.3x apart) gave 0.76 mm; the other nine library objects' meshes -2.2 to 0.49 mm
+    # where they agreed (2026-12-21).
+    max_stereo_depth_inside_mm: float = 0.6
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
@@ -560,6 +564,15 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
             f"{100 * cfg.max_stereo_off_surface:.0f}%): the mesh and its stereo disagree, so part of the object "
             "may be missing or carved too deep (or gloss misled the stereo); compare the mesh with the photos"
         )
+    inside = agreement.get("median_stereo_depth_inside_mm")
+    if off is not None and off <= cfg.max_stereo_off_surface and inside is not None:
+        if inside > cfg.max_stereo_depth_inside_mm:
+            out.append(
+                f"the stereo surface lies a median {inside:.2f} mm inside the mesh (bound "
+                f"{cfg.max_stereo_depth_inside_mm:g} mm): the mesh is likely too large all round, its silhouettes "
+                "wider than the object (a background much like the object, or photos at different exposures: lock "
+                "the exposure); compare its size with the object's"
+            )
     if bare > cfg.max_surface_unsupported:
         head = (
             f"{100 * bare:.0f}% of the mesh has no stereo point within {tol:g} mm (bound "
