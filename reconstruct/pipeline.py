@@ -80,9 +80,8 @@ class ReconstructConfig:
     # above these the asset is written with a warning in its README and asset.json.
     max_stereo_off_surface: float = 0.10
     max_surface_unsupported: float = 0.60
-    # Where the stereo otherwise agrees: its median depth under the surface. A fine box 3 mm too large a side
-    # (photos at exposures 0.7-1.3x apart) gave 0.76 mm; the other nine library objects' meshes -2.2 to 0.49 mm
-    # where they agreed (2026-12-21).
+    # Where the stereo otherwise agrees: its median depth under the surface. Realistic captures of a fine box and
+    # a cereal box, 8% too large, gave 0.76 / 0.72 mm; the library's default captures -0.16 to 0.49 (2026-12-21).
     max_stereo_depth_inside_mm: float = 0.6
 
     def __post_init__(self) -> None:
