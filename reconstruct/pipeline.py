@@ -564,14 +564,14 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
             "may be missing or carved too deep (or gloss misled the stereo); compare the mesh with the photos"
         )
     inside = agreement.get("median_stereo_depth_inside_mm")
-    if off is not None and off <= cfg.max_stereo_off_surface and inside is not None:
-        if inside > cfg.max_stereo_depth_inside_mm:
-            out.append(
-                f"the stereo surface lies a median {inside:.2f} mm inside the mesh (bound "
-                f"{cfg.max_stereo_depth_inside_mm:g} mm): the mesh is likely too large all round, its silhouettes "
-                "wider than the object (a background much like the object, or photos at different exposures: lock "
-                "the exposure); compare its size with the object's"
-            )
+    agreed = off is not None and off <= cfg.max_stereo_off_surface
+    if agreed and inside is not None and inside > cfg.max_stereo_depth_inside_mm:
+        out.append(
+            f"the stereo surface lies a median {inside:.2f} mm inside the mesh (bound "
+            f"{cfg.max_stereo_depth_inside_mm:g} mm): the mesh is likely too large all round, its silhouettes "
+            "wider than the object (a background much like the object, or photos at different exposures: lock "
+            "the exposure); compare its size with the object's"
+        )
     if bare > cfg.max_surface_unsupported:
         head = (
             f"{100 * bare:.0f}% of the mesh has no stereo point within {tol:g} mm (bound "

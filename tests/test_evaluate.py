@@ -114,15 +114,19 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert deep["median_stereo_depth_inside_mm"] == pytest.approx(-6.0, abs=0.1)  # outside the solid
     # 2.5 mm too large all round: every stereo point lies near enough for the unsigned figures, but inside.
     large = stereo_agreement(seen, trimesh.creation.icosphere(subdivisions=4, radius=0.0425))
-    assert large["stereo_off_surface"] == 0.0 and large["surface_unsupported"] < 0.05
+    assert large["stereo_off_surface"] == 0.0
+    assert large["surface_unsupported"] < 0.05
     assert large["median_stereo_depth_inside_mm"] == pytest.approx(2.5, abs=0.1)
     assert large["stereo_inside_1mm"] == 1.0
-    assert abs(good["median_stereo_depth_inside_mm"]) < 0.01 and good["stereo_inside_1mm"] == 0.0
+    assert abs(good["median_stereo_depth_inside_mm"]) < 0.01
+    assert good["stereo_inside_1mm"] == 0.0
     (warning,) = surface_warnings(large, cfg)
-    assert "2.50 mm inside the mesh" in warning and "too large all round" in warning
+    assert "2.50 mm inside the mesh" in warning
+    assert "too large all round" in warning
     # 0.3 mm too large is within the bound (a carved hull keeps a little of its excess); carved too deep says
     # only that, not also "too large".
-    assert surface_warnings(stereo_agreement(seen, trimesh.creation.icosphere(subdivisions=4, radius=0.0403)), cfg) == []
+    slightly = stereo_agreement(seen, trimesh.creation.icosphere(subdivisions=4, radius=0.0403))
+    assert surface_warnings(slightly, cfg) == []
     assert not any("too large" in w for w in surface_warnings(deep, cfg))
     # Stereo on the upper fifth only (a plain object): the rest comes from the silhouettes.
     cap = stereo_agreement(seen[seen[:, 2] > 0.024], solid)
