@@ -182,12 +182,13 @@ def pair_depth(
     disp = sgbm.compute(left, right).astype(np.float32) / 16.0
     if swap:  # disparity was computed for b's rectified image: not usable for a directly
         return None
+    matched = max(d_min, 0.5)  # the least disparity that counts as a match (SGBM marks the rest below d_min)
     if cfg.pair_gain:
-        gain = matched_gain(left, right, disp, max(d_min, 0.5))
+        gain = matched_gain(left, right, disp, matched)
         if gain is not None and abs(gain - 1.0) > 0.03:
             right = np.clip(right.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
             disp = sgbm.compute(left, right).astype(np.float32) / 16.0
-    depth = np.where(disp > max(d_min, 0.5), f * baseline / np.maximum(disp, 1e-6), 0).astype(np.float32)
+    depth = np.where(disp > matched, f * baseline / np.maximum(disp, 1e-6), 0).astype(np.float32)
     # Drop depth edges: SGBM fattens foreground at discontinuities, which would smear the silhouette.
     if cfg.edge_jump > 0:
         grad = np.maximum(
