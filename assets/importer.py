@@ -121,6 +121,23 @@ def obj_materials(obj: Path) -> dict[str, dict]:
     return out
 
 
+def check_obj_files(obj: Path) -> None:
+    """One-line errors for the files an OBJ names that are not there: its MTLs (``mtllib``) and their
+    textures (``map_Kd``). Without them trimesh gives a grey placeholder, and the asset would look wrong."""
+    for line in obj.read_text(encoding="utf-8", errors="replace").splitlines():
+        if line.startswith("mtllib ") and not (obj.parent / line.split(None, 1)[1].strip()).is_file():
+            raise UserError(
+                f"{obj} names the material file {line.split(None, 1)[1].strip()!r} (mtllib), which is not in "
+                f"{obj.parent}: put it there, or delete the mtllib line to import the mesh untextured"
+            )
+    for name, image in obj_textures(obj).items():
+        if not image.is_file():
+            raise UserError(
+                f"the texture {image} that material {name!r} names (map_Kd) is missing: put it there, or fix "
+                "map_Kd in the MTL"
+            )
+
+
 def obj_textures(obj: Path) -> dict[str, Path]:
     """material name -> the image its MTL's ``map_Kd`` names (see :func:`obj_materials`)."""
     return {name: m["map_Kd"] for name, m in obj_materials(obj).items() if "map_Kd" in m}
@@ -158,6 +175,8 @@ def read_parts(path: Path) -> list[Part]:
         return _read_mjcf(path)
     import trimesh
 
+    if path.suffix.lower() == ".obj":
+        check_obj_files(path)
     try:
         loaded = trimesh.load(str(path), force="scene", process=False)
     except Exception as exc:
@@ -359,7 +378,15 @@ def _footprint_yaw(vertices: np.ndarray) -> np.ndarray:
 def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = False, verbose: bool = True) -> Path:  # noqa: PLR0912, PLR0915 (the importer's steps in order (read, units, repair or refuse, pose, write); each is a helper)
     """Turn ``source`` into the asset folder ``out`` (its model ``out/<name>.xml``); returns ``out``.
     Nothing is written unless every step succeeds."""
-    from assets.mjcf import AssetSpec, Material, convex_hulls, mass_properties, write_asset
+    from assets.mjcf import (
+        COACD_MAX_FACES,
+        AssetSpec,
+        Material,
+        coacd_input,
+        convex_hulls,
+        mass_properties,
+        write_asset,
+    )
     from graspkit.files import check_input_file, check_output_dir
 
     source = check_input_file(Path(source), "MESH", "mesh")
@@ -396,13 +423,14 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         p.vertices = p.vertices * factor
     solid = solid_of(parts, notes)
 
-    def recentre() -> None:
-        """Origin at the centre of the footprint, bottom at z = 0 (the solid and the visual parts)."""
+    def recentre() -> np.ndarray:
+        """Origin at the centre of the footprint, bottom at z = 0 (the solid and the visual parts); the shift."""
         b = solid.bounds
         shift = np.array([(b[0, 0] + b[1, 0]) / 2, (b[0, 1] + b[1, 1]) / 2, b[0, 2]])
         solid.apply_translation(-shift)
         for p in parts:
             p.vertices = p.vertices - shift
+        return shift
 
     recentre()
     spec = AssetSpec(
@@ -415,18 +443,35 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         coacd_max_hulls=cfg.coacd_max_hulls,
         hull_volume_ratio_max=cfg.hull_volume_ratio_max,
     )
-    hulls = convex_hulls(solid, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
+    coarse = coacd_input(solid)  # CoACD's input: the solid, or a decimated copy of a very fine one
+    if len(solid.faces) > COACD_MAX_FACES:
+        n = len(solid.faces)
+        msg = (
+            f"CoACD's convex parts come from a {len(coarse.faces)}-triangle quadric decimation of the solid's {n} "
+            "(the visual and watertight meshes keep every triangle)"
+            if coarse is not solid
+            else f"CoACD decomposes all {n} triangles (a decimated copy was not watertight or lost volume): "
+            "this can take many minutes"
+        )
+        notes.append(msg)
+        if verbose:
+            print(f"assets import: notice: {msg}", file=sys.stderr)
+    hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
     mp = mass_properties(solid, cfg.density)
     rest = _untwisted(rest_pose(hulls, mp, cfg.friction, cfg.settle_s))
     tilt = float(np.degrees(np.arccos(np.clip(rest[2, 2], -1, 1))))
     if tilt > 1.0:  # it rests on another face: that pose becomes the asset's frame
         rest = _footprint_yaw(solid.vertices @ rest.T) @ rest  # its long axis along x, as a person lays it out
         notes.append(f"turned {tilt:.1f} deg to the pose it rests in when dropped on a plane (MuJoCo)")
-        solid.apply_transform(np.block([[rest, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
+        turn = np.block([[rest, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]])
+        solid.apply_transform(turn)
         for p in parts:
             p.vertices = p.vertices @ rest.T
-        recentre()
-        hulls = convex_hulls(solid, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
+        shift = recentre()
+        if coarse is not solid:
+            coarse.apply_transform(turn)
+            coarse.apply_translation(-shift)
+        hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
     ratio = sum(h.volume for h in hulls) / solid.volume
     if not 0.98 <= ratio <= spec.hull_volume_ratio_max:
         raise UserError(

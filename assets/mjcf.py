@@ -91,6 +91,31 @@ def nearly_convex(mesh: trimesh.Trimesh, within: float) -> bool:
     return within > 0 and mesh.convex_hull.volume <= (1.0 + within) * mesh.volume
 
 
+# CoACD's time grows faster than the mesh (5.6k triangles 12 s, 20.7k 71 s, 328k over 10 min on this
+# machine), so a mesh above COACD_MAX_FACES is decomposed from a quadric-decimated copy of COACD_FACES.
+# Every shipped and reconstructed mesh has fewer (2k-9.5k), so their hulls are unchanged.
+COACD_MAX_FACES = 12_000
+COACD_FACES = 10_000
+
+
+def coacd_input(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh``, or above ``COACD_MAX_FACES`` triangles its Open3D quadric decimation to ``COACD_FACES``
+    where that stays watertight and within 0.5% of the volume (else ``mesh``: slow, but right)."""
+    if len(mesh.faces) <= COACD_MAX_FACES:
+        return mesh
+    import open3d as o3d
+
+    o = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(mesh.vertices, float)),
+        o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
+    )
+    o = o.simplify_quadric_decimation(target_number_of_triangles=COACD_FACES)
+    small = trimesh.Trimesh(np.asarray(o.vertices), np.asarray(o.triangles))
+    if small.is_watertight and small.is_winding_consistent and abs(small.volume / mesh.volume - 1) <= 0.005:
+        return small
+    return mesh
+
+
 def convex_hulls(
     mesh: trimesh.Trimesh,
     threshold: float,
@@ -101,7 +126,8 @@ def convex_hulls(
 ) -> list[trimesh.Trimesh]:
     """CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
     ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256).
-    ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull."""
+    ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull.
+    A mesh of over ``COACD_MAX_FACES`` triangles is decomposed from its decimated copy (:func:`coacd_input`)."""
     import coacd
 
     if nearly_convex(mesh, single_within):
@@ -110,8 +136,9 @@ def convex_hulls(
         threshold, max_hulls, max_vertices = 1.0, 1, 4 * max_vertices
 
     coacd.set_log_level("error")
+    src = coacd_input(mesh)
     parts = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        coacd.Mesh(np.asarray(src.vertices), np.asarray(src.faces)),
         threshold=threshold,
         max_convex_hull=max_hulls,
         seed=seed,

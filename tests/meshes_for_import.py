@@ -102,4 +102,8 @@ def bad_meshes(folder: Path) -> dict[str, Path]:
     trimesh.Trimesh(box.vertices, box.faces[:, ::-1]).export(out["inverted"])
     out["50m"] = folder / "hangar.stl"
     trimesh.creation.box(extents=(50.0, 40.0, 12.0)).export(out["50m"])
+    out["mtl-missing"] = textured_box_obj(folder / "no_mtl")  # the OBJ names an MTL that is not there
+    out["mtl-missing"].with_suffix(".mtl").unlink()
+    out["texture-missing"] = textured_box_obj(folder / "no_texture")  # the MTL names a PNG that is not there
+    (folder / "no_texture" / "textures" / "soap.png").unlink()
     return out

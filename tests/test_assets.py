@@ -191,3 +191,26 @@ def test_a_nearly_convex_solid_collides_as_its_one_hull_and_a_concave_one_as_coa
     ell = trimesh.creation.extrude_polygon(ell, 0.02)
     assert ell.convex_hull.volume / ell.volume > 1.2
     assert len(convex_hulls(ell, 0.05, 16, single_within=0.05)) >= 2
+
+
+def test_a_very_fine_mesh_is_decomposed_from_a_decimated_copy():
+    """CoACD took over 10 min on a 328k-triangle sphere: above COACD_MAX_FACES it gets a watertight
+    decimation of COACD_FACES, and the hull still holds the fine solid."""
+    from assets.mjcf import COACD_FACES, COACD_MAX_FACES, coacd_input, convex_hulls
+
+    coarse = trimesh.creation.icosphere(4, radius=0.04)  # 5120 triangles: left as it is
+    assert len(coarse.faces) <= COACD_MAX_FACES
+    assert coacd_input(coarse) is coarse
+    fine = trimesh.boolean.union(
+        [trimesh.creation.icosphere(5, radius=0.03), trimesh.creation.cylinder(0.008, 0.07, sections=96)],
+        engine="manifold",
+    )  # a ball with a stub: 20k+ triangles
+    assert len(fine.faces) > COACD_MAX_FACES
+    small = coacd_input(fine)
+    assert len(small.faces) <= COACD_FACES
+    assert small.is_watertight
+    assert small.volume == pytest.approx(fine.volume, rel=0.005)
+    (hull,) = convex_hulls(fine, 0.05, 16, max_vertices=256, single_within=0.05)  # the one-hull path: quick
+    assert hull.is_convex
+    assert hull.volume / fine.volume >= 0.98
+    assert trimesh.proximity.signed_distance(hull, fine.vertices[::50]).min() > -1e-3  # covers it within 1 mm

@@ -83,6 +83,8 @@ def test_units_up_axis_texture_and_footprint(library):
         ("zero-volume", [], "encloses no volume"),
         ("inverted", [], "inverted"),
         ("50m", ["--scale", "1"], "50 m across"),
+        ("mtl-missing", [], "(mtllib), which is not in"),
+        ("texture-missing", [], "(map_Kd) is missing"),
     ],
 )
 def test_bad_meshes_are_refused_and_leave_nothing(tmp_path, capsys, case, extra, message):
