@@ -195,8 +195,49 @@ def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, 
             f"{', '.join(all_names())} (add your own with --assets DIR)"
         )
     for n in names_:
-        entry(n)  # a name in two roots: the error that names both folders
+        check_folder(entry(n).folder)  # entry(): a name in two roots is the error that names both folders
     return names_
+
+
+_CHECKED: dict[Path, tuple] = {}
+
+
+def _files_stamp(files: list[Path]) -> tuple:
+    out = []
+    for f in files:
+        try:
+            st = f.stat()
+            out.append((st.st_mtime_ns, st.st_size))
+        except OSError:
+            out.append(None)
+    return tuple(out)
+
+
+def check_folder(folder: Path) -> None:
+    """A one-line error for a damaged asset folder (a file deleted or cut short): its ``asset.json`` must be
+    readable, its watertight mesh there and its model must load and compile. Checked again only when its
+    model, record or ``meshes/`` folder changes (a scene looks objects up many times)."""
+    import mujoco
+
+    folder = Path(folder)
+    name = folder.name
+    model, mesh = folder / f"{name}.xml", folder / "meshes" / f"{name}_watertight.obj"
+    files = [model, folder / "asset.json", folder / "meshes", mesh]
+    stamp = _files_stamp(files)
+    if _CHECKED.get(folder) == stamp:
+        return
+    fix = "rebuild it (`assets import MESH --name NAME --out DIR --overwrite`, or `reconstruct run`)"
+    read_info(folder)  # asset.json: its own one-line errors
+    if not mesh.is_file():
+        raise UserError(f"the asset folder {folder} is damaged: meshes/{mesh.name} is missing; {fix}")
+    try:
+        mujoco.MjSpec.from_file(str(model)).compile()
+    except Exception as exc:  # MuJoCo's ValueError names the file it could not open or parse
+        reason = " ".join(str(exc).split())[:200]
+        raise UserError(
+            f"the asset folder {folder} is damaged: MuJoCo cannot load {model.name} ({reason}); {fix}"
+        ) from None
+    _CHECKED[folder] = stamp
 
 
 def path(name: str) -> Path:

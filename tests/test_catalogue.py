@@ -182,6 +182,35 @@ def test_unknown_objects_and_roots_are_one_line_errors(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        ("meshes/soap_collision_0.obj", "Error opening file 'meshes/soap_collision_0.obj'"),
+        ("meshes/soap_watertight.obj", "meshes/soap_watertight.obj is missing"),
+        ("soap.xml", "XML parse error"),
+    ],
+)
+def test_a_damaged_asset_folder_is_a_one_line_error(library, tmp_path, capsys, damage, message):
+    """A file of an asset deleted or cut short was an internal error (MuJoCo's or trimesh's ValueError)."""
+    root = tmp_path / "lib"
+    shutil.copytree(library / "soap", root / "soap")
+    f = root / "soap" / damage
+    if f.suffix == ".xml":
+        f.write_text(f.read_text()[:200])
+    else:
+        f.unlink()
+    for cli, args in (
+        (scenegen_main, ["build", "--out", str(tmp_path / "s")]),
+        (scenegen_main, ["dataset", "--scenes", "1", "--out", str(tmp_path / "d")]),
+    ):
+        assert cli([*args[:1], "--assets", str(root), "--objects", "soap", *args[1:]]) == 2
+        err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+        assert len(err) == 1
+        assert f"the asset folder {root / 'soap'} is damaged" in err[0]
+        assert message in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lib"]
+
+
 @pytest.mark.parametrize("hulls", ["0", "-1", "1000"])
 def test_a_max_hulls_coacd_cannot_take_is_refused_before_the_work(tmp_path, capsys, hulls):
     import trimesh
