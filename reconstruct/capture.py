@@ -308,6 +308,33 @@ def _appearance(mesh: Path, texture: Path | None) -> tuple:
     return look, texture
 
 
+def _checked_mesh(mesh: Path) -> np.ndarray:
+    """The vertices of the mesh to photograph; one-line errors for a missing file, a format MuJoCo does not
+    render, and a size that is not metres."""
+    from assets.importer import SIZE_RANGE_M
+
+    if not mesh.is_file():
+        what = "is a folder" if mesh.is_dir() else "not found"
+        raise UserError(f"mesh {mesh} {what}; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
+    via_import = (
+        f"`assets import {mesh.name} --name NAME --out DIR` converts, scales and poses it; capture "
+        "DIR/NAME/meshes/NAME.obj"
+    )
+    if mesh.suffix.lower() not in (".obj", ".stl"):  # the formats MuJoCo renders
+        raise UserError(
+            f"reconstruct capture renders OBJ or STL meshes, not {mesh.suffix or 'a file without a suffix'}: {via_import}"
+        )
+    vertices = load_mesh(mesh, process=False).vertices
+    largest = float(np.max(np.ptp(vertices, axis=0)))
+    lo, hi = SIZE_RANGE_M
+    if not lo <= largest <= hi:  # a mesh in millimetres would be photographed as a building on the board
+        raise UserError(
+            f"the mesh {mesh.name} is {largest:.3g} units across: capture takes metres (objects {lo * 1000:g} mm to "
+            f"{hi:g} m); {via_import}"
+        )
+    return vertices
+
+
 def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
     """Render the photo set of ``mesh`` (OBJ, metres, z up, origin at its footprint centre) into ``out``.
 
@@ -318,8 +345,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
     import mujoco
 
     mesh = Path(mesh).resolve()
-    if not mesh.is_file():
-        raise UserError(f"mesh {mesh} not found; pass an OBJ file, e.g. assets/cola/meshes/cola.obj")
+    vertices = _checked_mesh(mesh)
     look, texture = _appearance(mesh, texture)
     rng = np.random.default_rng(cfg.seed)
     with atomic_output_dir(Path(out), overwrite=overwrite) as tmp:
@@ -328,7 +354,7 @@ def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = No
         board_png = work / "board.png"
         imwrite(board_png, cv2.cvtColor(cfg.board.image(), cv2.COLOR_GRAY2BGR))
         write_board_mesh(work / "board.obj", cfg.board)
-        world_from_object = cfg.world_from_object(load_mesh(mesh, process=False).vertices)
+        world_from_object = cfg.world_from_object(vertices)
         # Its own generator: the realism options leave the views and the lighting of a seed as they were.
         scene_rng = np.random.default_rng([cfg.seed, 1])
         if cfg.table_texture:

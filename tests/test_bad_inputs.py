@@ -211,6 +211,15 @@ def _asset(e: Env) -> Path:
 
 
 # fmt: off
+def _mesh(e, name: str, scale: float) -> Path:
+    """A 50 x 40 x 80 mm box written as ``name``, its coordinates multiplied by ``scale`` (1000: millimetres)."""
+    import trimesh
+
+    path = e.tmp / name
+    trimesh.creation.box(extents=(0.05 * scale, 0.04 * scale, 0.08 * scale)).export(path)
+    return path
+
+
 CASES = [
     # perception eval-detector
     ("det-data-missing", "perception", lambda e: ["eval-detector", "--data", str(e.tmp / "nope")], 2, "no such split folder", False),
@@ -326,6 +335,9 @@ CASES = [
     ("rec-eval-out-dir", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "asset/meshes/pear_watertight.obj"), "--out", str(e.tmp)], 2, "is a folder", False),
     ("rec-capture-mesh-missing", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--out", str(e.tmp / "p")], 2, "not found", False),
     ("rec-capture-offset", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--offset", "1", "--out", str(e.tmp / "p")], 2, "--offset must be X,Y", False),
+    ("rec-capture-mesh-dir", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp), "--out", str(e.tmp / "p")], 2, "is a folder", False),
+    ("rec-capture-millimetres", "reconstruct", lambda e: ["capture", "--mesh", str(_mesh(e, "box_mm.stl", 1000)), "--out", str(e.tmp / "p")], 2, "80 units across: capture takes metres", False),
+    ("rec-capture-glb", "reconstruct", lambda e: ["capture", "--mesh", str(_mesh(e, "can.glb", 1)), "--out", str(e.tmp / "p")], 2, "renders OBJ or STL meshes, not .glb", False),
     ("rec-capture-out-file", "reconstruct", lambda e: ["capture", "--mesh", str(ROOT / "assets/pear/meshes/pear.obj"), "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
 ]
 # fmt: on
