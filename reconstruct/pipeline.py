@@ -243,6 +243,7 @@ def _register_photos(
 
     images = photo_folder(photos)
     names = check_photos(images, cfg.min_views)
+    given = images  # the user's folder, for messages (``images`` becomes the prepared copies where needed)
     t = time.perf_counter()
     prepared = prepare_photos(images, names, scratch / (label or "first"))
     for note in prepared.notes:
@@ -259,7 +260,7 @@ def _register_photos(
     if seen < BOARD_MIN_PHOTOS:
         raise UserError(
             f"the ChArUco board ({board.squares_x}x{board.squares_y}, {board.dictionary}) shows in only {seen} of "
-            f"{len(names)} photos in {images} (need {BOARD_MIN_PHOTOS}); photograph the object standing on the "
+            f"{len(names)} photos in {given} (need {BOARD_MIN_PHOTOS}); photograph the object standing on the "
             "printed board (`reconstruct board`), whole board in view, and pass its description with --board"
         )
     times[f"{label}board_detect_s"] = time.perf_counter() - t
@@ -270,7 +271,7 @@ def _register_photos(
     registered = len(sfm.world_from_camera)
     if registered < cfg.min_registered_fraction * len(names):
         raise UserError(
-            f"structure from motion registered only {registered} of {len(names)} photos in {images}: the object or "
+            f"structure from motion registered only {registered} of {len(names)} photos in {given}: the object or "
             "the background lacks texture, or the views overlap too little; add texture (a patterned cloth) or more views"
         )
     t = time.perf_counter()
@@ -284,7 +285,7 @@ def _register_photos(
         poses = {n: alignment.similarity.apply_pose(p) for n, p in sfm.world_from_camera.items()}
     times[f"{label}board_s"] = time.perf_counter() - t
     if adjustment is not None:
-        check_board_fit(adjustment, cfg, images)
+        check_board_fit(adjustment, cfg, given)
     return _Photos(Path(photos), images, names, sfm, alignment, poses, board, camera, adjustment)
 
 

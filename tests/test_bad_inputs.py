@@ -546,6 +546,23 @@ def test_kill_9_of_the_job_takes_its_workers_with_it(tmp_path):
     assert done.returncode == 0, done.stderr
 
 
+def test_the_board_error_names_the_users_folder_when_the_photos_were_downsized(tmp_path, capsys):
+    """Large photos are prepared as downsized copies in a temporary folder; the error named that folder."""
+    import cv2
+
+    from reconstruct.cli import main as reconstruct_main
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(1)
+    for k in range(12):
+        cv2.imwrite(str(photos / f"IMG_{k:04d}.jpg"), rng.integers(0, 256, (1500, 2000, 3), dtype=np.uint8))
+    assert reconstruct_main(["run", str(photos), "--name", "x", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "downsized" in err[0]  # the notice of the preparation
+    assert f"shows in only 0 of 12 photos in {photos} (need 3)" in err[-1]
+
+
 def test_photos_without_the_board_fail_in_seconds_before_sfm(tmp_path):
     """Issue 19: 20 real photos without a board ran 68 s of SfM before saying so."""
     import cv2
