@@ -35,6 +35,32 @@ def resolve_run_bf16(cfg: Any, out: Path) -> Any:
     return dataclasses.replace(cfg, bf16=bf16)
 
 
+def dataset_split(root: Path, name: str) -> Path:
+    """``root/name``, a split folder a trainer reads; a one-line error naming the splits there when it is not."""
+    root = Path(root)
+    if not root.is_dir():
+        raise UserError(f"--data {root}: no such dataset folder; give the folder `scenegen dataset` wrote")
+    split = root / name
+    if not split.is_dir():
+        have = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "coco.json").is_file())
+        raise UserError(
+            f"--data {root} has no {name} split (its splits: {', '.join(have) or 'none'}); the trainer "
+            f"{'learns from' if name == 'train' else 'validates on'} it: build the dataset with a share for it "
+            "(`scenegen dataset ... --split 0.8,0.1,0.1`) and enough scenes that each split gets some"
+        )
+    return split
+
+
+def check_batches(items: int, batch: int, what: str) -> int:
+    """Full batches an epoch; a one-line error when there is not one (the run would train nothing)."""
+    if items // batch == 0:
+        raise UserError(
+            f"{what} holds {items} training item{'s' if items != 1 else ''}, fewer than one batch of {batch}: pass "
+            f"--batch {max(items, 1)} or less, or build more scenes"
+        )
+    return items // batch
+
+
 def open_run(out: Path, cfg: Any) -> Path:
     """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
     is refused; only ``epochs`` (a finished run trains on when asked for more, a running one can be cut

@@ -28,7 +28,17 @@ import numpy as np
 from graspkit.errors import UserError
 from graspkit.files import check_input_dir, imread, imwrite, read_json
 from perception.inference import CLASSES, _pad, detect
-from perception.runs import Checkpoint, Schedule, open_run, plot_curves, resolve_run_bf16, save_fp16, train_loop
+from perception.runs import (
+    Checkpoint,
+    Schedule,
+    check_batches,
+    dataset_split,
+    open_run,
+    plot_curves,
+    resolve_run_bf16,
+    save_fp16,
+    train_loop,
+)
 from perception.solov2 import SOLOv2Config
 
 if TYPE_CHECKING:
@@ -303,8 +313,8 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     torch.set_num_threads(cfg.threads)
     cfg = with_data_classes(cfg)
     cfg = resolve_run_bf16(cfg, out)
+    trainer = _DetectorTrainer(cfg, Path(out))  # the data checked before the run folder is made
     out = open_run(out, cfg)
-    trainer = _DetectorTrainer(cfg, out)
     ckpt = Checkpoint(out, trainer.model, trainer.opt)
     state = ckpt.load()
     if cfg.init is not None and state[2] == 0:  # a fresh run from trained weights (a resumed one has its own)
@@ -324,15 +334,15 @@ class _DetectorTrainer:
 
         from perception.solov2 import SOLOv2
 
-        self.train = CocoSplit(Path(cfg.data) / "train", cfg.model.classes)
-        self.val_dir = Path(cfg.data) / "val"
+        self.train = CocoSplit(dataset_split(cfg.data, "train"), cfg.model.classes)
+        self.val_dir = dataset_split(cfg.data, "val")
         torch.manual_seed(cfg.seed)
         self.model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
         self.opt = torch.optim.SGD(
             self.model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
         )
         self.cfg, self.out = cfg, out
-        self.batches = len(self.train) // cfg.batch
+        self.batches = check_batches(len(self.train), cfg.batch, f"the train split of {cfg.data}")
         self.total = cfg.epochs * self.batches
 
     def begin_epoch(self, epoch: int) -> np.ndarray:

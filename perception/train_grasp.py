@@ -29,7 +29,17 @@ from perception.grasp_data import GraspDataset, cornell, generated_split, jacqua
 from perception.grasp_metric import correct, detect_grasps
 from perception.grasp_net import GraspNetConfig
 from perception.inference import predict_maps
-from perception.runs import Checkpoint, Schedule, open_run, plot_curves, resolve_run_bf16, save_fp16, train_loop
+from perception.runs import (
+    Checkpoint,
+    Schedule,
+    check_batches,
+    dataset_split,
+    open_run,
+    plot_curves,
+    resolve_run_bf16,
+    save_fp16,
+    train_loop,
+)
 
 if TYPE_CHECKING:
     from perception.grasp_net import GraspNet
@@ -86,7 +96,9 @@ def grasp_files(cfg: TrainGraspConfig) -> tuple[list, list]:
     if not root.exists():
         raise UserError(f"{root} does not exist: give a dataset folder")
     if cfg.source == "generated":
-        return generated_split(root / "train", cfg.depth), generated_split(root / "val", cfg.depth)
+        return generated_split(dataset_split(root, "train"), cfg.depth), generated_split(
+            dataset_split(root, "val"), cfg.depth
+        )
     files = cornell(root) if cfg.source == "cornell" else jacquard(root)
     return split_files(files, cfg.val_fraction, cfg.split_by, cfg.seed)
 
@@ -148,8 +160,8 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     """Train (or resume) into ``out``. ``max_steps`` stops early (tests). Returns the last evaluation."""
     torch = _torch(cfg.threads)
     cfg = resolve_run_bf16(cfg, out)
+    trainer = _GraspTrainer(cfg, Path(out), torch)  # the data checked before the run folder is made
     out = open_run(out, cfg)
-    trainer = _GraspTrainer(cfg, out, torch)
     ckpt = Checkpoint(out, trainer.model, trainer.opt)
     schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
     fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
@@ -169,7 +181,7 @@ class _GraspTrainer:
         self.model = make_model(cfg.net).to(memory_format=torch.channels_last)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.cfg, self.out, self.torch = cfg, out, torch
-        self.batches = len(self.ds) // cfg.batch
+        self.batches = check_batches(len(self.ds), cfg.batch, f"the training share of {cfg.data}")
 
     def begin_epoch(self, epoch: int) -> np.ndarray:
         self.ds.epoch = epoch

@@ -204,6 +204,12 @@ def _dataset_copy(e: Env) -> Path:
     return d
 
 
+def _no_val(e: Env) -> Path:
+    d = _dataset_copy(e)
+    shutil.rmtree(d / "val")
+    return d
+
+
 def _asset(e: Env) -> Path:
     d = e.tmp / "asset"
     shutil.copytree(ROOT / "assets" / "pear", d)
@@ -258,6 +264,10 @@ CASES = [
     ("train-grasp-data-missing", "perception", lambda e: ["train-grasp", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
     ("train-grasp-out-is-file", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
     ("train-grasp-epochs-0", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--epochs", "0"], 2, "--epochs and --batch", False),
+    ("train-grasp-no-val", "perception", lambda e: ["train-grasp", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
+    ("train-grasp-batch", "perception", lambda e: ["train-grasp", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "50"], 2, "fewer than one batch of 50", False),
+    ("train-det-no-val", "perception", lambda e: ["train-detector", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
+    ("train-det-batch", "perception", lambda e: ["train-detector", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "5"], 2, "holds 1 training item, fewer than one batch of 5", False),
     ("train-det-data-missing", "perception", lambda e: ["train-detector", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
     ("train-det-out-is-file", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
     ("train-det-zoom", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--zoom", "2"], 2, "--zoom must be two numbers", False),

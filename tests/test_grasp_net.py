@@ -173,7 +173,7 @@ def test_tiny_overfit_resume_and_checkpoint_roundtrip(dataset_dir, tmp_path):
     assert 0 <= metrics["nearest_rect_accuracy"] <= metrics["accuracy"]
     assert (run / "curves.png").exists()
     with pytest.raises(UserError, match="another config"):
-        train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3), run, progress=False)
+        train_grasp(TrainGraspConfig(data=str(dataset_dir), epochs=3, batch=3), run, progress=False)
 
 
 def test_auto_precision_is_recorded_and_a_resumed_run_keeps_the_precision_it_began_with(dataset_dir, tmp_path):

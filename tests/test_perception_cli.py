@@ -63,10 +63,12 @@ def test_eval_detector_with_the_shipped_weights_scores_the_split(data, tmp_path)
 
 def test_train_grasp_one_epoch_then_resumes(data, tmp_path):
     run = tmp_path / "run"
-    args = ["train-grasp", "--data", str(data), "--out", str(run), "--epochs", "1", "--channels", "8"]
+    # --batch 2: the split's 3 items make one batch an epoch (at the default 8 this trained nothing unnoticed)
+    args = ["train-grasp", "--data", str(data), "--out", str(run), "--batch", "2", "--epochs", "1", "--channels", "8"]
     assert perception(args) == 0
     log = (run / "log.csv").read_text().splitlines()
     assert len(log) >= 2
+    assert json.loads((run / "last.json").read_text())["step"] == 1  # it trained
     assert (run / "last.safetensors").is_file()
     for record in (run / "config.json", run / "last.json"):  # what trained it
         assert json.loads(record.read_text())["provenance"]["versions"]["torch"] != "missing"
