@@ -323,6 +323,7 @@ CASES = [
     ("eval-out-file", "grasp-eval", lambda e: ["run", "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
     ("eval-out-foreign", "grasp-eval", lambda e: ["run", "--planner", "oracle,dgbcm-box", "--out", str(e.file("theirs/a.txt", "x").parent), "--overwrite"], 2, "not written by graspkit", False),
     ("eval-history-corrupt", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--history", str(e.file("h.jsonl", '{"suite": 1}\n{oops\n')), "--out", str(e.tmp / "r")], 2, "line 2 is not JSON", False),
+    ("eval-suite-pinned", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--objects", "cola", "--trials", "2", "--out", str(e.tmp / "r")], 2, "drop --objects, --trials, or run without --suite", False),
     ("eval-history-dir", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--history", str(e.tmp), "--out", str(e.tmp / "r")], 2, "is a folder", False),
     ("eval-out-readonly", "grasp-eval", lambda e: ["run", "--out", str(e.readonly() / "r")], 1, "read-only file system", True),
     # reconstruct
