@@ -81,6 +81,23 @@ def _distances(mesh, points: np.ndarray, signed: bool = False) -> np.ndarray:
     return scene.compute_distance(query).numpy().astype(np.float64)
 
 
+def check_reference_units(reference: trimesh.Trimesh, path: Path | str, against: float | None = None) -> None:
+    """A one-line error for a reference mesh not in metres: outside the sizes objects have, or (``against``:
+    the asset's largest extent, metres) over 3x larger or smaller than the asset: millimetres read as metres
+    gave a 'Chamfer' of 24.8 m and exit 0."""
+    from assets.importer import SIZE_RANGE_M
+
+    size = float(np.max(reference.extents))
+    lo, hi = SIZE_RANGE_M
+    ratio = size / against if against else 1.0
+    if not lo <= size <= hi or not 1 / 3 <= ratio <= 3:
+        vs = f", {ratio:.3g}x the asset's {against * 1000:.0f} mm" if against else ""
+        raise UserError(
+            f"the reference mesh {Path(path).name} is {size:.4g} units across{vs}: the figures are in metres, so "
+            "give the reference in metres (a mesh in millimetres: scale it by 0.001, e.g. `assets import` it)"
+        )
+
+
 def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: EvalConfig = EvalConfig()) -> dict:
     """Metrics of trimesh ``asset`` against trimesh ``reference`` (see the module docstring)."""
     import trimesh
@@ -147,7 +164,9 @@ def stereo_agreement(
 
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
     """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
-    metrics = compare_meshes(load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference)), cfg)
+    asset, ref = load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference))
+    check_reference_units(ref, reference, float(np.max(asset.extents)))
+    metrics = compare_meshes(asset, ref, cfg)
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
     if out is not None:

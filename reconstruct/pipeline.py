@@ -375,7 +375,11 @@ def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turne
     """Every check that needs no photo processed, before any work."""
     check_output_dir(out, overwrite=overwrite)  # before any work, and the old asset stays until the new is written
     if reference is not None:
+        from graspkit.meshes import load_mesh
+        from reconstruct.evaluate import check_reference_units
+
         check_input_file(reference, "--reference", "reference mesh")
+        check_reference_units(load_mesh(Path(reference)), reference)  # before the work: a mesh in millimetres
     if known_poses is not None:
         read_json(known_poses, "--poses file")
     if turned_over is not None and cfg.surface != "hull":

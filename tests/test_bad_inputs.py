@@ -343,6 +343,8 @@ CASES = [
     ("rec-eval-not-asset", "reconstruct", lambda e: ["evaluate", str(e.tmp), "--reference", str(e.file("r.obj", "v 0 0 0\n"))], 2, "is not an asset folder", False),
     ("rec-eval-reference-missing", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "r.obj")], 2, "no such reference mesh file", False),
     ("rec-eval-reference-not-mesh", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.file("r.stl", "hello"))], 2, "r.stl", False),
+    ("rec-eval-reference-mm", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(_mesh(e, "box_mm.stl", 1000))], 2, "80 units across, 784x the asset's 102 mm", False),
+    ("rec-run-reference-mm", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--reference", str(_mesh(e, "box_mm.stl", 1000)), "--out", str(e.tmp / "a")], 2, "80 units across: the figures are in metres", False),
     ("rec-eval-out-dir", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "asset/meshes/pear_watertight.obj"), "--out", str(e.tmp)], 2, "is a folder", False),
     ("rec-capture-mesh-missing", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--out", str(e.tmp / "p")], 2, "not found", False),
     ("rec-capture-offset", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--offset", "1", "--out", str(e.tmp / "p")], 2, "--offset must be X,Y", False),
