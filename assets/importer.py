@@ -313,7 +313,23 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
         raise UserError(
             "the mesh is inverted: its faces point inward (negative volume); flip its normals in a mesh editor"
         )
+    if mesh.body_count > 1 and (groups := _apart(mesh)) > 1:  # e.g. a pair of objects in one file
+        notes.append(
+            f"the solid falls into {groups} groups of pieces at least 1 mm apart, which move as one rigid body: if "
+            "the file holds several objects, import them one by one"
+        )
     return mesh
+
+
+def _apart(mesh: trimesh.Trimesh, gap: float = 0.001) -> int:
+    """How many groups the mesh's closed pieces form, pieces whose bounding boxes come within ``gap`` (m) of
+    each other counting as one group (the touching geoms of an MJCF body are one object)."""
+    from scipy.sparse.csgraph import connected_components
+
+    boxes = np.array([p.bounds for p in mesh.split(only_watertight=False)])  # (n, 2, 3)
+    lo, hi = boxes[:, 0] - gap / 2, boxes[:, 1] + gap / 2
+    near = np.all((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None]), axis=2)
+    return int(connected_components(near, directed=False)[0])
 
 
 def _sha256(path: Path) -> str:
@@ -421,7 +437,11 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
             print(f"assets import: notice: {msg} (pass --scale 1 if it really is in metres)", file=sys.stderr)
     for p in parts:
         p.vertices = p.vertices * factor
+    seen = len(notes)
     solid = solid_of(parts, notes)
+    if verbose:  # the repairs and the pieces: said on stderr as in the README
+        for note in notes[seen:]:
+            print(f"assets import: notice: {note}", file=sys.stderr)
 
     def recentre() -> np.ndarray:
         """Origin at the centre of the footprint, bottom at z = 0 (the solid and the visual parts); the shift."""

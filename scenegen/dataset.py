@@ -443,16 +443,30 @@ def _check_shard_formats(out: Path) -> None:
             )
 
 
+def _check_same_assets(then: dict, now: dict, out: Path) -> None:
+    """A resumed dataset's objects from outside the shipped catalogue must be the ones it began with (their
+    ``asset.json`` hashes): an object re-imported under its name meanwhile would mix two objects in one dataset."""
+    for name in sorted(set(then) | set(now)):
+        old, new = then.get(name, {}), now.get(name, {})
+        if old.get("asset_json_sha256") != new.get("asset_json_sha256"):
+            where = new.get("folder") or old.get("folder") or "the shipped catalogue"
+            raise UserError(
+                f"{out} was begun with another {name!r} than the one in {where} now (its asset.json changed); "
+                "finish it with the asset it began with, or choose another --out"
+            )
+
+
 def _check_existing(cfg: DatasetConfig, out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was changed)")
     record = out / "dataset.json"
     if record.is_file():
-        old = read_json(record, "dataset record").get("config")
-        if old != json.loads(dumps(cfg)):
+        made = read_json(record, "dataset record")
+        if made.get("config") != json.loads(dumps(cfg)):
             raise UserError(
                 f"{out} holds a dataset made with other settings; rerun with those, or choose another --out"
             )
+        _check_same_assets(made.get("assets", {}), assets.record((*cfg.objects, *cfg.distractors)), out)
         _check_shard_formats(out)
     elif out.exists() and any(p.name != "logs" for p in out.iterdir()):
         raise UserError(f"{out} exists and is not a scenegen dataset; choose another --out")

@@ -211,6 +211,36 @@ def test_a_damaged_asset_folder_is_a_one_line_error(library, tmp_path, capsys, d
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lib"]
 
 
+def test_pieces_apart_are_said_and_touching_geoms_are_not(library, tmp_path, capsys):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.04, 0.03, 0.05))
+    trimesh.util.concatenate([box, box.copy().apply_translation([0.1, 0, 0])]).export(tmp_path / "pair.obj")
+    assert assets_main(["import", str(tmp_path / "pair.obj"), "--name", "pair", "--out", str(tmp_path / "lib")]) == 0
+    said = "the solid falls into 2 groups of pieces at least 1 mm apart"
+    assert said in capsys.readouterr().err
+    assert said in (tmp_path / "lib" / "pair" / "README.md").read_text().lower()
+    assert "groups of pieces" not in (library / "mallet" / "README.md").read_text()  # a handle and a head that touch
+
+
+def test_a_dataset_resumed_after_its_object_was_reimported_is_refused(library, tmp_path, capsys):
+    """The resumed shards would hold the new object and the finished ones the old, under one name."""
+    root = tmp_path / "lib"
+    shutil.copytree(library / "soap", root / "soap")
+    args = ["dataset", "--assets", str(root), "--objects", "soap", "--scenes", "2", "--shard-size", "1"]
+    args += ["--grasp-trials", "0", "--turned-trials", "0", "--out", str(tmp_path / "d")]
+    assert scenegen_main(args) == 0
+    shutil.rmtree(tmp_path / "d" / "shards" / "shard-00001")  # as if interrupted
+    record = root / "soap" / "asset.json"  # re-imported meanwhile: another record
+    record.write_text(record.read_text().replace('"density_kg_m3": 1000.0', '"density_kg_m3": 900.0'))
+    capsys.readouterr()
+    assert scenegen_main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "was begun with another 'soap'" in err[0]
+    assert not (tmp_path / "d" / "shards" / "shard-00001").exists()
+
+
 @pytest.mark.parametrize("hulls", ["0", "-1", "1000"])
 def test_a_max_hulls_coacd_cannot_take_is_refused_before_the_work(tmp_path, capsys, hulls):
     import trimesh
