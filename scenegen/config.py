@@ -129,6 +129,14 @@ class SceneConfig:
                 raise UserError(f"{flag} must be a whole number >= 0, got {v}")
         if self.max_attempts < 1 or self.grasp_candidates < 1 or self.drop_batch < 1:
             raise UserError("max_attempts, drop_batch and grasp_candidates must be >= 1")
+        for name in dict.fromkeys((*self.objects, *self.distractors)):
+            size = max(assets.info(name).extents)  # dropped in any pose: its longest side may lie on the table
+            if size > min(self.table_size):  # it falls off (a 1.4 m crate: a scene of the bare table, exit 0)
+                raise UserError(
+                    f"{name} is {size * 1000:.0f} mm long, more than the {self.table_size[0] * 1000:.0f} x "
+                    f"{self.table_size[1] * 1000:.0f} mm table the scenes are built on can hold; graspkit's scenes "
+                    "are of tabletop objects"
+                )
 
     @property
     def n_instances(self) -> int:

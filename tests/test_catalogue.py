@@ -223,6 +223,19 @@ def test_pieces_apart_are_said_and_touching_geoms_are_not(library, tmp_path, cap
     assert "groups of pieces" not in (library / "mallet" / "README.md").read_text()  # a handle and a head that touch
 
 
+def test_an_object_longer_than_the_table_is_refused_before_the_scene(tmp_path, capsys):
+    """A 1.4 m crate fell off the table and the scene of the bare table was written, exit 0."""
+    import trimesh
+
+    trimesh.creation.box(extents=(0.8, 0.4, 0.3)).export(tmp_path / "crate.obj")
+    assert assets_main(["import", str(tmp_path / "crate.obj"), "--name", "crate", "--out", str(tmp_path / "lib")]) == 0
+    for extra in (["--objects", "crate"], ["--objects", "cola", "--distractors", "crate", "--clutter", "1"]):
+        capsys.readouterr()
+        assert scenegen_main(["build", "--assets", str(tmp_path / "lib"), *extra, "--out", str(tmp_path / "s")]) == 2
+        assert "crate is 800 mm long, more than the 700 x 550 mm table" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
 def test_a_dataset_resumed_after_its_object_was_reimported_is_refused(library, tmp_path, capsys):
     """The resumed shards would hold the new object and the finished ones the old, under one name."""
     root = tmp_path / "lib"
