@@ -410,6 +410,11 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         raise UserError(f"MESH {source}: unknown format {source.suffix!r}; give one of {', '.join(FORMATS)}")
     out = Path(out)
     if out.name != cfg.name:  # a catalogue root: the asset goes into a folder of its name there
+        if (out / f"{out.name}.xml").is_file() and (out / "asset.json").is_file():
+            raise UserError(
+                f"--out {out} is the asset folder of {out.name!r}, not a catalogue root; give its parent "
+                f"({out.parent}) or {out.parent / cfg.name}"
+            )
         out = out / cfg.name
     check_output_dir(out, "--out", overwrite)
     notes: list[str] = []

@@ -223,6 +223,16 @@ def test_pieces_apart_are_said_and_touching_geoms_are_not(library, tmp_path, cap
     assert "groups of pieces" not in (library / "mallet" / "README.md").read_text()  # a handle and a head that touch
 
 
+def test_an_import_into_another_assets_folder_is_refused(library, tmp_path, capsys):
+    """``--out LIB/soap --name tall`` wrote LIB/soap/tall/ inside the soap asset."""
+    shutil.copytree(library / "soap", tmp_path / "soap")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    mesh = makers.bottle_stl(tmp_path / "src")
+    assert assets_main(["import", str(mesh), "--name", "tall", "--out", str(tmp_path / "soap")]) == 2
+    assert f"--out {tmp_path / 'soap'} is the asset folder of 'soap'" in capsys.readouterr().err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if "src" not in p.parts) == before
+
+
 def test_an_object_longer_than_the_table_is_refused_before_the_scene(tmp_path, capsys):
     """A 1.4 m crate fell off the table and the scene of the bare table was written, exit 0."""
     import trimesh
