@@ -186,6 +186,16 @@ def entry(name: str) -> Entry:
     return found[0]
 
 
+def check_new_name(name: str) -> str:
+    """``name`` if it can name a new asset (its folder, files, MJCF body and COCO class): lower-case letters,
+    digits and _, a letter first, at most 40; else a one-line error."""
+    import re
+
+    if not re.fullmatch(r"[a-z][a-z0-9_]{0,39}", name):
+        raise UserError(f"--name must be lower-case letters, digits and _ (a letter first), got {name!r}")
+    return name
+
+
 def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, ...]:
     """``names_`` if every one resolves in the catalogue; else a one-line error naming the unknown ones."""
     bad = [n for n in names_ if not _matches(n)]

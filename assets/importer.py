@@ -14,7 +14,6 @@ faces, consistent winding and hole filling; a surface still open after that is r
 from __future__ import annotations
 
 import hashlib
-import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from assets import check_new_name
 from graspkit.errors import UserError
 
 if TYPE_CHECKING:
@@ -50,8 +50,7 @@ class ImportConfig:
     settle_s: float = 3.0  # simulated seconds of the resting-pose drop
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"[a-z][a-z0-9_]{0,39}", self.name):
-            raise UserError(f"--name must be lower-case letters, digits and _ (a letter first), got {self.name!r}")
+        check_new_name(self.name)
         if not 10.0 <= self.density <= 25000.0:
             raise UserError(f"--density must be 10 to 25000 kg/m^3 (water is 1000), got {self.density:g}")
         if not 1 <= self.coacd_max_hulls <= 256:

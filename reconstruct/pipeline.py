@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from assets import check_new_name
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
 from graspkit.files import check_input_dir, check_input_file, check_output_dir, read_json
@@ -85,8 +86,7 @@ class ReconstructConfig:
     max_stereo_depth_inside_mm: float = 0.6
 
     def __post_init__(self) -> None:
-        if not self.name or not self.name.replace("_", "").isalnum():
-            raise UserError(f"--name must be letters, digits and underscores, got {self.name!r}")
+        check_new_name(self.name)  # the rule of `assets import`: the asset joins the same catalogue
         if not 100 <= self.density <= 20000:
             raise UserError(f"--density must be 100..20000 kg/m^3, got {self.density}")
         if self.surface not in ("hull", "poisson"):

@@ -327,6 +327,7 @@ CASES = [
     ("eval-history-dir", "grasp-eval", lambda e: ["run", "--suite", "nightly", "--history", str(e.tmp), "--out", str(e.tmp / "r")], 2, "is a folder", False),
     ("eval-out-readonly", "grasp-eval", lambda e: ["run", "--out", str(e.readonly() / "r")], 1, "read-only file system", True),
     # reconstruct
+    ("rec-name-upper", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "Mug", "--out", str(e.tmp / "a")], 2, "--name must be lower-case letters", False),
     ("rec-photos-missing", "reconstruct", lambda e: ["run", str(e.tmp / "nope"), "--name", "x", "--out", str(e.tmp / "a")], 2, "not a folder of photos", False),
     ("rec-photos-none", "reconstruct", lambda e: ["run", str(e.file("empty/readme.txt", "x").parent), "--name", "x", "--out", str(e.tmp / "a")], 2, "no JPEG or PNG photos", False),
     ("rec-photo-corrupt", "reconstruct", lambda e: ["run", str(_photos(e, corrupt=True)), "--name", "x", "--out", str(e.tmp / "a")], 2, "cannot read the photo", False),
