@@ -212,15 +212,13 @@ def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, 
 _CHECKED: dict[Path, tuple] = {}
 
 
-def _files_stamp(files: list[Path]) -> tuple:
-    out = []
-    for f in files:
-        try:
-            st = f.stat()
-            out.append((st.st_mtime_ns, st.st_size))
-        except OSError:
-            out.append(None)
-    return tuple(out)
+def _file_stamp(path: Path) -> tuple[int, int] | None:
+    """(mtime ns, size) of ``path``, None when it is not there: what the caches here compare."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)
 
 
 def check_folder(folder: Path) -> None:
@@ -233,7 +231,7 @@ def check_folder(folder: Path) -> None:
     name = folder.name
     model, mesh = folder / f"{name}.xml", folder / "meshes" / f"{name}_watertight.obj"
     files = [model, folder / "asset.json", folder / "meshes", mesh]
-    stamp = _files_stamp(files)
+    stamp = tuple(_file_stamp(f) for f in files)
     if _CHECKED.get(folder) == stamp:
         return
     fix = "rebuild it (`assets import MESH --name NAME --out DIR --overwrite`, or `reconstruct run`)"
@@ -285,11 +283,7 @@ def read_info(folder: Path) -> AssetInfo:
     """The facts of any asset folder (``<folder>/asset.json``), read again only when the file changes."""
     folder = Path(folder)
     record = folder / "asset.json"
-    try:
-        st = record.stat()
-        stamp = (st.st_mtime_ns, st.st_size)
-    except OSError:
-        stamp = None
+    stamp = _file_stamp(record)
     if stamp is not None and (kept := _INFO.get(record)) is not None and kept[0] == stamp:
         return kept[1]
     found = _read_info(folder)
