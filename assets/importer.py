@@ -89,15 +89,18 @@ def _rgba(colour) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in np.clip(c, 0, 1))
 
 
+def mtl_files(obj: Path) -> list[Path]:
+    """The material files the OBJ's ``mtllib`` lines name, resolved against its folder (there or not)."""
+    lines = obj.read_text(encoding="utf-8", errors="replace").splitlines()
+    return [(obj.parent / line.split(None, 1)[1].strip()).resolve() for line in lines if line.startswith("mtllib ")]
+
+
 def obj_materials(obj: Path) -> dict[str, dict]:
     """material name -> what the OBJ's MTL files say of it, in file order: ``Kd``, ``Ks`` (lists of floats),
     ``Ns`` (float) and ``map_Kd`` (the image, resolved against the MTL's own folder: trimesh does not follow
     a path that leaves the OBJ's folder, e.g. ``../textures/x.png``). Unreadable numbers are left out."""
     out: dict[str, dict] = {}
-    for line in obj.read_text(encoding="utf-8", errors="replace").splitlines():
-        if not line.startswith("mtllib "):
-            continue
-        mtl = (obj.parent / line.split(None, 1)[1].strip()).resolve()
+    for mtl in mtl_files(obj):
         if not mtl.is_file():
             continue
         name = None
@@ -123,11 +126,11 @@ def obj_materials(obj: Path) -> dict[str, dict]:
 def check_obj_files(obj: Path) -> None:
     """One-line errors for the files an OBJ names that are not there: its MTLs (``mtllib``) and their
     textures (``map_Kd``). Without them trimesh gives a grey placeholder, and the asset would look wrong."""
-    for line in obj.read_text(encoding="utf-8", errors="replace").splitlines():
-        if line.startswith("mtllib ") and not (obj.parent / line.split(None, 1)[1].strip()).is_file():
+    for mtl in mtl_files(obj):
+        if not mtl.is_file():
             raise UserError(
-                f"{obj} names the material file {line.split(None, 1)[1].strip()!r} (mtllib), which is not in "
-                f"{obj.parent}: put it there, or delete the mtllib line to import the mesh untextured"
+                f"{obj} names the material file {mtl.name!r} (mtllib), which is not in {mtl.parent}: put it "
+                "there, or delete the mtllib line to import the mesh untextured"
             )
     for name, image in obj_textures(obj).items():
         if not image.is_file():
