@@ -524,5 +524,15 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         "license": cfg.license or "unknown",
         "import": {"scale_to_m": factor, "units": unit, "up": cfg.up, "notes": notes},
     }
-    write_asset(spec, solid, visual, materials, out, steps, extra_facts=facts, license_text=cfg.license or None)
+    write_asset(
+        spec,
+        solid,
+        visual,
+        materials,
+        out,
+        steps,
+        extra_facts=facts,
+        license_text=cfg.license or None,
+        coacd_source=coarse,
+    )
     return out
