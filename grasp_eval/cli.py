@@ -55,17 +55,17 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, required=True, help="report folder, e.g. reports/2026-12-13")
     r.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
     catalogue_args(r)
-    _parser_defaults.update({f: r.get_default(_dest(f)) for f in _PINNED})
     return p
 
 
-# What a suite pins, and the parser's defaults (a flag that differs from its default was given).
+# What a suite pins; a flag whose value is not the parser's default was given.
 _PINNED = ("--objects", "--trials", "--clutter", "--seed", "--hand-eye", "--distractors")
-_parser_defaults: dict[str, object] = {}
 
 
-def _dest(flag: str) -> str:
-    return flag.lstrip("-").replace("-", "_")
+def _given_pinned(args: argparse.Namespace) -> list[str]:
+    """The flags of ``_PINNED`` that ``args`` sets to other than their defaults."""
+    defaults = vars(_parser().parse_args(["run", "--out", "-"]))
+    return [f for f in _PINNED if getattr(args, d := f.lstrip("-").replace("-", "_")) != defaults[d]]
 
 
 def _config(args: argparse.Namespace, planner: str):
@@ -74,8 +74,7 @@ def _config(args: argparse.Namespace, planner: str):
 
     distractors = use_catalogue(args)
     if args.suite:  # its objects and distractors are pinned with its version
-        pinned = [f for f in _PINNED if getattr(args, _dest(f)) != _parser_defaults[f]]
-        if pinned:
+        if pinned := _given_pinned(args):
             raise UserError(
                 f"--suite {args.suite} fixes its objects, trials, clutter, seed, hand-eye and distractors; drop "
                 f"{', '.join(pinned)}, or run without --suite"
