@@ -31,6 +31,9 @@ FORMATS = (".obj", ".stl", ".ply", ".glb", ".gltf", ".xml")
 #: Extents (the largest side, metres) of what a gripper on a table can handle: from 5 mm to 1.5 m.
 SIZE_RANGE_M = (0.005, 1.5)
 UP_AXES = ("z", "y", "x")
+# Vertices a collision hull may keep. The volume check and the written hulls are the same hulls: at CoACD's
+# usual 256 a 328k-triangle sphere's one hull held 96.1% of the solid, under the 98% the asset tests ask for.
+HULL_VERTICES = 1024
 
 
 @dataclass(frozen=True)
@@ -483,7 +486,7 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         notes.append(msg)
         if verbose:
             print(f"assets import: notice: {msg}", file=sys.stderr)
-    hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
+    hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=HULL_VERTICES)
     mp = mass_properties(solid, cfg.density)
     rest = _untwisted(rest_pose(hulls, mp, cfg.friction, cfg.settle_s))
     tilt = float(np.degrees(np.arccos(np.clip(rest[2, 2], -1, 1))))
@@ -498,7 +501,7 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         if coarse is not solid:
             coarse.apply_transform(turn)
             coarse.apply_translation(-shift)
-        hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=1024)
+        hulls = convex_hulls(coarse, spec.coacd_threshold, spec.coacd_max_hulls, max_vertices=HULL_VERTICES)
     ratio = sum(h.volume for h in hulls) / solid.volume
     if not 0.98 <= ratio <= spec.hull_volume_ratio_max:
         raise UserError(
@@ -516,7 +519,8 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         f"units: {unit}; up axis of the file: {cfg.up}.",
         *[n[0].upper() + n[1:] + "." for n in notes],
         f"Watertight solid checked with trimesh (`is_watertight`); mass and inertia from it at {cfg.density:g} kg/m^3.",
-        f"Convex decomposition with CoACD (threshold {spec.coacd_threshold}, max {spec.coacd_max_hulls} hulls, seed 0).",
+        f"Convex decomposition with CoACD (threshold {spec.coacd_threshold}, max {spec.coacd_max_hulls} hulls of at most "
+        f"{HULL_VERTICES} vertices, seed 0).",
         f"Licence of the source mesh: {cfg.license or 'not stated (pass --license)'}.",
     ]
     facts = {
@@ -533,6 +537,6 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         steps,
         extra_facts=facts,
         license_text=cfg.license or None,
-        coacd_source=coarse,
+        hulls=hulls,
     )
     return out

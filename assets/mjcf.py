@@ -250,14 +250,14 @@ def write_asset(
     coacd_seed: int = 0,
     license_text: str | None = None,
     extra_files: dict[str, dict] | None = None,
-    coacd_source: trimesh.Trimesh | None = None,
+    hulls: list[trimesh.Trimesh] | None = None,
 ) -> Path:
     """Write the asset folder ``out_dir`` (replaced atomically). Returns the path of ``<name>.xml``.
 
     ``visual_parts``: (mesh name, vertices (V, 3), faces (F, 3), uv (V, 2), material name);
     ``extra_files``: file name -> JSON content, written beside ``asset.json`` (e.g. a run's ``timing.json``);
-    ``coacd_source``: the mesh CoACD cuts the hulls from, if not ``watertight`` (the importer's
-    :func:`coacd_input` of a very fine solid, already made: decimating it again took seconds).
+    ``hulls``: the collision hulls, where the caller has already made and checked them (the importer: its
+    volume check then holds for the hulls written, and CoACD runs once); else cut from ``watertight`` here.
     """
     if not watertight.is_watertight:
         raise ValueError(f"{spec.name}: the mesh for mass, inertia and collision must be watertight")
@@ -273,13 +273,14 @@ def write_asset(
         for mesh_name, v, f, uv, _ in visual_parts:
             write_obj(meshes / f"{mesh_name}.obj", v, f, uv)
         write_obj(meshes / f"{spec.name}_watertight.obj", watertight.vertices, watertight.faces)
-        hulls = convex_hulls(
-            watertight if coacd_source is None else coacd_source,
-            spec.coacd_threshold,
-            spec.coacd_max_hulls,
-            coacd_seed,
-            single_within=spec.single_hull_within,
-        )
+        if hulls is None:
+            hulls = convex_hulls(
+                watertight,
+                spec.coacd_threshold,
+                spec.coacd_max_hulls,
+                coacd_seed,
+                single_within=spec.single_hull_within,
+            )
         for k, hull in enumerate(hulls):
             write_obj(meshes / f"{spec.name}_collision_{k}.obj", hull.vertices, hull.faces)
         mp = mass_properties(watertight, spec.density)

@@ -296,3 +296,14 @@ def test_dgbcm_on_an_object_the_detector_was_not_trained_on_is_refused_before_an
     assert time.perf_counter() - t0 < 30
     make_planner("dgbcm-mask-gt").check_targets(["soap", "cola"])  # the true detections name any class
     make_planner("oracle").check_targets(["soap"])
+
+
+def test_the_hulls_written_are_the_hulls_checked(tmp_path):
+    """The importer checked CoACD's hulls at 1024 vertices and wrote them again at 256: a scan-like ball then held
+    96.1% of its solid, under the 98% the asset tests ask for, and was imported without a word."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(5, radius=0.035)  # 20k triangles: CoACD gets the 10k decimation
+    ball.export(tmp_path / "ball.stl")
+    assert assets_main(["import", str(tmp_path / "ball.stl"), "--name", "ball", "--out", str(tmp_path / "ball")]) == 0
+    test_assets.test_hulls_and_mesh(tmp_path / "ball")
