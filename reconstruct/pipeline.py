@@ -394,9 +394,9 @@ def _register_sets(
     """The photo set (and the upside-down one) registered: SfM and the board, or the known poses."""
     if turned_over is None:
         return [_register_photos(photos, board, cfg, known_poses, times, "", scratch)]
-    # The two sets' SfM side by side: each extracts and maps on one thread (for the same model from the
-    # same photos), and pycolmap releases the GIL for much of it: two 48-photo SfMs took 57 s together
-    # against 40 s each one after the other. Each set's result does not depend on the other's.
+    # The two sets' SfM side by side: pycolmap releases the GIL for much of it (two 48-photo SfMs took 57 s
+    # together against 40 s each one after the other); their feature matching takes turns (reconstruct.sfm).
+    # Each set's result does not depend on the other's.
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(2) as pool:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,6 +31,8 @@ from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator
+
+_MATCHING = threading.Lock()  # one feature matching at a time in the process (see _sfm)
 
 
 @dataclass(frozen=True)
@@ -119,14 +122,20 @@ def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -
     # threads two runs on one capture gave different poses, and one of them no closed surface).
     pycolmap.set_random_seed(0)
     matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = num_threads
+    # One matching thread, and one SfM matching at a time in the process (the two photo sets run side by side):
+    # in one of four runs on two threads, one pair of the same features got 0 matches instead of 16 (exact
+    # matching: 24), so the model could differ. The threads share COLMAP's descriptor-index cache and the
+    # OpenBLAS inside FAISS. 1, 2 and 4 threads give the same matches otherwise; one thread costs ~15% of the
+    # matching (48 vs 43 s on 48 photos).
+    matching.num_threads = 1
     # RANSAC of the two-view verification: COLMAP seeds it from the clock unless told (random_seed -1),
     # and that alone moved the metric scale of two runs on the same photos by 1.1%.
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = 0
-    pycolmap.match_exhaustive(
-        database, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
-    )
+    with _MATCHING:
+        pycolmap.match_exhaustive(
+            database, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
+        )
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.random_seed = 0
     mapping.num_threads = 1
@@ -303,6 +312,10 @@ def adjust_to_board(
         config.add_constant_point(pid)
     options = pycolmap.BundleAdjustmentOptions()
     options.print_summary = False
+    # One Ceres thread: on all cores (its default, above 50,000 residuals) three adjustments of the same
+    # 48-photo model in one process gave three different point clouds (the same focal to 1e-10), and the
+    # grey block's asset, carved from few points, moved between F@2mm 0.78 and 0.66. 2-3 s either way.
+    options.ceres.solver_options.num_threads = 1
     pycolmap.create_default_bundle_adjuster(options, config, recon).solve()
     adjusted = _result(recon, sfm.n_images)
     report = BoardAdjustment(

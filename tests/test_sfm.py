@@ -81,6 +81,13 @@ def test_sfm_registers_the_capture_and_the_board_gives_metric_scale(tmp_path):
     assert sfm.model.num_points3D() == len(sfm.points)  # the SfM model itself is left in SfM units
     np.testing.assert_allclose(sfm.model.points3D[next(iter(sfm.model.points3D))].xyz, sfm.points[0])
 
+    # The same adjustment twice, to the last bit, also where Ceres would run on all cores (over 50,000
+    # residuals: each corner sighting counted 100 times). On all cores the points differed from run to run.
+    detections = detect_board(photos / "images", names, board)
+    first, second = (adjust_to_board(sfm, al, detections, board, weight=100)[0] for _ in range(2))
+    assert first.points.tobytes() == second.points.tobytes()
+    assert all(np.array_equal(first.world_from_camera[n], second.world_from_camera[n]) for n in names)
+
 
 def test_a_camera_model_that_does_not_fit_the_board_is_refused(tmp_path):
     """Issue 19's cereal box: 6.0 px corner error and focal 825 -> 753 px, written without a word before."""
