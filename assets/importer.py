@@ -318,12 +318,33 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
         raise UserError(
             "the mesh is inverted: its faces point inward (negative volume); flip its normals in a mesh editor"
         )
+    if mesh.body_count > 1:
+        mesh = _merged(mesh, notes)
     if mesh.body_count > 1 and (groups := _apart(mesh)) > 1:  # e.g. a pair of objects in one file
         notes.append(
             f"the solid falls into {groups} groups of pieces at least 1 mm apart, which move as one rigid body: if "
             "the file holds several objects, import them one by one"
         )
     return mesh
+
+
+def _merged(mesh: trimesh.Trimesh, notes: list[str]) -> trimesh.Trimesh:
+    """``mesh``'s closed pieces as one solid where they overlap (manifold3d's union), else ``mesh``.
+
+    Pieces that pass into each other (a CAD export's parts, a handle sunk into a body) counted their shared
+    space twice: the mass came out too high, and the convex hulls "held 0.85x the solid" and were refused as a
+    thin part. The visual meshes keep their pieces."""
+    import trimesh
+
+    union = trimesh.boolean.union(mesh.split(only_watertight=False), engine="manifold")
+    shared = 1.0 - float(union.volume) / float(mesh.volume)
+    if shared < 1e-4 or not union.is_watertight:
+        return mesh
+    notes.append(
+        f"{mesh.body_count} pieces pass into each other ({100 * shared:.1f}% of their summed volume shared): the "
+        "solid for mass and collisions is their union (manifold3d)"
+    )
+    return union
 
 
 def _apart(mesh: trimesh.Trimesh, gap: float = 0.001) -> int:

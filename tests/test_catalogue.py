@@ -307,3 +307,48 @@ def test_the_hulls_written_are_the_hulls_checked(tmp_path):
     ball.export(tmp_path / "ball.stl")
     assert assets_main(["import", str(tmp_path / "ball.stl"), "--name", "ball", "--out", str(tmp_path / "ball")]) == 0
     test_assets.test_hulls_and_mesh(tmp_path / "ball")
+
+
+def test_an_object_no_grasp_fits_is_said_by_the_scene_and_the_benchmark(library, tmp_path, capsys):
+    """A 100 mm cube: no 2F-85 grasp from above on any side. Its scene had no grasp label and the oracle's
+    benchmark 0% ('no grasp in box', as if a planner had failed), without a word."""
+    import trimesh
+
+    from grasp_eval.cli import main as eval_main
+
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "crate.stl")
+    lib = tmp_path / "lib"
+    assert assets_main(["import", str(tmp_path / "crate.stl"), "--name", "crate", "--out", str(lib / "crate")]) == 0
+    capsys.readouterr()
+    assert scenegen_main(["build", "--assets", str(lib), "--objects", "crate", "--out", str(tmp_path / "scene")]) == 0
+    err = capsys.readouterr().err
+    assert "notice: no grasp of crate in this scene: crate lies 100 x 100 mm wide and 100 mm tall and the 2F-85" in err
+    data = ["dataset", "--assets", str(lib), "--objects", "crate", "--scenes", "1", "--clutter", "0"]
+    assert scenegen_main([*data, "--out", str(tmp_path / "data")]) == 0
+    assert "warning: no grasp of crate in any of the 1 scenes: crate is 100 x 100 x 100 mm" in capsys.readouterr().err
+    report = tmp_path / "report"
+    args = ["run", "--objects", "crate,soap", "--trials", "1", "--clutter", "0", "--out", str(report)]
+    assert eval_main([*args, "--assets", str(lib), "--assets", str(library)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: no scene had a labelled grasp of") == 1  # the crate's, not the soap's
+    assert "grasp of crate (crate is 100 x 100 x 100 mm and the 2F-85 opens 85 mm: too wide to grasp from above" in err
+    summary = json.loads((report / "summary.json").read_text())
+    assert len(summary["warnings"]) == 1
+    assert "Warning: no scene had a labelled grasp of crate" in (report / "report.html").read_text()
+    assert scenegen_main(["build", "--assets", str(library), "--objects", "soap", "--out", str(tmp_path / "s2")]) == 0
+    assert "no grasp of" not in capsys.readouterr().err  # a soap bar fits
+
+
+def test_pieces_passing_into_each_other_become_one_solid(tmp_path, capsys):
+    """Two boxes sunk 30 x 30 x 20 mm into each other (as CAD parts are): their shared space counted twice, the
+    mass came out 25% high and the import was refused ("CoACD's hulls hold 0.85x the solid's volume")."""
+    import trimesh
+
+    a = trimesh.creation.box(extents=(0.05, 0.03, 0.03))
+    b = a.copy().apply_translation([0.02, 0.0, 0.01])
+    trimesh.util.concatenate([a, b]).export(tmp_path / "pair.obj")
+    assert assets_main(["import", str(tmp_path / "pair.obj"), "--name", "pair", "--out", str(tmp_path / "pair")]) == 0
+    assert "2 pieces pass into each other (20.0% of their summed volume shared)" in capsys.readouterr().err
+    info = assets.read_info(tmp_path / "pair")
+    assert info.volume == pytest.approx(2 * 45e-6 - 18e-6, rel=1e-6)  # the union: 72 cm^3, not 90
+    test_assets.test_hulls_and_mesh(tmp_path / "pair")
