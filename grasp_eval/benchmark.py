@@ -22,6 +22,7 @@ from grasp_eval.grasp_pose import NoDepthError, grasp_pose
 from grasp_eval.planners import GRASP_CHOICES, Observation, Planner
 from grasp_eval.robot import RobotConfig
 from graspkit.formats.categories import CATEGORY_IDS
+from perception.dgbcm import NO_GRASP_IN_BOX
 
 
 @dataclass(frozen=True)
@@ -222,7 +223,7 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
         if chose
         else None
     )
-    return {
+    out = {
         "planner": cfg.planner,
         "suite": cfg.suite,
         "seed": cfg.seed,
@@ -246,3 +247,20 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
             },
         },
     }
+    # The oracle plans from the labels: a class none of whose scenes had one is beyond the gripper (or the
+    # labelling), and its 0% says so rather than anything about a planner.
+    unlabelled = [
+        c
+        for c in cfg.objects
+        if cfg.planner == "oracle"
+        and per_class[c]["trials"]
+        and all(r["outcome"] == NO_GRASP_IN_BOX for r in records if r["target"] == c)
+    ]
+    if unlabelled:  # recorded only when there is one: summaries without it keep their bytes
+        from scenegen.grasps import no_grasp_reason
+
+        out["warnings"] = [
+            f"no scene had a labelled grasp of {c} ({no_grasp_reason(c)}): its 0% rates the object, not a planner"
+            for c in unlabelled
+        ]
+    return out

@@ -148,6 +148,8 @@ def _run_one(cfg, out: Path, history: Path | None, overwrite: bool, single: bool
         f"95% CI {o['ci95']}) in {time.perf_counter() - t0:.0f} s; failures: {s['failure_causes'] or 'none'}",
     )
     print("  per class: " + ", ".join(f"{k} {v['success_rate']:.2f}" for k, v in s["per_class"].items()))
+    for warning in s.get("warnings", []):
+        print(f"grasp-eval: warning: {warning}", file=sys.stderr)
     if single:
         print(f"  look at {out / 'report.html'}")
         return 0

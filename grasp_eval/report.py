@@ -266,13 +266,14 @@ def _html(cfg: RunConfig, summary: dict, records: list[dict], shown: list[dict],
             + f"<table><tr><th>date</th><th>success rate</th><th>trials</th></tr>{rows}</table>"
         )
     o = summary["overall"]
+    warn = "".join(f'<p style="color:#b00"><b>Warning: {e(w)}.</b></p>' for w in summary.get("warnings", []))
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>graspkit grasp benchmark</title>
 <style>body{{font-family:sans-serif;margin:2em}}td,th{{border:1px solid #ccc;padding:3px 8px}}table{{border-collapse:collapse}}
 figure{{display:inline-block;margin:6px}}</style></head><body>
 <h1>Grasp benchmark: planner {e(cfg.planner)}</h1>
 <p>Kinova Gen3 + Robotiq 2F-85 in MuJoCo; {len(records)} trials; seed {cfg.seed}; {_suite(cfg)}.{_choice(summary)}
 Success: an instance of the named class at least {cfg.execution.success_height} m above where it lay after the lift
-and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>
+and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>{warn}
 <h2>Overall: {o["success_rate"]:.3f} [{o["ci95"][0]:.3f}, {o["ci95"][1]:.3f}] ({o["successes"]}/{o["trials"]})</h2>
 {_bars("Success rate per class", summary["per_class"])}
 {_bars("Success rate per clutter level (distractors)", summary["per_clutter"])}

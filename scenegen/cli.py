@@ -107,6 +107,12 @@ def _dataset(args: argparse.Namespace) -> int:
     print(f"  simulated grasp trials per class: {summary['grasp_trials_per_class']}")
     print(f"  rejected drops: {summary['rejected_drops'] or 'none'}; retried scenes: {len(summary['retried_scenes'])}")
     print(f"  look at {args.out / 'contact_sheet.png'}; COCO labels in <split>/coco.json")
+    from scenegen.grasps import no_grasp_reason
+
+    for name in cfg.objects:
+        if not summary["grasps_per_class"].get(name):
+            why = no_grasp_reason(name)
+            print(f"scenegen: warning: no grasp of {name} in any of the {cfg.scenes} scenes: {why}", file=sys.stderr)
     return 0
 
 
@@ -141,6 +147,12 @@ def _build(args: argparse.Namespace) -> int:
 
     meta = read_json(out / "meta.json", "scene record")
     n_grasps = sum(i["grasps"] for i in meta["instances"])
+    from scenegen.grasps import no_grasp_reason
+
+    for i in meta["instances"]:
+        if i["named"] and not i["grasps"]:
+            why = no_grasp_reason(i["name"], cfg, i["quat_wxyz"])
+            print(f"scenegen: notice: no grasp of {i['name']} in this scene: {why}", file=sys.stderr)
     tried = {k: sum(v.values()) for k, v in meta["grasp_trials"].items()}
     ok = {k: v.get("success", 0) for k, v in meta["grasp_trials"].items()}
     print(

@@ -242,3 +242,36 @@ def _image_grasps(cfg: SceneConfig, cam: Camera, depth, instance_mask, iid: int,
 def _wrap(angle: np.ndarray) -> np.ndarray:
     """Angles (radians) wrapped to [-pi/2, pi/2), as wrap_angle does one: a rectangle's direction."""
     return (angle + np.pi / 2) % np.pi - np.pi / 2
+
+
+def no_grasp_reason(name: str, cfg: SceneConfig | None = None, quat: tuple | None = None) -> str:
+    """Why an object may have no grasp label, from its size and the gripper's (one clause): a scene whose
+    target has none gives a planner nothing right to find, and a benchmark of it 0% for the object's sake,
+    not the planner's. ``quat`` (w, x, y, z): its pose in a scene (sizes as it lies there); else any pose it
+    may land in. ``cfg``: the scene's settings (default: SceneConfig's gripper)."""
+    cfg = SceneConfig if cfg is None else cfg  # the class holds the defaults
+    ext = 1000 * np.asarray(assets.info(name).extents, float)
+    opening = 1000 * cfg.gripper_max_opening
+    fits = opening - 2000 * CLEARANCE  # the widest span the fingers close on
+    if quat is None:
+        size = f"{name} is {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm"
+        a, b, _ = np.sort(ext)
+        if a > fits:
+            return (
+                f"{size} and the 2F-85 opens {opening:.0f} mm: too wide to grasp from above whichever side it lies on"
+            )
+        if b > fits:
+            return (
+                f"{size} and the 2F-85 opens {opening:.0f} mm: only its {a:.0f} mm side fits between the fingers, "
+                "and only where that side lies level"
+            )
+    else:
+        up = int(np.argmax(np.abs(quat_to_matrix(quat)[2])))  # the side of its box that stands upright
+        (x, y), z = np.delete(ext, up), ext[up]
+        size = f"{name} lies {x:.0f} x {y:.0f} mm wide and {z:.0f} mm tall"
+        if min(x, y) > fits:
+            return f"{size} and the 2F-85 opens {opening:.0f} mm: too wide to grasp from above as it lies"
+    return (
+        f"{size}; no sampled pair of contacts had both fingers clear down to {1000 * cfg.finger_depth / 2:.0f} mm "
+        "below them (the table, other objects or the object itself in the way)"
+    )
