@@ -1,4 +1,5 @@
-"""Child processes that die with their parent: a pool worker must not outlive a killed job."""
+"""Child processes that die with their parent (a pool worker must not outlive a killed job), and long C calls
+that do not hold off Ctrl-C and SIGTERM."""
 
 from __future__ import annotations
 
@@ -6,11 +7,14 @@ import ctypes
 import ctypes.util
 import os
 import signal
-from typing import TYPE_CHECKING
+import threading
+from typing import TYPE_CHECKING, TypeVar
 
 if TYPE_CHECKING:
     import multiprocessing.process
-    from collections.abc import Iterable
+    from collections.abc import Callable, Iterable
+
+T = TypeVar("T")
 
 _PR_SET_PDEATHSIG = 1
 
@@ -39,3 +43,40 @@ def stop_processes(processes: Iterable[multiprocessing.process.BaseProcess], tim
         if p.is_alive():
             p.kill()
             p.join(1.0)
+
+
+def interruptible(fn: Callable[..., T], *args, **kwargs) -> T:
+    """``fn(*args, **kwargs)``, a long call into C that releases the GIL (CoACD, COLMAP), run so that Ctrl-C and
+    SIGTERM are not held off (see :func:`side_by_side`). Outside the main thread, a plain call."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args, **kwargs)
+    return side_by_side(lambda: fn(*args, **kwargs))[0]
+
+
+def side_by_side(*calls: Callable[[], T]) -> list[T]:
+    """Each call in a daemon thread of its own, the main thread waiting in short steps; their results in order,
+    or the first call's error. Python runs signal handlers only between bytecodes, so a long C call in the main
+    thread held off Ctrl-C and SIGTERM until it returned (CoACD on a scan: over 10 minutes), and a thread pool's
+    workers held off the exit. Here the KeyboardInterrupt (or Terminated) comes within 0.2 s, and the calls are
+    left to run until the process exits."""
+    boxes: list[dict] = [{} for _ in calls]
+
+    def run(call: Callable[[], T], box: dict) -> None:
+        try:
+            box["result"] = call()
+        except BaseException as exc:  # handed to the waiting thread
+            box["error"] = exc
+
+    workers = [
+        threading.Thread(target=run, args=(c, b), name=f"graspkit call {k}", daemon=True)
+        for k, (c, b) in enumerate(zip(calls, boxes, strict=True))
+    ]
+    for w in workers:
+        w.start()
+    for w in workers:
+        while w.is_alive():
+            w.join(0.2)  # a signal's handler runs here, and its exception leaves the wait
+    for b in boxes:
+        if "error" in b:
+            raise b["error"]
+    return [b["result"] for b in boxes]

@@ -176,6 +176,7 @@ def _run(args: argparse.Namespace) -> int:
         args.poses,
         turned_over=args.turned_over,
         verbose=args.verbose,
+        progress=lambda line: print(f"reconstruct: {line}", file=sys.stderr, flush=True),
     )
     print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
     for w in facts.get("warnings", []):

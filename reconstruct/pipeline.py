@@ -39,6 +39,8 @@ from reconstruct.sides import RegisterConfig
 from reconstruct.texture import TextureConfig
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from reconstruct.sfm import BoardAdjustment, BoardAlignment, SfmResult
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -234,6 +236,7 @@ def _register_photos(
     times: dict,
     label: str,
     scratch: Path,
+    say: Callable[[str], None] = lambda _: None,
 ) -> _Photos:
     """Check and prepare the photos (``reconstruct.photos``: orientation, size, EXIF focal; copies in
     ``scratch`` where needed), then SfM and the board (or the known poses); ``times`` gets
@@ -265,7 +268,9 @@ def _register_photos(
         )
     times[f"{label}board_detect_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="reconstruct-") as work:
+    say(f"structure from motion (COLMAP) of the {len(names)} photos in {given} ...")
+    # ignore_cleanup_errors: after Ctrl-C, COLMAP may still be writing there until the process exits
+    with tempfile.TemporaryDirectory(prefix="reconstruct-", ignore_cleanup_errors=True) as work:
         sfm = run_sfm(images, Path(work) / "sfm", focal_px=prepared.focal_px)
     times[f"{label}sfm_s"] = time.perf_counter() - t
     registered = len(sfm.world_from_camera)
@@ -301,12 +306,17 @@ def reconstruct_asset(
     turned_over: Path | None = None,
     turned_over_poses: Path | None = None,
     verbose: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Run every stage; write the asset folder ``out`` (atomically). Returns the facts and timings.
-    ``verbose``: COLMAP's own log on stderr. See :func:`_reconstruct` for the rest."""
+    ``verbose``: COLMAP's own log on stderr; ``progress``: called with a line as each stage starts (the CLI
+    prints them: a run takes minutes). See :func:`_reconstruct` for the rest."""
     from reconstruct.sfm import colmap_log
 
-    with colmap_log(verbose), tempfile.TemporaryDirectory(prefix="reconstruct-photos-") as scratch:
+    with (
+        colmap_log(verbose),
+        tempfile.TemporaryDirectory(prefix="reconstruct-photos-", ignore_cleanup_errors=True) as scratch,
+    ):
         return _reconstruct(
             cfg,
             photos,
@@ -319,6 +329,7 @@ def reconstruct_asset(
             turned_over,
             turned_over_poses,
             Path(scratch),
+            progress or (lambda _: None),
         )
 
 
@@ -334,6 +345,7 @@ def _reconstruct(
     turned_over: Path | None,
     turned_over_poses: Path | None,
     scratch: Path,
+    say: Callable[[str], None],
 ) -> dict:
     """Every stage, the photos prepared in ``scratch``: check -> register (SfM + board) -> surface (stereo +
     hull, retried with other pairs) -> texture -> asset folder with its facts and README.
@@ -350,16 +362,18 @@ def _reconstruct(
     if board is None:  # the first set's board.json (a capture writes one), else the default board; both sets use it
         board_file = Path(photos) / "board.json"
         board = BoardConfig.load(board_file) if board_file.exists() else BoardConfig()
-    sets = _register_sets(cfg, photos, board, known_poses, turned_over, turned_over_poses, times, scratch)
+    sets = _register_sets(cfg, photos, board, known_poses, turned_over, turned_over_poses, times, scratch, say)
     if cameras_out is not None:
         from graspkit.provenance import write_json
 
         write_json(Path(cameras_out), {n: np.round(p, 7).tolist() for n, p in sorted(sets[0].poses.items())})
+    say("stereo depth maps, silhouettes and carving ...")
     t = time.perf_counter()
     surface = _surface(cfg, sets)
     times["dense_and_clean_s"] = time.perf_counter() - t
     first = sets[0]
     colour = _mean_colour(first.images, first.poses, first.camera.K, surface.solid)
+    say("texture from the photos ...")
     t = time.perf_counter()
     textured = _texture(cfg, sets, surface)
     times["texture_s"] = time.perf_counter() - t
@@ -367,6 +381,7 @@ def _reconstruct(
     steps = _steps(cfg, photos, out, known_poses, board, sets, surface, textured)
     if reference is not None:
         steps.append(_compare_to_reference(surface.solid, Path(reference), facts))
+    say("collision hulls (CoACD), resting pose and the asset folder ...")
     _write(cfg, sets, surface, textured, facts, steps, out)
     return facts
 
@@ -389,22 +404,20 @@ def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turne
 
 
 def _register_sets(
-    cfg, photos, board, known_poses, turned_over, turned_over_poses, times: dict, scratch: Path
+    cfg, photos, board, known_poses, turned_over, turned_over_poses, times: dict, scratch: Path, say
 ) -> list[_Photos]:
     """The photo set (and the upside-down one) registered: SfM and the board, or the known poses."""
     if turned_over is None:
-        return [_register_photos(photos, board, cfg, known_poses, times, "", scratch)]
+        return [_register_photos(photos, board, cfg, known_poses, times, "", scratch, say)]
     # The two sets' SfM side by side: pycolmap releases the GIL for much of it (two 48-photo SfMs took 57 s
     # together against 40 s each one after the other); their feature matching takes turns (reconstruct.sfm).
     # Each set's result does not depend on the other's.
-    from concurrent.futures import ThreadPoolExecutor
+    from graspkit.procs import side_by_side
 
-    with ThreadPoolExecutor(2) as pool:
-        jobs = [
-            pool.submit(_register_photos, photos, board, cfg, known_poses, times, "", scratch),
-            pool.submit(_register_photos, turned_over, board, cfg, turned_over_poses, times, "turned_over_", scratch),
-        ]
-        return [job.result() for job in jobs]
+    return side_by_side(
+        lambda: _register_photos(photos, board, cfg, known_poses, times, "", scratch, say),
+        lambda: _register_photos(turned_over, board, cfg, turned_over_poses, times, "turned_over_", scratch, say),
+    )
 
 
 @dataclass

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import signal
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,12 +28,25 @@ import numpy as np
 
 from graspkit.charuco import BoardConfig, corners_in_world, detect, pose_from_corners
 from graspkit.errors import UserError
+from graspkit.procs import interruptible
 from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator
 
 _MATCHING = threading.Lock()  # one feature matching at a time in the process (see _sfm)
+
+
+def _pycolmap():
+    """pycolmap, with the process's SIGTERM handler kept. Importing it installs glog's failure-signal handler,
+    which answered SIGTERM with a C stack trace and no clean-up (exit 143 without the CLI's message). Off the
+    main thread a handler cannot be set: the pipeline imports it first in the main thread (:func:`colmap_log`)."""
+    handler = signal.getsignal(signal.SIGTERM)
+    import pycolmap
+
+    if threading.current_thread() is threading.main_thread() and handler is not None:
+        signal.signal(signal.SIGTERM, handler)
+    return pycolmap
 
 
 @dataclass(frozen=True)
@@ -69,7 +83,7 @@ class Similarity:
 def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | None = None) -> SfmResult:
     """SfM of every image in ``images`` (a folder, all photos one size); ``work`` receives COLMAP's database
     and model. ``focal_px``: the focal length to start from (EXIF), else COLMAP's guess."""
-    import pycolmap
+    pycolmap = _pycolmap()
 
     names = sorted(p.name for p in Path(images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
     if not names:
@@ -88,18 +102,22 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | No
 @contextlib.contextmanager
 def colmap_log(verbose: bool) -> Iterator[None]:
     """COLMAP's log (hundreds of lines a run) on stderr only when ``verbose``; errors always."""
-    import pycolmap
+    pycolmap = _pycolmap()
 
     level = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = level if verbose else max(level, 2)
     try:
         yield
-    finally:
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: a COLMAP step runs on in its thread until the exit, quietly
+        raise
+    except BaseException:
         pycolmap.logging.minloglevel = level
+        raise
+    pycolmap.logging.minloglevel = level
 
 
 def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -> SfmResult:
-    import pycolmap
+    pycolmap = _pycolmap()
 
     database = work / "database.db"
     # The images enter the database first, in name order, so their ids are fixed before the features are
@@ -109,7 +127,8 @@ def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -
     pycolmap.import_images(database, images, camera_mode=pycolmap.CameraMode.SINGLE, image_names=names, options=reader)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = num_threads
-    pycolmap.extract_features(
+    interruptible(  # COLMAP's steps take minutes: Ctrl-C and SIGTERM must not wait for them
+        pycolmap.extract_features,
         database,
         images,
         image_names=names,
@@ -133,13 +152,17 @@ def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = 0
     with _MATCHING:
-        pycolmap.match_exhaustive(
-            database, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
+        interruptible(
+            pycolmap.match_exhaustive,
+            database,
+            matching_options=matching,
+            verification_options=verification,
+            device=pycolmap.Device.cpu,
         )
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.random_seed = 0
     mapping.num_threads = 1
-    models = pycolmap.incremental_mapping(database, images, work / "sparse", options=mapping)
+    models = interruptible(pycolmap.incremental_mapping, database, images, work / "sparse", options=mapping)
     if not models:
         raise UserError(
             f"structure from motion registered no images in {images}: the object and background need texture and "
@@ -277,7 +300,7 @@ def adjust_to_board(
     weights). ChArUco corners are located far better than SIFT keypoints (residuals ~0.08 px against
     ~0.3 px, an inverse-variance weight of about 14); the weight's measurement is in
     docs/results-reconstruct.md."""
-    import pycolmap
+    pycolmap = _pycolmap()
 
     old = pycolmap.Reconstruction(sfm.model)  # a copy: ``sfm`` stays in SfM units
     s = alignment.similarity
@@ -333,7 +356,7 @@ def _with_corner_sightings(old, detections: Detections, weight: int) -> tuple:
     """COLMAP cannot add keypoints to a registered image: a new reconstruction with ``old``'s posed images,
     each with its SIFT observations followed by its corner sightings (each repeated ``weight`` times).
     Returns (the reconstruction without points, SIFT tracks by 3-D point id, corner tracks by corner id)."""
-    import pycolmap
+    pycolmap = _pycolmap()
 
     recon = pycolmap.Reconstruction()
     recon.add_camera_with_trivial_rig(next(iter(old.cameras.values())))

@@ -600,3 +600,38 @@ def test_photos_without_the_board_fail_in_seconds_before_sfm(tmp_path):
     assert len(done.stderr.strip().splitlines()) == 1
     assert elapsed < 10.0
     assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_coacd_stops_the_import_at_once(tmp_path, sig):
+    """Python runs signal handlers only between bytecodes: SIGTERM to `assets import` of a scan waited for CoACD
+    to return (over 10 minutes for a 328k-triangle sphere; killed with -9)."""
+    import trimesh
+
+    scan = trimesh.boolean.union(  # 20k+ triangles, not convex: CoACD cuts it for many seconds
+        [trimesh.creation.icosphere(5, radius=0.04), trimesh.creation.box(extents=(0.11, 0.02, 0.02))],
+        engine="manifold",
+    )
+    scan.export(tmp_path / "scan.stl")
+    out = tmp_path / "lib" / "scan"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "assets.cli", "import", str(tmp_path / "scan.stl"), "--name", "scan", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509 (no threads run here)
+    )
+    lines = []
+    while "quadric decimation" not in (line := proc.stderr.readline()):  # the notice printed just before CoACD
+        assert line, lines  # the import ended before CoACD
+        lines.append(line)
+    time.sleep(1.0)
+    assert proc.poll() is None  # still cutting
+    t0 = time.perf_counter()
+    proc.send_signal(sig)
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert time.perf_counter() - t0 < 3.0
+    assert proc.returncode == (143 if sig == signal.SIGTERM else 130)
+    assert "Traceback" not in err
+    assert not out.exists()
+    assert not (tmp_path / "lib").exists() or not any((tmp_path / "lib").iterdir())  # no half-written folder

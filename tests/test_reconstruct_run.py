@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
+import subprocess
+import sys
+import time
 
 import mujoco
 import numpy as np
@@ -68,11 +72,36 @@ def test_run_makes_an_asset_that_compiles_rests_upright_and_is_close_to_the_refe
     assert facts["hull_volume_ratio"] <= facts["hull_volume_ratio_max"]
 
 
+def test_a_run_says_its_stages_and_sigterm_during_sfm_stops_it_at_once(photos, tmp_path):
+    """`reconstruct run` took minutes without a line, and SIGTERM waited for COLMAP's step to return."""
+    out = tmp_path / "a"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "reconstruct.cli", "run", str(photos), "--name", "cola", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines = []
+    while "structure from motion (COLMAP) of the 48 photos" not in (line := proc.stderr.readline()):
+        assert line, lines
+        lines.append(line)
+    time.sleep(2.0)  # inside COLMAP's feature extraction or matching
+    assert proc.poll() is None
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    err = proc.stderr.read()
+    proc.wait(timeout=120)
+    assert time.perf_counter() - t0 < 3.0
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1].startswith("reconstruct: terminated (SIGTERM)")
+    assert not out.exists()
+
+
 def _run_error(args, capsys) -> str:
     assert cli(args) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1
-    return err
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert all(line.endswith(" ...") for line in lines[:-1]), lines  # the stages begun, then one error line
+    assert lines[-1].startswith("reconstruct: error: ")
+    return lines[-1]
 
 
 def test_bad_inputs_give_one_line_errors_and_no_asset(photos, tmp_path, capsys):
