@@ -206,6 +206,9 @@ def _eval_detector(args: argparse.Namespace) -> int:
     }
     if picture is not None:
         print(f"perception: detections on the first images drawn in {picture}", file=sys.stderr)
+    if metrics["classes_the_model_lacks"]:  # in the JSON too, but a mAP over the others reads as the whole
+        lacks = ", ".join(metrics["classes_the_model_lacks"])
+        print(f"perception: warning: the detector was not trained on {lacks}: not scored", file=sys.stderr)
     return _report(metrics, args.out)
 
 

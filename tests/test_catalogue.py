@@ -352,3 +352,18 @@ def test_pieces_passing_into_each_other_become_one_solid(tmp_path, capsys):
     info = assets.read_info(tmp_path / "pair")
     assert info.volume == pytest.approx(2 * 45e-6 - 18e-6, rel=1e-6)  # the union: 72 cm^3, not 90
     test_assets.test_hulls_and_mesh(tmp_path / "pair")
+
+
+def test_eval_detector_says_which_classes_it_did_not_score(library, tmp_path, capsys):
+    """The mAP over the classes the detector knows read as the split's: the soap's instances went unscored
+    with only a JSON field saying so."""
+    from perception.cli import main as perception_main
+
+    data = ["dataset", "--assets", str(library), "--objects", "soap,cola", "--scenes", "4", "--clutter", "0"]
+    data += ["--split", "0.5,0.25,0.25", "--grasp-trials", "0", "--turned-trials", "0", "--out", str(tmp_path / "d")]
+    assert scenegen_main(data) == 0
+    capsys.readouterr()
+    assert perception_main(["eval-detector", "--data", str(tmp_path / "d" / "test")]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["classes_the_model_lacks"] == ["soap"]
+    assert "perception: warning: the detector was not trained on soap: not scored" in err
