@@ -68,7 +68,8 @@ class PrintConfig:
                 "a larger --paper"
             )
         if side < 10.0:
-            raise UserError(f"squares of {side:g} mm are too small to find in photos; use fewer --squares")
+            fix = "fewer --squares or a larger --paper" if self.square_mm is None else "a --square-mm of 10 or more"
+            raise UserError(f"squares of {side:g} mm are too small to find in photos; use {fix}")
         return BoardConfig(
             squares_x=self.squares[0],
             squares_y=self.squares[1],

@@ -353,6 +353,8 @@ CASES = [
     ("rec-capture-millimetres", "reconstruct", lambda e: ["capture", "--mesh", str(_mesh(e, "box_mm.stl", 1000)), "--out", str(e.tmp / "p")], 2, "80 units across: capture takes metres", False),
     ("rec-capture-glb", "reconstruct", lambda e: ["capture", "--mesh", str(_mesh(e, "can.glb", 1)), "--out", str(e.tmp / "p")], 2, "renders OBJ or STL meshes, not .glb", False),
     ("rec-capture-out-file", "reconstruct", lambda e: ["capture", "--mesh", str(ROOT / "assets/pear/meshes/pear.obj"), "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
+    ("rec-board-squares-given-small", "reconstruct", lambda e: ["board", "--out", str(e.tmp / "b.pdf"), "--square-mm", "5"], 2, "squares of 5 mm are too small to find in photos; use a --square-mm of 10 or more", False),
+    ("rec-board-squares-many", "reconstruct", lambda e: ["board", "--out", str(e.tmp / "b.pdf"), "--squares", "30x30"], 2, "squares of 6 mm are too small to find in photos; use fewer --squares or a larger --paper", False),
 ]
 # fmt: on
 
