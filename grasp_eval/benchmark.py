@@ -83,6 +83,22 @@ class TrialResult:
     pictures: dict = field(default_factory=dict)  # name -> image
 
 
+def _record(scene, planner: Planner, target: str, clutter: int, repeat: int, seed: int) -> dict:
+    """A trial's record before the plan: what was asked and what the scene holds."""
+    record = {
+        "target": target,
+        "clutter": clutter,
+        "repeat": repeat,
+        "scene_seed": seed,
+        "planner": planner.name,
+        "instances": [i.name for i in scene.layout.instances],
+    }
+    named = {i.instance_id for i in scene.layout.instances if i.name == target}
+    if not any(g.instance_id in named for g in scene.grasps):  # recorded only then: other records keep their bytes
+        record["no_grasp_label"] = True  # no grasp of the target passed the labeller's checks (scenegen.grasps)
+    return record
+
+
 def run_trial(
     cfg: RunConfig, planner: Planner, target: str, clutter: int, repeat: int, pictures: bool = False
 ) -> TrialResult:
@@ -98,14 +114,7 @@ def run_trial(
         SceneConfig(objects=(target,), clutter=clutter, seed=seed, grasp_trials=trials, distractors=cfg.distractors)
     )
     t_scene = time.perf_counter() - t0
-    record = {
-        "target": target,
-        "clutter": clutter,
-        "repeat": repeat,
-        "scene_seed": seed,
-        "planner": planner.name,
-        "instances": [i.name for i in scene.layout.instances],
-    }
+    record = _record(scene, planner, target, clutter, repeat, seed)
     # What the robot's sensor gives: RGB and the structured-light depth model (noise, dropout).
     obs = Observation(scene.frame.rgb, scene.noisy_depth, scene.layout.camera.K, truth=scene)
     t1 = time.perf_counter()
@@ -247,14 +256,17 @@ def summarise(cfg: RunConfig, records: list[dict], timings: list[dict]) -> dict:
             },
         },
     }
-    # The oracle plans from the labels: a class none of whose scenes had one is beyond the gripper (or the
-    # labelling), and its 0% says so rather than anything about a planner.
+    # A class none of whose scenes had a grasp label (or, for the oracle, which plans from them, none that its
+    # simulated trial kept) is beyond the gripper or the labelling: its 0% says so, not anything about a planner.
     unlabelled = [
         c
         for c in cfg.objects
-        if cfg.planner == "oracle"
-        and per_class[c]["trials"]
-        and all(r["outcome"] == NO_GRASP_IN_BOX for r in records if r["target"] == c)
+        if per_class[c]["trials"]
+        and all(
+            r.get("no_grasp_label") or (cfg.planner == "oracle" and r["outcome"] == NO_GRASP_IN_BOX)
+            for r in records
+            if r["target"] == c
+        )
     ]
     if unlabelled:  # recorded only when there is one: summaries without it keep their bytes
         from scenegen.grasps import no_grasp_reason

@@ -335,6 +335,10 @@ def test_an_object_no_grasp_fits_is_said_by_the_scene_and_the_benchmark(library,
     summary = json.loads((report / "summary.json").read_text())
     assert len(summary["warnings"]) == 1
     assert "Warning: no scene had a labelled grasp of crate" in (report / "report.html").read_text()
+    assert json.loads((report / "results.jsonl").read_text().splitlines()[0])["no_grasp_label"] is True
+    net = ["run", "--objects", "crate", "--planner", "dgbcm-mask-gt", "--trials", "1", "--clutter", "0"]
+    assert eval_main([*net, "--assets", str(lib), "--out", str(tmp_path / "net")]) == 0  # the grasp network's 0%
+    assert "warning: no scene had a labelled grasp of crate" in capsys.readouterr().err
     assert scenegen_main(["build", "--assets", str(library), "--objects", "soap", "--out", str(tmp_path / "s2")]) == 0
     assert "no grasp of" not in capsys.readouterr().err  # a soap bar fits
 
