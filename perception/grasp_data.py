@@ -60,7 +60,9 @@ def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
     split_dir = check_input_dir(Path(split_dir), "--data", "split")
     files = sorted(split_dir.glob("cornell/*/pcd*cpos.txt"))
     if not files:
-        raise UserError(f"{split_dir} has no cornell/NN/pcd*cpos.txt: give a split folder of a scenegen dataset")
+        found = sorted(str(p.parents[2]) for p in split_dir.glob("*/cornell/*/pcd*cpos.txt"))
+        where = f" (here: {', '.join(dict.fromkeys(found))})" if found else ""
+        raise UserError(f"{split_dir} has no cornell/NN/pcd*cpos.txt: give a split folder of a scenegen dataset{where}")
     names = {}
     if depth == "noisy":
         names = read_json(split_dir / "split.json", "split record").get("cornell")

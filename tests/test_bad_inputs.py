@@ -230,6 +230,8 @@ CASES = [
     # perception eval-detector
     ("det-data-missing", "perception", lambda e: ["eval-detector", "--data", str(e.tmp / "nope")], 2, "no such split folder", False),
     ("det-data-is-file", "perception", lambda e: ["eval-detector", "--data", str(e.file("f.txt", "x"))], 2, "is a file", False),
+    ("det-data-is-the-dataset", "perception", lambda e: ["eval-detector", "--data", str(_dataset_copy(e))], 2, "give a split folder of a scenegen dataset (here: ", False),
+    ("grasp-data-is-the-dataset", "perception", lambda e: ["eval-grasp", "--data", str(_dataset_copy(e))], 2, "give a split folder of a scenegen dataset (here: ", False),
     ("det-coco-truncated", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, '{"images": [{"id": 1'))], 2, "not valid JSON", False),
     ("det-coco-empty-object", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, "{}"))], 2, "not COCO instances", False),
     ("det-coco-no-images", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, '{"images": [], "annotations": [], "categories": []}'))], 2, "lists no images", False),
