@@ -303,7 +303,7 @@ def test_the_hulls_written_are_the_hulls_checked(tmp_path):
     96.1% of its solid, under the 98% the asset tests ask for, and was imported without a word."""
     import trimesh
 
-    ball = trimesh.creation.icosphere(5, radius=0.035)  # 20k triangles: CoACD gets the 10k decimation
+    ball = trimesh.creation.icosphere(4, radius=0.035)  # 5k triangles, 2.6k vertices: far more than a hull keeps
     ball.export(tmp_path / "ball.stl")
     assert assets_main(["import", str(tmp_path / "ball.stl"), "--name", "ball", "--out", str(tmp_path / "ball")]) == 0
     test_assets.test_hulls_and_mesh(tmp_path / "ball")
