@@ -34,6 +34,7 @@ from graspkit.errors import UserError
 from graspkit.files import check_input_dir, imread, read_json
 from graspkit.formats.grasp import GraspRect, read_cornell, read_jacquard
 from perception.grasp_net import WIDTH_SCALE
+from perception.runs import split_folders
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,8 @@ def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
     split_dir = check_input_dir(Path(split_dir), "--data", "split")
     files = sorted(split_dir.glob("cornell/*/pcd*cpos.txt"))
     if not files:
-        found = sorted(str(p.parents[2]) for p in split_dir.glob("*/cornell/*/pcd*cpos.txt"))
-        where = f" (here: {', '.join(dict.fromkeys(found))})" if found else ""
+        found = ", ".join(str(p) for p in split_folders(split_dir))  # a dataset's root given for a split
+        where = f" (here: {found})" if found else ""
         raise UserError(f"{split_dir} has no cornell/NN/pcd*cpos.txt: give a split folder of a scenegen dataset{where}")
     names = {}
     if depth == "noisy":

@@ -35,6 +35,12 @@ def resolve_run_bf16(cfg: Any, out: Path) -> Any:
     return dataclasses.replace(cfg, bf16=bf16)
 
 
+def split_folders(root: Path) -> list[Path]:
+    """The split folders of a dataset folder (those holding a ``coco.json``), in name order; none if it is not one."""
+    root = Path(root)
+    return sorted(p for p in root.iterdir() if p.is_dir() and (p / "coco.json").is_file()) if root.is_dir() else []
+
+
 def dataset_split(root: Path, name: str) -> Path:
     """``root/name``, a split folder a trainer reads; a one-line error naming the splits there when it is not."""
     root = Path(root)
@@ -42,7 +48,7 @@ def dataset_split(root: Path, name: str) -> Path:
         raise UserError(f"--data {root}: no such dataset folder; give the folder `scenegen dataset` wrote")
     split = root / name
     if not split.is_dir():
-        have = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "coco.json").is_file())
+        have = [p.name for p in split_folders(root)]
         raise UserError(
             f"--data {root} has no {name} split (its splits: {', '.join(have) or 'none'}); the trainer "
             f"{'learns from' if name == 'train' else 'validates on'} it: build the dataset with a share for it "

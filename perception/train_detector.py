@@ -37,6 +37,7 @@ from perception.runs import (
     plot_curves,
     resolve_run_bf16,
     save_fp16,
+    split_folders,
     train_loop,
 )
 from perception.solov2 import SOLOv2Config
@@ -76,12 +77,6 @@ class TrainDetectorConfig:
             raise UserError(f"--zoom must be LO,HI with 0 < LO <= HI <= 4, like 0.75,1.33; got {self.zoom}")
 
 
-def _splits_hint(folder: Path) -> str:
-    """The split folders inside ``folder`` (a dataset's root given for one of its splits), else an example."""
-    found = sorted(p for p in folder.iterdir() if (p / "coco.json").is_file()) if folder.is_dir() else []
-    return "here: " + ", ".join(str(p) for p in found) if found else "e.g. data/v1/val"
-
-
 class CocoSplit:
     """Images and instance masks of one split (pycocotools)."""
 
@@ -93,7 +88,9 @@ class CocoSplit:
         self.dir = check_input_dir(Path(split_dir), "--data", "split")
         ann = self.dir / "coco.json"
         if not ann.exists():
-            raise UserError(f"{ann} is missing: give a split folder of a scenegen dataset ({_splits_hint(self.dir)})")
+            found = ", ".join(str(p) for p in split_folders(self.dir))  # a dataset's root given for a split
+            where = f"here: {found}" if found else "e.g. data/v1/val"
+            raise UserError(f"{ann} is missing: give a split folder of a scenegen dataset ({where})")
         data = read_json(ann, "COCO labels")
         if not isinstance(data, dict) or not all(isinstance(data.get(k), list) for k in COCO_KEYS):
             raise UserError(f"{ann} is not COCO instances (it needs the lists {', '.join(COCO_KEYS)})")
