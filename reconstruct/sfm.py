@@ -82,7 +82,8 @@ class Similarity:
 
 def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | None = None) -> SfmResult:
     """SfM of every image in ``images`` (a folder, all photos one size); ``work`` receives COLMAP's database
-    and model. ``focal_px``: the focal length to start from (EXIF), else COLMAP's guess."""
+    and model. ``focal_px``: the focal length to start from (EXIF), else COLMAP's guess. ``num_threads``: the
+    feature extraction's (matching and mapping run on one, for the same model every run)."""
     pycolmap = _pycolmap()
 
     names = sorted(p.name for p in Path(images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
