@@ -11,7 +11,11 @@ For each object instance, on its watertight mesh in the settled pose:
 4. keep collision-free ones: each finger's footprint (a box beside its contact) is free in the rendered
    depth image down to the fingertip depth, i.e. nothing (table, neighbour, the object itself) stands in
    the way of the fingers coming from the camera side; and between the jaws nothing stands more than
-   ``finger_reach`` above the contacts (the 2F-85's linkage sits there: no mid-height grasps of a tall can);
+   ``finger_reach`` above the contacts (the 2F-85's linkage sits there: no mid-height grasps of a tall can).
+   Where the fingertips would reach into the table (contacts less than ``finger_depth / 2`` above it: a
+   ring or a phone lying flat), the grasp is raised along the approach until they stop
+   ``TABLE_CLEARANCE`` above it, as every executor here raises it (``assets.robots.clear_of_table``),
+   provided ``MIN_PAD_BELOW`` of the pads still reaches below the contacts;
 5. keep visible ones: the grasp centre falls on the instance's visible mask;
 6. project to an image rectangle, score by the friction-cone margin, drop near-duplicates.
 """
@@ -33,6 +37,8 @@ from scenegen.config import SceneConfig
 from scenegen.layout import Layout, quat_to_matrix
 
 CLEARANCE = 0.005  # metres between each finger and the surface before closing
+TABLE_CLEARANCE = 0.002  # fingertips stop this far above the table, as assets.robots.clear_of_table has them
+MIN_PAD_BELOW = 0.002  # a grasp raised off the table keeps at least this much pad below its contacts
 MAX_TILT = np.deg2rad(20.0)  # closing axis vs the image plane
 
 
@@ -204,14 +210,18 @@ def _image_grasps(cfg: SceneConfig, cam: Camera, depth, instance_mask, iid: int,
     # The footprints of every visible candidate at once (what a candidate's own check would say):
     # both fingers free down to the fingertips, and between the jaws nothing higher than finger_reach
     # above the contacts, or the gripper's linkage hits it before the pads reach the contacts.
+    # Fingertips that would reach into the table: the grasp raised along the approach (as executed) by
+    # ``lift`` metres, which moves the tips and the linkage back by as much in depth.
+    lift = _table_lift(cfg, forward, centre, axis, jaw, opening)
+    visible &= lift <= cfg.finger_depth / 2 - MIN_PAD_BELOW
     cand = np.flatnonzero(visible)
-    tip = dep[0, cand] + cfg.finger_depth / 2
+    tip = dep[0, cand] + cfg.finger_depth / 2 - lift[cand]
     clear = _footprints_clear(depth, px[3:7, cand].transpose(1, 0, 2), tip)
     other = np.flatnonzero(clear)
     clear[other] = _footprints_clear(depth, px[7:11, cand[other]].transpose(1, 0, 2), tip[other])
     palm = np.flatnonzero(clear)
     clear[palm] = _footprints_clear(
-        depth, px[11:15, cand[palm]].transpose(1, 0, 2), dep[0, cand[palm]] - cfg.finger_reach
+        depth, px[11:15, cand[palm]].transpose(1, 0, 2), dep[0, cand[palm]] - cfg.finger_reach - lift[cand[palm]]
     )
     for k in cand[clear]:
         cx, cy, ang = px[0, k, 0], px[0, k, 1], wrap_angle(float(angle[k]))
@@ -237,6 +247,22 @@ def _image_grasps(cfg: SceneConfig, cam: Camera, depth, instance_mask, iid: int,
         )
         for j, k in enumerate(kept)
     ]
+
+
+def _table_lift(cfg: SceneConfig, forward, centre, axis, jaw, opening) -> np.ndarray:
+    """(n,) metres each grasp must move back along the approach ``forward`` (3,) so that the lowest corner of
+    its fingertips (``finger_depth / 2`` below the contacts, the fingers ``finger_thickness`` outside the
+    opening and ``finger_width`` across) stays ``TABLE_CLEARANCE`` above the table; 0 where it already does."""
+    if forward[2] >= 0:  # a camera looking up or level: moving back never raises the tips
+        return np.zeros(len(centre))
+    half_span = opening / 2 + cfg.finger_thickness
+    lowest = (
+        centre[:, 2]
+        + forward[2] * cfg.finger_depth / 2
+        - np.abs(axis[:, 2]) * half_span
+        - np.abs(jaw[:, 2]) * cfg.finger_width / 2
+    )
+    return np.maximum(cfg.table_height + TABLE_CLEARANCE - lowest, 0.0) / -forward[2]
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -273,5 +299,7 @@ def no_grasp_reason(name: str, cfg: SceneConfig | None = None, quat: tuple | Non
             return f"{size} and the 2F-85 opens {opening:.0f} mm: too wide to grasp from above as it lies"
     return (
         f"{size}; no sampled pair of contacts had both fingers clear down to {1000 * cfg.finger_depth / 2:.0f} mm "
-        "below them (the table, other objects or the object itself in the way)"
+        f"below them, or to {1000 * TABLE_CLEARANCE:.0f} mm above the table with "
+        f"{1000 * MIN_PAD_BELOW:.0f} mm of pad below the contacts (other objects or the object itself in the way, "
+        "or too flat to grasp from this side)"
     )

@@ -45,7 +45,8 @@ from scenegen.write import (
 #: Bump when a change alters the bytes a given config and seed produce.
 # 7: uncompressed TIFFs; approach checked kinematically until first touch. 8: label floats rounded to fixed
 # decimals (graspkit.formats.grasp): the vector code numpy and OpenBLAS pick per CPU does not change them.
-SCENE_FORMAT_VERSION = 8
+# 9: grasps whose fingertips would reach into the table are raised off it (as executed), not dropped.
+SCENE_FORMAT_VERSION = 9
 
 
 class SceneFailedError(UserError):

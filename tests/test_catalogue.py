@@ -371,3 +371,23 @@ def test_eval_detector_says_which_classes_it_did_not_score(library, tmp_path, ca
     out, err = capsys.readouterr()
     assert json.loads(out)["classes_the_model_lacks"] == ["soap"]
     assert "perception: warning: the detector was not trained on soap: not scored" in err
+
+
+def test_a_flat_object_gets_grasps_raised_off_the_table(tmp_path):
+    """A 50 x 150 x 16 mm box lying flat: its contacts lie 8 mm above the table, less than the fingertips
+    reach below them, so every grasp was dropped (the table "in the way") although every executor raises
+    a grasp until the tips clear the table (assets.robots.clear_of_table). Now they are kept, raised, and
+    the simulated 2F-85 lifts the box with them."""
+    import trimesh
+
+    trimesh.creation.box(extents=(0.05, 0.15, 0.016)).export(tmp_path / "remote.stl")
+    lib = tmp_path / "lib"
+    assert assets_main(["import", str(tmp_path / "remote.stl"), "--name", "remote", "--out", str(lib / "remote")]) == 0
+    for seed in (1, 2):
+        out = tmp_path / f"scene{seed}"
+        args = ["build", "--assets", str(lib), "--objects", "remote", "--clutter", "0", "--seed", str(seed)]
+        assert scenegen_main([*args, "--out", str(out)]) == 0
+        meta = json.loads((out / "meta.json").read_text())
+        assert meta["instances"][0]["pos"][2] < 0.76  # lying flat on the 0.75 m table
+        assert meta["instances"][0]["grasps"] >= 3, seed
+        assert meta["grasp_trials"]["remote"].get("success", 0) >= 1, meta["grasp_trials"]

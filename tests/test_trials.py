@@ -91,10 +91,15 @@ def test_trial_indices_spread_from_best_to_worst():
 REFERENCE = Path(__file__).with_name("golden") / "labels_34112ee.json"
 
 
-def test_fast_labelling_gives_the_reference_labels():
+def test_fast_labelling_gives_the_reference_labels(monkeypatch):
     """Embree ray casting, the vectorised image checks and the kinematic approach (scenegen 7) against the
     labels the first implementation gave on fixed seeds (tests/golden/labels_34112ee.json): the same
-    grasps in the same order (within 0.01 px, 1e-3 rad, 1 um) and the same trial outcome for every trial."""
+    grasps in the same order (within 0.01 px, 1e-3 rad, 1 um) and the same trial outcome for every trial.
+    Grasps raised off the table (scenegen 9) are new labels, which that implementation dropped: with the
+    raise switched off, everything else must be as it was."""
+    from scenegen import grasps as grasps_module
+
+    monkeypatch.setattr(grasps_module, "_table_lift", lambda cfg, forward, centre, *rest: np.zeros(len(centre)))
     ref = json.loads(REFERENCE.read_text())["scenes"]
     trials = differ = 0
     for key, rows in ref.items():
