@@ -61,6 +61,11 @@ class AssetSpec:
     # > 0: a solid whose convex hull is at most this much larger (0.05: 5%) gets that one hull instead of
     # CoACD's parts (a reconstructed ball's dents of noise: 16 parts in 117 s, against one in 2 s).
     single_hull_within: float = 0.0
+    # CoACD's tree-search iterations (its default 150) and, > 0, the triangles of the watertight decimated copy
+    # it cuts (0: only above COACD_MAX_FACES, to COACD_FACES). Reconstructed solids set both lower (see
+    # reconstruct.pipeline.ReconstructConfig): their hulls in a fifth to a third of the time.
+    coacd_iterations: int = 150
+    coacd_faces: int = 0
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
@@ -99,10 +104,12 @@ COACD_MAX_FACES = 12_000
 COACD_FACES = 10_000
 
 
-def coacd_input(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """``mesh``, or above ``COACD_MAX_FACES`` triangles its Open3D quadric decimation to ``COACD_FACES``
-    where that stays watertight and within 0.5% of the volume (else ``mesh``: slow, but right)."""
-    if len(mesh.faces) <= COACD_MAX_FACES:
+def coacd_input(mesh: trimesh.Trimesh, faces: int = 0) -> trimesh.Trimesh:
+    """``mesh``, or above ``COACD_MAX_FACES`` triangles (``faces`` > 0: above ``faces``) its Open3D quadric
+    decimation to ``COACD_FACES`` (``faces``) where that stays watertight and within 0.5% of the volume (else
+    ``mesh``: slow, but right)."""
+    above, target = (faces, faces) if faces > 0 else (COACD_MAX_FACES, COACD_FACES)
+    if len(mesh.faces) <= above:
         return mesh
     import open3d as o3d
 
@@ -110,48 +117,64 @@ def coacd_input(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
         o3d.utility.Vector3dVector(np.asarray(mesh.vertices, float)),
         o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
     )
-    o = o.simplify_quadric_decimation(target_number_of_triangles=COACD_FACES)
+    o = o.simplify_quadric_decimation(target_number_of_triangles=target)
     small = trimesh.Trimesh(np.asarray(o.vertices), np.asarray(o.triangles))
     if small.is_watertight and small.is_winding_consistent and abs(small.volume / mesh.volume - 1) <= 0.005:
         return small
     return mesh
 
 
-def convex_hulls(
+def convex_hulls(mesh: trimesh.Trimesh, threshold: float, max_hulls: int, **kw) -> list[trimesh.Trimesh]:
+    """The hulls of :func:`decompose` (same arguments)."""
+    return decompose(mesh, threshold, max_hulls, **kw)[0]
+
+
+def decompose(
     mesh: trimesh.Trimesh,
     threshold: float,
     max_hulls: int,
     seed: int = 0,
     max_vertices: int = 256,
     single_within: float = 0.0,
-) -> list[trimesh.Trimesh]:
-    """CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
+    iterations: int = 150,
+    faces: int = 0,
+) -> tuple[list[trimesh.Trimesh], str]:
+    """(hulls, how) of a CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
     ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256).
-    ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull.
-    A mesh of over ``COACD_MAX_FACES`` triangles is decomposed from its decimated copy (:func:`coacd_input`)."""
+    ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull,
+    and so does a mesh whose parts would hold more than that hull. ``iterations``: CoACD's tree-search
+    iterations. A mesh of over ``COACD_MAX_FACES`` (``faces`` > 0: ``faces``) triangles is decomposed from its
+    decimated copy (:func:`coacd_input`). ``how``: "parts", "nearly_convex" or "parts_over_hull" (the one hull)."""
     import coacd
 
-    if nearly_convex(mesh, single_within):
-        # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
-        # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096).
-        threshold, max_hulls, max_vertices = 1.0, 1, 4 * max_vertices
+    def run(src: trimesh.Trimesh, threshold: float, max_hulls: int, max_vertices: int) -> list[trimesh.Trimesh]:
+        parts = interruptible(
+            coacd.run_coacd,
+            coacd.Mesh(np.asarray(src.vertices), np.asarray(src.faces)),
+            threshold=threshold,
+            max_convex_hull=max_hulls,
+            seed=seed,
+            mcts_iterations=iterations,
+            decimate=True,  # at most max_ch_vertex vertices a hull: cheaper collisions, same shape
+            max_ch_vertex=max_vertices,
+        )
+        # Hull of the coordinates as written to OBJ (6 decimals), so the stored hulls are exactly convex.
+        hulls = [trimesh.Trimesh(np.round(trimesh.Trimesh(v, f).convex_hull.vertices, 6)).convex_hull for v, f in parts]
+        # Stable order (CoACD's order can depend on its internal tree): sort by centroid.
+        hulls.sort(key=lambda h: tuple(np.round(h.centroid, 5)))
+        return hulls
 
     coacd.set_log_level("error")
-    src = coacd_input(mesh)
-    parts = interruptible(
-        coacd.run_coacd,
-        coacd.Mesh(np.asarray(src.vertices), np.asarray(src.faces)),
-        threshold=threshold,
-        max_convex_hull=max_hulls,
-        seed=seed,
-        decimate=True,  # at most max_ch_vertex vertices a hull: cheaper collisions, same shape
-        max_ch_vertex=max_vertices,
-    )
-    # Hull of the coordinates as written to OBJ (6 decimals), so the stored hulls are exactly convex.
-    hulls = [trimesh.Trimesh(np.round(trimesh.Trimesh(v, f).convex_hull.vertices, 6)).convex_hull for v, f in parts]
-    # Stable order (CoACD's order can depend on its internal tree): sort by centroid.
-    hulls.sort(key=lambda h: tuple(np.round(h.centroid, 5)))
-    return hulls
+    # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
+    # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096).
+    if nearly_convex(mesh, single_within):
+        return run(coacd_input(mesh), 1.0, 1, 4 * max_vertices), "nearly_convex"
+    hulls = run(coacd_input(mesh, faces), threshold, max_hulls, max_vertices)
+    if single_within > 0 and sum(h.volume for h in hulls) > mesh.convex_hull.volume:
+        # Parts that overlap or bulge past the one hull (a reconstructed striped can: 1.40x its volume,
+        # against 1.26x for its convex hull) are no tighter than it and cost more contacts: the hull.
+        return run(coacd_input(mesh), 1.0, 1, 4 * max_vertices), "parts_over_hull"
+    return hulls, "parts"
 
 
 def _fmt(values) -> str:
@@ -275,13 +298,16 @@ def write_asset(
         for mesh_name, v, f, uv, _ in visual_parts:
             write_obj(meshes / f"{mesh_name}.obj", v, f, uv)
         write_obj(meshes / f"{spec.name}_watertight.obj", watertight.vertices, watertight.faces)
+        how = "given"
         if hulls is None:
-            hulls = convex_hulls(
+            hulls, how = decompose(
                 watertight,
                 spec.coacd_threshold,
                 spec.coacd_max_hulls,
                 coacd_seed,
                 single_within=spec.single_hull_within,
+                iterations=spec.coacd_iterations,
+                faces=spec.coacd_faces,
             )
         for k, hull in enumerate(hulls):
             write_obj(meshes / f"{spec.name}_collision_{k}.obj", hull.vertices, hull.faces)
@@ -311,10 +337,14 @@ def write_asset(
                 "threshold": spec.coacd_threshold,
                 "max_convex_hull": spec.coacd_max_hulls,
                 "seed": coacd_seed,
+                # Only where set (the shipped assets' records stay as they were): CoACD's iterations, its input.
+                **({"mcts_iterations": spec.coacd_iterations} if spec.coacd_iterations != 150 else {}),
+                **({"input_faces": spec.coacd_faces} if spec.coacd_faces > 0 else {}),
                 **(
                     {
                         "single_hull_within": spec.single_hull_within,
-                        "one_hull": nearly_convex(watertight, spec.single_hull_within),  # as convex_hulls chose
+                        "one_hull": how in ("nearly_convex", "parts_over_hull"),  # as decompose chose
+                        **({"parts_over_hull": True} if how == "parts_over_hull" else {}),
                         "convex_hull_volume_ratio": float(watertight.convex_hull.volume / mp["volume"]),
                     }
                     if spec.single_hull_within > 0
@@ -333,6 +363,12 @@ def write_asset(
 
 def _hull_row(spec: AssetSpec, facts: dict) -> str:
     """The README's row on the collision hulls: CoACD's parts, or the one hull of a nearly convex solid."""
+    if facts["coacd"].get("parts_over_hull"):
+        ratio = facts["coacd"]["convex_hull_volume_ratio"]
+        return (
+            f"| convex hulls | 1: the solid's own convex hull, {100 * (ratio - 1):.1f}% larger than the solid (CoACD's "
+            "parts held more than it) |"
+        )
     if facts["coacd"].get("one_hull"):
         ratio = facts["coacd"]["convex_hull_volume_ratio"]
         return (

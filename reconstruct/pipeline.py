@@ -58,6 +58,11 @@ class ReconstructConfig:
     # A solid within 5% of its convex hull's volume collides as that one hull (assets.mjcf.AssetSpec): 10 of the
     # benchmark's 15 reconstructions are (1.004-1.049), their excess the dents of stereo and carving noise.
     single_hull_within: float = 0.05
+    # CoACD's tree search at 50 iterations (its default 150) on a 2,000-triangle decimation of the solid: the
+    # hulls of a reconstructed mug in 19 s instead of 141 s, and of the striped can in 195 s instead of 464 s,
+    # holding as much (docs/results-reconstruct.md, "Collision hulls in less time").
+    coacd_iterations: int = 50
+    coacd_faces: int = 2000
     # Neighbour pairs 5-20 cm apart: on 48 views at 640x480 with SfM poses, 5-30 cm kept 13 pairs and the
     # cleaned surface was not closed; 5-20 cm kept 26 and gave 1.7 mm Chamfer.
     # SGBM blocks of 3 px: the fused surface of the cola capture (true poses) came within 1.03 mm of the
@@ -97,6 +102,10 @@ class ReconstructConfig:
             raise UserError(
                 f"--board-weight must be 0..100 (0: no bundle adjustment with the board), got {self.board_weight}"
             )
+        if not 10 <= self.coacd_iterations <= 1000:
+            raise UserError(f"coacd_iterations must be 10..1000 (CoACD's default 150), got {self.coacd_iterations}")
+        if self.coacd_faces != 0 and not 500 <= self.coacd_faces <= 100_000:
+            raise UserError(f"coacd_faces must be 0 (the solid as it is) or 500..100000, got {self.coacd_faces}")
         if not 0 <= self.single_hull_within <= 0.5:
             raise UserError(
                 f"single_hull_within must be 0..0.5 (0: always CoACD's parts), got {self.single_hull_within}"
@@ -705,7 +714,9 @@ def _steps(cfg, photos, out, known_poses, board, sets: list[_Photos], surface: _
         f"Texture: a {cfg.texture.size}x{cfg.texture.size} xatlas atlas baked from the photos (each texel from the "
         f"photos that see it, weighted by the squared cosine of the view; {100 * textured.seen_fraction:.0f}% of "
         "the texels seen, the rest from the nearest seen texel).",
-        f"CoACD (threshold {cfg.coacd_threshold}), mass and inertia at {cfg.density:.0f} kg/m^3.",
+        f"CoACD (threshold {cfg.coacd_threshold}, {cfg.coacd_iterations} search iterations"
+        + (f", on a {cfg.coacd_faces}-triangle decimation of the solid" if cfg.coacd_faces else "")
+        + f"), mass and inertia at {cfg.density:.0f} kg/m^3.",
     ]
     if surface.registration is not None:
         steps.insert(4, _underside_step(cfg, sets[1], surface))
@@ -763,6 +774,8 @@ def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         hull_volume_ratio_max=1.2,
         # Dents of a few tenths of a millimetre made CoACD cut a reconstructed ball into 16 parts in 117 s.
         single_hull_within=cfg.single_hull_within,
+        coacd_iterations=cfg.coacd_iterations,
+        coacd_faces=cfg.coacd_faces,
     )
     material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
     write_asset(
