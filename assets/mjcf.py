@@ -164,16 +164,23 @@ def decompose(
         hulls.sort(key=lambda h: tuple(np.round(h.centroid, 5)))
         return hulls
 
+    def one_hull() -> list[trimesh.Trimesh]:
+        # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
+        # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096). Where that
+        # decimation grows it past the exact hull (a reconstructed striped can: 1.309x the solid against
+        # 1.259x), the exact hull instead.
+        (hull,) = run(coacd_input(mesh), 1.0, 1, 4 * max_vertices)
+        exact = trimesh.Trimesh(np.round(mesh.convex_hull.vertices, 6)).convex_hull
+        return [exact] if hull.volume > 1.005 * exact.volume else [hull]
+
     coacd.set_log_level("error")
-    # No cut: CoACD gives the one hull, decimated as its parts are but to 4x their vertices (a ball's one
-    # hull lost 2.8% of its volume at 256, 0.3% at 1024; 16 parts of 256 would have had 4096).
     if nearly_convex(mesh, single_within):
-        return run(coacd_input(mesh), 1.0, 1, 4 * max_vertices), "nearly_convex"
+        return one_hull(), "nearly_convex"
     hulls = run(coacd_input(mesh, faces), threshold, max_hulls, max_vertices)
     if single_within > 0 and sum(h.volume for h in hulls) > mesh.convex_hull.volume:
-        # Parts that overlap or bulge past the one hull (a reconstructed striped can: 1.40x its volume,
-        # against 1.26x for its convex hull) are no tighter than it and cost more contacts: the hull.
-        return run(coacd_input(mesh), 1.0, 1, 4 * max_vertices), "parts_over_hull"
+        # Parts that overlap or bulge past the one hull (the striped can: 1.40x its volume, against 1.26x for
+        # its convex hull) are no tighter than it and cost more contacts: the hull.
+        return one_hull(), "parts_over_hull"
     return hulls, "parts"
 
 
@@ -354,6 +361,12 @@ def write_asset(
             **(extra_facts or {}),
             "provenance": provenance(),
         }
+        if hull_volume / mp["volume"] > spec.hull_volume_ratio_max:  # said, not hidden (the importer refuses first)
+            facts["warnings"] = [
+                *facts.get("warnings", []),
+                f"the collision hulls hold {hull_volume / mp['volume']:.2f}x the solid's volume (bound "
+                f"{spec.hull_volume_ratio_max:g}): contacts start up to a few millimetres outside the visual surface",
+            ]
         write_json(tmp / "asset.json", facts)
         for name, content in (extra_files or {}).items():
             write_json(tmp / name, content)

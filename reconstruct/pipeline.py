@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import sys
 import tempfile
 import time
@@ -392,6 +393,9 @@ def _reconstruct(
         steps.append(_compare_to_reference(surface.solid, Path(reference), facts))
     say("collision hulls (CoACD), resting pose and the asset folder ...")
     _write(cfg, sets, surface, textured, facts, steps, out)
+    written = json.loads((out / "asset.json").read_text())  # the asset step may add warnings (its hulls)
+    if written.get("warnings"):
+        facts["warnings"] = written["warnings"]
     return facts
 
 

@@ -214,3 +214,56 @@ def test_a_very_fine_mesh_is_decomposed_from_a_decimated_copy():
     assert hull.is_convex
     assert hull.volume / fine.volume >= 0.98
     assert trimesh.proximity.signed_distance(hull, fine.vertices[::50]).min() > -1e-3  # covers it within 1 mm
+
+
+def test_coacd_search_and_input_size_are_spec_fields_and_recorded(tmp_path: Path):
+    """Reconstructions cut their hulls with fewer search iterations on a decimated copy (AssetSpec's
+    coacd_iterations / coacd_faces): the hulls still hold the solid, the record says how they were made, and a
+    spec that leaves both alone writes neither (the shipped assets' records keep their bytes)."""
+    import shapely
+
+    from assets.mjcf import AssetSpec, Material, coacd_input, write_asset
+
+    ell = shapely.Polygon([(0, 0), (0.06, 0), (0.06, 0.02), (0.02, 0.02), (0.02, 0.06), (0, 0.06)])
+    ell = trimesh.creation.extrude_polygon(ell, 0.02)
+    for _ in range(3):
+        ell = ell.subdivide()
+    assert len(ell.faces) > 1000
+    small = coacd_input(ell, 600)
+    assert len(small.faces) <= 600
+    assert small.is_watertight
+    assert small.volume == pytest.approx(ell.volume, rel=0.005)
+    assert coacd_input(ell) is ell  # under COACD_MAX_FACES: as it is
+    spec = AssetSpec("ell", 0, 500.0, (0.8, 0.01, 0.001), "an L-shaped bar", hull_volume_ratio_max=1.2)
+    for label, s in (("fast", dataclasses.replace(spec, coacd_iterations=40, coacd_faces=600)), ("plain", spec)):
+        out = tmp_path / label / "ell"
+        write_asset(s, ell, [("ell", ell.vertices, ell.faces, None, "ell")], {"ell": Material()}, out, ["a test"])
+        test_hulls_and_mesh(out)  # convex, covering, within the bound
+        facts = json.loads((out / "asset.json").read_text())["coacd"]
+        assert facts.get("mcts_iterations") == (40 if label == "fast" else None)
+        assert facts.get("input_faces") == (600 if label == "fast" else None)
+        assert json.loads((out / "asset.json").read_text())["hull_count"] >= 2  # an L is cut either way
+
+
+def test_hulls_over_their_bound_are_written_with_a_warning(tmp_path: Path):
+    """A reconstruction's hulls can hold more than the stated bound (a dented can's convex hull: 1.26x): the
+    asset says so in asset.json's warnings and the README, instead of only a number in a table."""
+    from assets.mjcf import AssetSpec, Material, write_asset
+
+    box = trimesh.creation.box((0.04, 0.03, 0.02))
+    box.apply_translation([0, 0, 0.01])
+    spec = AssetSpec("boxy", 0, 500.0, (0.8, 0.01, 0.001), "a box", hull_volume_ratio_max=1.2)
+    for bound, warned in ((1.2, False), (0.9, True)):
+        out = tmp_path / f"b{bound}" / "boxy"
+        write_asset(
+            dataclasses.replace(spec, hull_volume_ratio_max=bound, single_hull_within=0.05),
+            box,
+            [("boxy", box.vertices, box.faces, None, "boxy")],
+            {"boxy": Material()},
+            out,
+            ["a test"],
+        )
+        facts = json.loads((out / "asset.json").read_text())
+        said = [w for w in facts.get("warnings", []) if "collision hulls hold" in w]
+        assert bool(said) == warned, facts.get("warnings")
+        assert ("collision hulls hold" in (out / "README.md").read_text()) == warned
