@@ -80,9 +80,6 @@ class Similarity:
         return out
 
 
-RANSAC_MAX_TRIALS = 2000  # the two-view verification's cap (COLMAP: 10,000); see _sfm
-
-
 def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | None = None) -> SfmResult:
     """SfM of every image in ``images`` (a folder, all photos one size); ``work`` receives COLMAP's database
     and model. ``focal_px``: the focal length to start from (EXIF), else COLMAP's guess. ``num_threads``: the
@@ -155,10 +152,6 @@ def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -
     # and that alone moved the metric scale of two runs on the same photos by 1.1%.
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = 0
-    # RANSAC stops early on pairs with many inliers; the pairs with few run to the cap, which at COLMAP's
-    # 10,000 was a third of the matching's time (48 photos of a black remote: 75 s, at 2,000 57 s, 813 of
-    # the 815 pairs still verified, 99.9% of their inliers).
-    verification.ransac.max_num_trials = RANSAC_MAX_TRIALS
     with _MATCHING:
         interruptible(
             pycolmap.match_exhaustive,
