@@ -60,8 +60,8 @@ class ReconstructConfig:
     # benchmark's 15 reconstructions are (1.004-1.049), their excess the dents of stereo and carving noise.
     single_hull_within: float = 0.05
     # CoACD's tree search at 50 iterations (its default 150) on a 2,000-triangle decimation of the solid: the
-    # hulls of a reconstructed mug in 19 s instead of 141 s, and of the striped can in 195 s instead of 464 s,
-    # holding as much (docs/results-reconstruct.md, "Collision hulls in less time").
+    # hulls of the library's reconstructed mug in 18 s instead of 122 s, the block's in 27 s instead of 61 s,
+    # holding 99.6% of the solid or more (docs/results-reconstruct.md, "Collision hulls in less time").
     coacd_iterations: int = 50
     coacd_faces: int = 2000
     # Neighbour pairs 5-20 cm apart: on 48 views at 640x480 with SfM poses, 5-30 cm kept 13 pairs and the
