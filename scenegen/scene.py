@@ -46,7 +46,8 @@ from scenegen.write import (
 # 7: uncompressed TIFFs; approach checked kinematically until first touch. 8: label floats rounded to fixed
 # decimals (graspkit.formats.grasp): the vector code numpy and OpenBLAS pick per CPU does not change them.
 # 9: grasps whose fingertips would reach into the table are raised off it (as executed), not dropped.
-SCENE_FORMAT_VERSION = 9
+# 10: scene.xml leaves identity poses out of <body> tags (scenegen.write.identity_poses_dropped), the same on every CPU.
+SCENE_FORMAT_VERSION = 10
 
 
 class SceneFailedError(UserError):

@@ -10,6 +10,7 @@ square crop of our image, scaled, with the rectangles mapped the same way.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -62,10 +63,25 @@ def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth", tiff: byte
     imwrite(folder / f"{stem}.png", mm)
 
 
+# A body attached to a settled frame gets its pose relative to that frame: identity, or identity up to 1e-17
+# from vector code numpy picks per CPU, which MuJoCo then prints as quat="1 0 0 0" (one CPU) or leaves out (another).
+_IDENTITY_ON_BODY = re.compile(r'(<body\b[^>]*?) (?:quat="1 0 0 0"|pos="0 0 0")(?=[ />])')
+
+
+def identity_poses_dropped(xml: str) -> str:
+    """MJCF text with ``pos="0 0 0"`` and ``quat="1 0 0 0"`` left out of ``<body>`` tags (MuJoCo's defaults:
+    the same model), so scene.xml is the same bytes on every CPU."""
+    while True:
+        shorter = _IDENTITY_ON_BODY.sub(r"\1", xml)
+        if shorter == xml:
+            return xml
+        xml = shorter
+
+
 def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = None) -> None:
     """``scene.xml`` loadable on its own: the meshes and textures it uses are copied to ``meshes``
     (default ``folder/meshes``; a dataset shares one folder between its scenes) and referenced relatively."""
-    xml = spec.to_xml()
+    xml = identity_poses_dropped(spec.to_xml())
     meshes = folder / "meshes" if meshes is None else meshes
     meshes.mkdir(exist_ok=True)
     rel = Path(os.path.relpath(meshes, folder)).as_posix()

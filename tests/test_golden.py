@@ -37,7 +37,8 @@ def test_five_objects_give_the_same_bytes():
 def test_a_scene_has_the_same_bytes_whatever_vector_code_the_cpu_runs(tmp_path):
     """numpy and OpenBLAS pick AVX2 or AVX-512 code at run time, and their results differ in the last bit.
     The same seeded dataset scene built with that code switched off (the baseline SSE code) gives the same
-    files: the labels keep fixed decimals (graspkit.formats.grasp), coarser than those bits."""
+    files: the labels keep fixed decimals (graspkit.formats.grasp), coarser than those bits, and scene.xml leaves
+    out the identity body poses MuJoCo prints or not by those bits (the handset scene: quat="1 0 0 0" on obj3)."""
     from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
     found = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
@@ -47,7 +48,9 @@ def test_a_scene_has_the_same_bytes_whatever_vector_code_the_cpu_runs(tmp_path):
         "import sys; from pathlib import Path; from scenegen.config import SceneConfig; "
         "from scenegen.scene import build_scene; "
         "build_scene(SceneConfig(objects=('cola', 'apple'), seed=1490961094, clutter=2, grasp_trials=0, "
-        "grasp_turned_trials=0), Path(sys.argv[1]))"
+        "grasp_turned_trials=0), Path(sys.argv[1]) / 'a'); "
+        "build_scene(SceneConfig(objects=('handset', 'pear'), seed=1, clutter=3, grasp_trials=1, "
+        "grasp_turned_trials=0), Path(sys.argv[1]) / 'b')"
     )
     runs = {}
     for name, env in (
