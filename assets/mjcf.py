@@ -43,6 +43,9 @@ class Material:
     texture: np.ndarray | None = field(default=None, compare=False)
 
 
+COACD_ITERATIONS = 150  # CoACD's own default for its tree search (mcts_iterations)
+
+
 @dataclass(frozen=True)
 class AssetSpec:
     """Physical facts of an object. ``density``: kg/m^3 of the watertight mesh (state it in the README);
@@ -64,7 +67,7 @@ class AssetSpec:
     # CoACD's tree-search iterations (its default 150) and, > 0, the triangles of the watertight decimated copy
     # it cuts (0: only above COACD_MAX_FACES, to COACD_FACES). Reconstructed solids set both lower (see
     # reconstruct.pipeline.ReconstructConfig): their hulls in a fifth to a third of the time.
-    coacd_iterations: int = 150
+    coacd_iterations: int = COACD_ITERATIONS
     coacd_faces: int = 0
 
 
@@ -136,7 +139,7 @@ def decompose(
     seed: int = 0,
     max_vertices: int = 256,
     single_within: float = 0.0,
-    iterations: int = 150,
+    iterations: int = COACD_ITERATIONS,
     faces: int = 0,
 ) -> tuple[list[trimesh.Trimesh], str]:
     """(hulls, how) of a CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
@@ -345,7 +348,7 @@ def write_asset(
                 "max_convex_hull": spec.coacd_max_hulls,
                 "seed": coacd_seed,
                 # Only where set (the shipped assets' records stay as they were): CoACD's iterations, its input.
-                **({"mcts_iterations": spec.coacd_iterations} if spec.coacd_iterations != 150 else {}),
+                **({"mcts_iterations": spec.coacd_iterations} if spec.coacd_iterations != COACD_ITERATIONS else {}),
                 **({"input_faces": spec.coacd_faces} if spec.coacd_faces > 0 else {}),
                 **(
                     {

@@ -30,8 +30,11 @@ _TIP_CLOSED, _TIP_OPEN, _FULL_OPENING = 0.0177, 0.0045, 0.085
 _PAD_HALF_WIDTH = 0.011
 
 
+TABLE_CLEARANCE = 0.002  # metres the fingertips of an executed grasp stay above the table
+
+
 def clear_of_table(
-    pinch: np.ndarray, rot: np.ndarray, width: float, table_z: float, clearance: float = 0.002
+    pinch: np.ndarray, rot: np.ndarray, width: float, table_z: float, clearance: float = TABLE_CLEARANCE
 ) -> np.ndarray:
     """The pinch position moved back along the approach (``rot[:, 2]``) just enough that the 2F-85's
     fingertips, closed on an object ``width`` metres wide, stay ``clearance`` above the plane z = table_z.

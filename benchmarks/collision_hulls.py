@@ -43,7 +43,7 @@ def coverage(mesh, hulls, n: int = 20_000, seed: int = 0) -> float:
 def main(argv: list[str] | None = None) -> int:
     import trimesh
 
-    from assets.mjcf import decompose
+    from assets.mjcf import COACD_ITERATIONS, decompose
     from graspkit.provenance import provenance
     from reconstruct.pipeline import ReconstructConfig
 
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     cfg = ReconstructConfig(name="probe")
     variants = {
-        "coacd_default": {"iterations": 150, "faces": 0},
+        "coacd_default": {"iterations": COACD_ITERATIONS, "faces": 0},
         "reconstruct": {"iterations": cfg.coacd_iterations, "faces": cfg.coacd_faces},
     }
     only = {o for o in args.objects.split(",") if o}

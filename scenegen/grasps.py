@@ -31,13 +31,13 @@ import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector  # Embree (embreex): 20x trimesh's own
 
 import assets
+from assets.robots import TABLE_CLEARANCE  # fingertips stop there, as clear_of_table has them
 from graspkit.camera import Camera
 from graspkit.formats.grasp import ANGLE_DECIMALS, METRE_DECIMALS, GraspRect, rounded, wrap_angle
 from scenegen.config import SceneConfig
 from scenegen.layout import Layout, quat_to_matrix
 
 CLEARANCE = 0.005  # metres between each finger and the surface before closing
-TABLE_CLEARANCE = 0.002  # fingertips stop this far above the table, as assets.robots.clear_of_table has them
 MIN_PAD_BELOW = 0.002  # a grasp raised off the table keeps at least this much pad below its contacts
 MAX_TILT = np.deg2rad(20.0)  # closing axis vs the image plane
 

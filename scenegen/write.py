@@ -65,17 +65,13 @@ def write_depth(folder: Path, depth: np.ndarray, stem: str = "depth", tiff: byte
 
 # A body attached to a settled frame gets its pose relative to that frame: identity, or identity up to 1e-17
 # from vector code numpy picks per CPU, which MuJoCo then prints as quat="1 0 0 0" (one CPU) or leaves out (another).
-_IDENTITY_ON_BODY = re.compile(r'(<body\b[^>]*?) (?:quat="1 0 0 0"|pos="0 0 0")(?=[ />])')
+_BODY_TAG = re.compile(r"<body\b[^>]*>")
 
 
 def identity_poses_dropped(xml: str) -> str:
     """MJCF text with ``pos="0 0 0"`` and ``quat="1 0 0 0"`` left out of ``<body>`` tags (MuJoCo's defaults:
     the same model), so scene.xml is the same bytes on every CPU."""
-    while True:
-        shorter = _IDENTITY_ON_BODY.sub(r"\1", xml)
-        if shorter == xml:
-            return xml
-        xml = shorter
+    return _BODY_TAG.sub(lambda m: m.group(0).replace(' quat="1 0 0 0"', "").replace(' pos="0 0 0"', ""), xml)
 
 
 def write_scene_xml(spec: mujoco.MjSpec, folder: Path, meshes: Path | None = None) -> None:
