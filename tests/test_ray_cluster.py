@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import random
 import shutil
 import signal
 import socket
@@ -45,20 +46,54 @@ def _free_ports(n: int) -> list[int]:
     return ports
 
 
-def _node_args(temp: Path) -> list[str]:
-    """One CPU, every port of its own (nothing clashes with another Ray on the machine), its temp dir."""
-    p = _free_ports(8)
+def _local_port_range() -> tuple[int, int]:
+    try:
+        lo, hi = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        return int(lo), int(hi)
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
+def _free_block(n: int, taken: set[int]) -> int:
+    """First port of ``n`` consecutive free ports below the kernel's ephemeral range (so no port the kernel
+    hands out, ours included, falls in it) and clear of ``taken``."""
+    lo, _ = _local_port_range()
+    rng = random.Random()
+    for _ in range(200):
+        base = rng.randrange(10000, lo - n)
+        block = range(base, base + n)
+        if taken.intersection(block):
+            continue
+        try:
+            with contextlib.ExitStack() as stack:
+                for port in block:
+                    s = stack.enter_context(socket.socket())
+                    s.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        return base
+    raise AssertionError(f"no {n} consecutive free ports below {lo}")
+
+
+_TAKEN: set[int] = set()  # worker port blocks handed out in this run, so two nodes never share one
+
+
+def _node_args(temp: Path, p: list[int]) -> list[str]:
+    """One CPU, the six ports ``p`` and 41 worker ports of its own (below the ephemeral range ``p`` comes
+    from, so nothing clashes with another Ray on the machine nor with this cluster's other ports), its temp dir."""
+    workers = _free_block(41, _TAKEN | set(p))
+    _TAKEN.update(range(workers, workers + 41))
     return [
         "--num-cpus=1",
         f"--temp-dir={temp}",
         f"--node-manager-port={p[0]}",
         f"--object-manager-port={p[1]}",
-        f"--min-worker-port={p[2]}",
-        f"--max-worker-port={p[2] + 40}",
-        f"--runtime-env-agent-port={p[3]}",
-        f"--dashboard-agent-listen-port={p[4]}",
-        f"--dashboard-agent-grpc-port={p[5]}",
-        f"--metrics-export-port={p[6]}",
+        f"--min-worker-port={workers}",
+        f"--max-worker-port={workers + 40}",
+        f"--runtime-env-agent-port={p[2]}",
+        f"--dashboard-agent-listen-port={p[3]}",
+        f"--dashboard-agent-grpc-port={p[4]}",
+        f"--metrics-export-port={p[5]}",
         "--disable-usage-stats",
     ]
 
@@ -68,13 +103,19 @@ def cluster():
     """(head address, env): a head and a second node, stopped (with everything they started) at the end."""
     root = Path(tempfile.mkdtemp(prefix="gk-ray-", dir="/tmp"))  # short: Ray's unix sockets live under it
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_TMPDIR": str(root)}
-    (port,) = _free_ports(1)
+    port, *ports = _free_ports(13)  # all at once, so no two are the same
     address = f"127.0.0.1:{port}"
     try:
         head = [RAY, "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--include-dashboard=false"]
-        head += _node_args(root / "head")
+        head += _node_args(root / "head", ports[:6])
         _ray_start(head, env)
-        node = [RAY, "start", f"--address={address}", "--node-ip-address=127.0.0.1", *_node_args(root / "node")]
+        node = [
+            RAY,
+            "start",
+            f"--address={address}",
+            "--node-ip-address=127.0.0.1",
+            *_node_args(root / "node", ports[6:]),
+        ]
         _ray_start(node, env)
         _wait_for_nodes(address, env, 2)
         yield address, env
