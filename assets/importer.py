@@ -310,7 +310,8 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
         notes.append("face winding made consistent by trimesh.repair.fix_winding")
-    volume = float(mesh.volume)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a flat mesh: trimesh divides by its zero volume
+        volume = float(mesh.volume)
     extent = float(np.max(mesh.extents))
     if abs(volume) < 1e-4 * extent**3:
         raise UserError(f"the mesh encloses (almost) no volume ({abs(volume):.3g} for a {extent:.3g} cube): it is flat")

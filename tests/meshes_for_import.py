@@ -97,6 +97,8 @@ def bad_meshes(folder: Path) -> dict[str, Path]:
     out["zero-volume"] = folder / "flat.obj"
     square = "v 0 0 0\nv 0.05 0 0\nv 0.05 0.05 0\nv 0 0.05 0\n"
     out["zero-volume"].write_text(square + "f 1 2 3\nf 1 3 4\nf 3 2 1\nf 4 3 1\n")
+    out["flat-box"] = folder / "card.stl"  # closed, but 0 mm thick: trimesh divides by its zero volume
+    trimesh.creation.box(extents=(0.05, 0.05, 0.0)).export(out["flat-box"])
     box = trimesh.creation.box(extents=(0.05, 0.04, 0.03))
     out["inverted"] = folder / "inside_out.stl"
     trimesh.Trimesh(box.vertices, box.faces[:, ::-1]).export(out["inverted"])

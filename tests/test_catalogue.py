@@ -81,12 +81,14 @@ def test_units_up_axis_texture_and_footprint(library):
         ("not-a-mesh", [], "holds no triangles"),
         ("open", [], "the surface is open"),
         ("zero-volume", [], "encloses no volume"),
+        ("flat-box", [], "it is flat"),
         ("inverted", [], "inverted"),
         ("50m", ["--scale", "1"], "50 m across"),
         ("mtl-missing", [], "(mtllib), which is not in"),
         ("texture-missing", [], "(map_Kd) is missing"),
     ],
 )
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a numpy warning would be a second line on the terminal
 def test_bad_meshes_are_refused_and_leave_nothing(tmp_path, capsys, case, extra, message):
     bad = makers.bad_meshes(tmp_path / "src")[case]
     out = tmp_path / "lib" / "bad"
