@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -187,21 +188,39 @@ def _unwritten(path: Path, why: str = "") -> EnvironmentFaultError:
     )
 
 
+class _Quiet:
+    """fd 2 silenced once for all threads reading at once; the last one out gives it back."""
+
+    lock = threading.Lock()
+    depth = 0
+    saved: int | None = None
+
+
 @contextlib.contextmanager
 def _quiet_stderr() -> Iterator[None]:
-    """Silence file descriptor 2 (libpng and libtiff print their own lines on a corrupt file)."""
+    """Silence file descriptor 2 (libpng and libtiff print their own lines on a corrupt file).
+
+    Counted under a lock: with each thread saving and restoring its own copy, threads reading at once
+    (reconstruct's silhouettes) left fd 2 on /dev/null for the rest of a run, its warnings with it."""
+    q = _Quiet
+    with q.lock:
+        if q.depth == 0:
+            try:
+                q.saved = os.dup(2)
+                with open(os.devnull, "w") as null:
+                    os.dup2(null.fileno(), 2)
+            except OSError:
+                q.saved = None
+        q.depth += 1
     try:
-        saved = os.dup(2)
-    except OSError:
         yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            yield
     finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        with q.lock:
+            q.depth -= 1
+            if q.depth == 0 and q.saved is not None:
+                os.dup2(q.saved, 2)
+                os.close(q.saved)
+                q.saved = None
 
 
 def imread(

@@ -82,16 +82,23 @@ def _tiny_mesh(folder: Path) -> Path:
 @pytest.mark.slow
 def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(block, tmp_path):
     """Before the print hull, the benchmark's plain grey block came out as a sliver (F@2mm 0.005, 99% of its
-    volume lost) and nothing said so."""
+    volume lost) and nothing said so. Run as a user runs it, in its own process: its warnings reach the
+    terminal (threads reading photos once left fd 2 on /dev/null, and the warnings with it)."""
+    import subprocess
+    import sys
+
     from reconstruct.evaluate import EvalConfig, compare_meshes
-    from reconstruct.pipeline import ReconstructConfig, reconstruct_asset
 
     _photos, _K, _poses, ref, mesh = block
     # The default capture (two rings of 24): a set too sparse for stereo pairs is refused, print hull or not.
     photos = capture(CaptureConfig(seed=4), mesh, tmp_path / "photos")
-    facts = reconstruct_asset(
-        ReconstructConfig(name="block", density=500.0), photos, tmp_path / "block", known_poses=photos / "cameras.json"
-    )
+    cli = [str(Path(sys.executable).with_name("reconstruct")), "run", str(photos), "--name", "block"]
+    cli += ["--density", "500", "--out", str(tmp_path / "block"), "--poses", str(photos / "cameras.json")]
+    done = subprocess.run(cli, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    facts = json.loads((tmp_path / "block" / "asset.json").read_text())
+    assert "reconstruct: WARNING: " in done.stderr
+    assert "collision hulls (CoACD)" in done.stderr  # the progress line after the silhouettes' threads
     hull = facts["reconstruction"]["board_hull"][0]
     assert hull["core_used"]
     assert hull["stereo_cover"] < 0.5

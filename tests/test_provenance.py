@@ -9,6 +9,7 @@ import os
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from graspkit.provenance import REPO, file_sha256, provenance, source
@@ -83,3 +84,20 @@ def test_a_staged_folder_is_complete_or_absent(tmp_path: Path):
         (tmp / "b.txt").write_text("second")
     assert sorted(p.name for p in out.iterdir()) == ["b.txt"]  # replaced whole; no marker asked for
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_image_reads_from_threads_leave_stderr_where_it_was(tmp_path):
+    """graspkit.files silences fd 2 while OpenCV reads (libpng's own lines); reads from several threads at
+    once (reconstruct's silhouettes) must give fd 2 back: a run's warnings went to /dev/null."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+
+    from graspkit.files import imread
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    before = os.fstat(2)
+    with ThreadPoolExecutor(8) as pool:
+        assert all(im.shape == (8, 8, 3) for im in pool.map(lambda _: imread(tmp_path / "a.png"), range(2000)))
+    after = os.fstat(2)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
