@@ -10,7 +10,7 @@ is the world point (X - W/2, H/2 - Y, 0) with W, H the board's size: see :func:`
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import cv2
@@ -64,9 +64,27 @@ class BoardConfig:
     def load(path: Path) -> BoardConfig:
         """The board in a ``board.json``; a missing or foreign file is a one-line error."""
         try:
-            return BoardConfig(**json.loads(Path(path).read_text()))
-        except (OSError, ValueError, TypeError) as exc:
+            data = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
             raise UserError(f"cannot read the board description {path}: {exc}") from None
+        kinds = {f.name: f.type for f in fields(BoardConfig)}
+        fix = "write it with `reconstruct board`, or give every field as that file does"
+        if not isinstance(data, dict):
+            raise UserError(f"the board description {path} is not a JSON object of {', '.join(kinds)}; {fix}")
+        if unknown := sorted(set(data) - set(kinds)):
+            raise UserError(
+                f"the board description {path} has unknown field(s) {', '.join(unknown)} "
+                f"(known: {', '.join(kinds)}); {fix}"
+            )
+        for name, value in data.items():
+            want = {"int": (int,), "float": (int, float), "str": (str,)}[kinds[name]]
+            if isinstance(value, bool) or not isinstance(value, want):
+                what = {"int": "a whole number", "float": "a number", "str": "a name such as DICT_5X5_100"}[kinds[name]]
+                raise UserError(f"the board description {path}: {name} is {value!r}, not {what}")
+        try:
+            return BoardConfig(**data)
+        except UserError as exc:
+            raise UserError(f"the board description {path}: {exc}") from None
 
 
 def board_to_world(cfg: BoardConfig) -> np.ndarray:

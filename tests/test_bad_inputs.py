@@ -339,6 +339,8 @@ CASES = [
     ("rec-poses-wrong-shape", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--poses", str(e.file("p.json", '{"views": 3}')), "--out", str(e.tmp / "a")], 2, "not a cameras.json", False),
     ("rec-board-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.tmp / "b.json"), "--out", str(e.tmp / "a")], 2, "no such board description file", False),
     ("rec-board-corrupt", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", "[1, 2")), "--out", str(e.tmp / "a")], 2, "board description", False),
+    ("rec-board-unknown-field", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", '{"squares": 9}')), "--out", str(e.tmp / "a")], 2, "unknown field(s) squares (known: squares_x,", False),
+    ("rec-board-field-text", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", '{"squares_x": "9"}')), "--out", str(e.tmp / "a")], 2, "squares_x is '9', not a whole number", False),
     ("rec-turned-over-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--turned-over", str(e.tmp / "nope"), "--out", str(e.tmp / "a")], 2, "no such photo folder", False),
     ("rec-out-file", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
     ("rec-out-readonly", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.readonly() / "a")], 1, "read-only file system", True),
