@@ -106,6 +106,7 @@ class CocoSplit:
                 self.coco.createIndex()
             except (KeyError, TypeError) as exc:
                 raise UserError(f"{ann} is not valid COCO instances (an entry lacks {exc})") from None
+        _check_segmentations(data, ann)
         self.ids = sorted(self.coco.getImgIds())
         #: class name -> category id in this split, in id order
         self.category_ids = {c["name"]: c["id"] for c in sorted(data["categories"], key=lambda c: c["id"])}
@@ -114,6 +115,15 @@ class CocoSplit:
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    def _mask(self, a: dict) -> np.ndarray:
+        try:
+            return self.coco.annToMask(a)
+        except ValueError:  # counts that run past the image: only a decode finds them
+            raise UserError(
+                f"{self.dir / 'coco.json'}: annotation {a.get('id')} (image {a.get('image_id')}) has an RLE mask "
+                "pycocotools cannot decode; regenerate the dataset with scenegen or fix that annotation"
+            ) from None
 
     def load(self, k: int, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rgb (H', W', 3) uint8, masks (K, H', W') uint8, labels (K,)) at ``scale``, padded to /32.
@@ -130,12 +140,44 @@ class CocoSplit:
         ]
         size = (round(rgb.shape[1] * scale), round(rgb.shape[0] * scale))
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-        masks = [cv2.resize(self.coco.annToMask(a) * np.uint8(255), size, interpolation=cv2.INTER_AREA) for a in anns]
+        masks = [cv2.resize(self._mask(a) * np.uint8(255), size, interpolation=cv2.INTER_AREA) for a in anns]
         keep = [i for i, m in enumerate(masks) if (m >= 128).any()]
         rgb = _pad(rgb)
         padded = np.stack([_pad(masks[i]) for i in keep]) if keep else np.zeros((0, *rgb.shape[:2]), np.uint8)
         labels = np.array([self.label_of[anns[i]["category_id"]] for i in keep], np.int64)
         return rgb, padded, labels
+
+
+def _check_segmentations(data: dict, ann: Path) -> None:
+    """Every annotation's mask is one pycocotools can decode at its image's size (RLE ``size`` = [height,
+    width], ``counts`` a string or list; polygons of 3+ points), checked before any work: a broken one
+    stopped training at its first batch with pycocotools' 'Invalid RLE mask representation'."""
+    from pycocotools import mask as mask_utils
+
+    sizes = {im.get("id"): (im.get("height"), im.get("width")) for im in data["images"]}
+    for a in data["annotations"]:
+        seg, what = a.get("segmentation"), f"{ann}: annotation {a.get('id')} (image {a.get('image_id')})"
+        fix = "regenerate the dataset with scenegen or fix that annotation"
+        if isinstance(seg, dict):
+            if list(seg.get("size") or []) != list(sizes.get(a.get("image_id"), ())):
+                raise UserError(
+                    f"{what} has an RLE mask of size {seg.get('size')}, not its image's "
+                    f"{list(sizes.get(a.get('image_id'), ()))}; {fix}"
+                )
+            if not isinstance(seg.get("counts"), str | list):
+                raise UserError(f"{what} has an RLE mask without counts; {fix}")
+            try:
+                rle = mask_utils.frPyObjects(seg, *seg["size"]) if isinstance(seg["counts"], list) else seg
+                area = int(mask_utils.area(rle))  # reads the counts, without the mask
+            except (ValueError, TypeError, OverflowError):
+                area = -1
+            if not 0 <= area <= seg["size"][0] * seg["size"][1]:
+                raise UserError(f"{what} has an RLE mask pycocotools cannot decode; {fix}")
+        elif isinstance(seg, list):
+            if not seg or not all(isinstance(poly, list) and len(poly) >= 6 for poly in seg):
+                raise UserError(f"{what} has a polygon mask with fewer than 3 points; {fix}")
+        else:
+            raise UserError(f"{what} has no segmentation (an RLE dict or polygons); {fix}")
 
 
 def zoom(
@@ -346,6 +388,11 @@ class _DetectorTrainer:
         )
         self.cfg, self.out = cfg, out
         self.batches = check_batches(len(self.train), cfg.batch, f"the train split of {cfg.data}")
+        if not any(a["category_id"] in self.train.label_of for a in self.train.coco.dataset["annotations"]):
+            raise UserError(
+                f"the train split of {cfg.data} holds no instance of the classes to learn "
+                f"({', '.join(cfg.model.classes)}): nothing to train on; build it with objects in view"
+            )
         self.total = cfg.epochs * self.batches
 
     def begin_epoch(self, epoch: int) -> np.ndarray:

@@ -24,6 +24,7 @@ import pytest
 
 from grasp_eval.cli import main as grasp_eval_main
 from graspkit.cli import describe
+from graspkit.errors import UserError
 from perception.cli import main as perception_main
 from reconstruct.cli import main as reconstruct_main
 from scenegen.cli import main as scenegen_main
@@ -162,6 +163,14 @@ def _coco(e: Env, text: str) -> Path:
     return e.data
 
 
+def _rle(e: Env, counts: str, size: list[int] | None = None) -> Path:
+    """The split with its first annotation's RLE mask replaced."""
+    coco = json.loads((e.data / "coco.json").read_text())
+    seg = coco["annotations"][0]["segmentation"]
+    coco["annotations"][0]["segmentation"] = {"size": size or seg["size"], "counts": counts}
+    return _coco(e, json.dumps(coco))
+
+
 def _det_image(e: Env, how: str) -> Path:
     img = sorted((e.data / "images").glob("*_rgb.png"))[0]
     if how == "delete":
@@ -210,6 +219,13 @@ def _no_val(e: Env) -> Path:
     return d
 
 
+def _no_train_instances(e: Env) -> Path:
+    d = _dataset_copy(e)
+    coco = json.loads((d / "train" / "coco.json").read_text())
+    (d / "train" / "coco.json").write_text(json.dumps({**coco, "annotations": []}))
+    return d
+
+
 def _asset(e: Env) -> Path:
     d = e.tmp / "asset"
     shutil.copytree(ROOT / "assets" / "pear", d)
@@ -237,6 +253,7 @@ CASES = [
     ("det-coco-no-images", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, '{"images": [], "annotations": [], "categories": []}'))], 2, "lists no images", False),
     ("det-coco-binary", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, "\x00\x01"))], 2, "not valid JSON", False),
     ("det-coco-unknown-class", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, json.dumps({**json.loads((e.data / "coco.json").read_text()), "categories": [{"id": 1, "name": "fork"}]})))], 2, "and the split's (fork) share none", False),
+    ("det-rle-wrong-size", "perception", lambda e: ["eval-detector", "--data", str(_rle(e, "PPYo0", [1, 1]))], 2, "has an RLE mask of size [1, 1], not its image's [480, 640]", False),
     ("det-image-deleted", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "delete"))], 2, "images that", False),
     ("det-image-truncated", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "truncate"))], 2, "not a readable image", False),
     ("det-image-not-image", "perception", lambda e: ["eval-detector", "--data", str(_det_image(e, "text"))], 2, "not a readable image", False),
@@ -270,6 +287,7 @@ CASES = [
     ("train-grasp-batch", "perception", lambda e: ["train-grasp", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "50"], 2, "fewer than one batch of 50", False),
     ("train-det-no-val", "perception", lambda e: ["train-detector", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
     ("train-det-batch", "perception", lambda e: ["train-detector", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "5"], 2, "holds 1 training item, fewer than one batch of 5", False),
+    ("train-det-no-instances", "perception", lambda e: ["train-detector", "--data", str(_no_train_instances(e)), "--out", str(e.tmp / "run"), "--batch", "1"], 2, "holds no instance of the classes to learn", False),
     ("train-det-data-missing", "perception", lambda e: ["train-detector", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
     ("train-det-out-is-file", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
     ("train-det-zoom", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--zoom", "2"], 2, "--zoom must be two numbers", False),
@@ -385,6 +403,19 @@ def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_pa
     assert message in lines[0]
     assert tree(tmp_path) == before, "the failed command wrote or changed files"
     assert children(os.getpid()) <= procs, "the failed command left a process behind"
+
+
+def test_an_rle_mask_that_runs_past_its_image_is_named_when_training_loads_it(split, tmp_path):
+    """Counts that sum past height x width pass every cheap check; pycocotools finds them only when it decodes
+    the mask, which training does at the image's first batch: one line naming the annotation, not 'internal error'."""
+    from perception.train_detector import CocoSplit
+
+    e = Env(tmp_path, split, [])
+    data = _rle(e, "P" * 40)
+    loaded = CocoSplit(data)
+    k = loaded.ids.index(json.loads((data / "coco.json").read_text())["annotations"][0]["image_id"])
+    with pytest.raises(UserError, match=r"annotation \d+ \(image \d+\) has an RLE mask pycocotools cannot decode"):
+        loaded.load(k, 0.5)
 
 
 def test_ray_client_address_without_ray_client(tmp_path, capsys):
