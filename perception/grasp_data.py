@@ -50,10 +50,40 @@ class GraspFile:
         rgb = imread(self.rgb, cv2.IMREAD_COLOR)
         depth = imread(self.depth, cv2.IMREAD_UNCHANGED, "depth image")
         rects = read_cornell(self.rects) if self.kind == "cornell" else read_jacquard(self.rects)
-        depth = depth.astype(np.float32)
-        if depth.ndim == 3:
-            depth = depth[..., 0]
+        depth = depth_in_metres(depth, self.depth)
+        if depth.shape != rgb.shape[:2]:
+            raise UserError(
+                f"the depth image {self.depth} is {depth.shape[1]}x{depth.shape[0]}, its RGB {self.rgb} "
+                f"{rgb.shape[1]}x{rgb.shape[0]}: they must be the same view; regenerate them"
+            )
         return cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB), depth, rects
+
+
+def depth_in_metres(depth: np.ndarray, path: Path) -> np.ndarray:
+    """(H, W) float32 metres of a depth image as read: float (metres, as Cornell's and Jacquard's tools
+    write it) or uint16 millimetres (a depth camera's PNG); one-line errors for what is not a depth image."""
+    if depth.ndim == 3 and depth.shape[2] == 1:
+        depth = depth[..., 0]
+    if depth.ndim != 2:
+        raise UserError(
+            f"the depth image {path} has {depth.shape[2]} channels; a depth image has one (float32 metres, "
+            "or uint16 millimetres)"
+        )
+    if depth.dtype == np.uint16:
+        return depth.astype(np.float32) / 1000.0
+    if depth.dtype.kind != "f":
+        raise UserError(
+            f"the depth image {path} holds {depth.dtype} values; a depth image holds float32 metres (or uint16 "
+            "millimetres)"
+        )
+    depth = depth.astype(np.float32)
+    seen = depth[np.isfinite(depth) & (depth > 0)]
+    if seen.size and float(np.median(seen)) > 20.0:
+        raise UserError(
+            f"the depth image {path} reads {float(np.median(seen)):.4g} at its median: depth here is in metres "
+            "(is it in millimetres?); convert it"
+        )
+    return depth
 
 
 def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:

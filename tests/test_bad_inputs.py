@@ -187,6 +187,14 @@ def _cpos(e: Env, text: str) -> Path:
     return e.data
 
 
+def _noisy_depth(e: Env, image: np.ndarray) -> Path:
+    """The split with its first sensor-model depth replaced by ``image`` (written as a TIFF)."""
+    import tifffile
+
+    tifffile.imwrite(sorted(e.data.glob("images/*_depth_noisy.tiff"))[0], image)
+    return e.data
+
+
 def _no_meta_weights(e: Env) -> Path:
     from safetensors.numpy import save_file
 
@@ -274,6 +282,9 @@ CASES = [
     ("grasp-split-json-missing", "perception", lambda e: ["eval-grasp", "--data", str((e.data / "split.json").unlink() or e.data)], 2, "split record", False),
     ("grasp-split-json-truncated", "perception", lambda e: ["eval-grasp", "--data", str(truncate(e.data / "split.json") or e.data)], 2, "not valid JSON", False),
     ("grasp-depth-truncated", "perception", lambda e: ["eval-grasp", "--data", str(truncate(sorted(e.data.glob("images/*_depth_noisy.tiff"))[0]) or e.data)], 2, "not a readable image", False),
+    ("grasp-depth-wrong-size", "perception", lambda e: ["eval-grasp", "--data", str(_noisy_depth(e, np.ones((48, 64), np.float32)))], 2, "is 64x48, its RGB", False),
+    ("grasp-depth-colour", "perception", lambda e: ["eval-grasp", "--data", str(_noisy_depth(e, np.zeros((480, 640, 3), np.uint8)))], 2, "has 3 channels; a depth image has one", False),
+    ("grasp-depth-millimetres", "perception", lambda e: ["eval-grasp", "--data", str(_noisy_depth(e, np.full((480, 640), 650.0, np.float32)))], 2, "reads 650 at its median: depth here is in metres", False),
     ("grasp-rgb-deleted", "perception", lambda e: ["eval-grasp", "--data", str(sorted(e.data.glob("cornell/*/pcd*r.png"))[0].unlink() or e.data)], 2, "is missing", False),
     ("grasp-weights-of-detector", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--weights", str(W / "solov2_improved.safetensors")], 2, "pass them to --detector-weights", False),
     ("grasp-weights-truncated", "perception", lambda e: ["eval-grasp", "--data", str(e.data), "--weights", str(e.file("t.safetensors", (W / "grasp_improved.safetensors").read_bytes()[:-4000]))], 2, "not a safetensors weights file", False),
