@@ -190,15 +190,28 @@ def drop_flag(trend: list[dict]) -> str | None:
     return None
 
 
+def _hand_eye_html(hand_eye) -> str:
+    """The summary's hand-eye entry: a sentence for the true transform, a table for calibrated ones."""
+    if not isinstance(hand_eye, dict):
+        return f"<p>{html.escape(str(hand_eye))}: the simulation's own camera-to-robot transform</p>"
+    rows = "".join(
+        f"<tr><td>{html.escape(k.replace('_', ' '))}</td><td>{html.escape(str(v))}</td></tr>"
+        for k, v in hand_eye.items()
+    )
+    return f"<p>estimated from board views (grasp_eval.calibration), per scene camera</p><table>{rows}</table>"
+
+
 def _bars(title: str, rows: dict[str, dict]) -> str:
     """An inline SVG bar chart of success rates with their 95% intervals."""
-    w, bar_h, gap, left = 460, 18, 8, 90
+    bar_h, gap, scale = 18, 8, 310
+    # Room for the longest name on the left and "1.00 (n=1000)" on the right (about 7 px a character at 12 px).
+    left = max(90, 10 + 7 * max((len(n) for n in rows), default=0))
+    w = left + scale + 6 + 7 * max((len(f"1.00 (n={r['trials']})") for r in rows.values()), default=0) + 10
     h = 30 + len(rows) * (bar_h + gap)
     parts = [
         f'<svg width="{w}" height="{h}" xmlns="http://www.w3.org/2000/svg" font-size="12" font-family="sans-serif">'
     ]
     parts.append(f'<text x="0" y="14" font-weight="bold">{html.escape(title)}</text>')
-    scale = w - left - 60
     for i, (name, r) in enumerate(rows.items()):
         y = 24 + i * (bar_h + gap)
         rate = r["success_rate"] or 0.0
@@ -279,7 +292,7 @@ and a {cfg.execution.hold_time} s hold. Intervals: 95% Wilson.</p>{warn}
 {_bars("Success rate per clutter level (distractors)", summary["per_clutter"])}
 <h2>Per class and clutter level</h2><table><tr><th>class</th>{grid_head}</tr>{grid}</table>
 <h2>Failure causes</h2><table><tr><th>cause</th><th>trials</th></tr>{causes}</table>
-<h2>Hand-eye transform</h2><p>{e(json.dumps(summary["hand_eye"]))}</p>
+<h2>Hand-eye transform</h2>{_hand_eye_html(summary["hand_eye"])}
 <h2>Timing (seconds)</h2><table>{timing}</table>
 <h2>Provenance</h2>{_provenance_html(summary.get("provenance", {}))}
 {trend_html}

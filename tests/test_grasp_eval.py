@@ -356,3 +356,22 @@ def test_the_heldout_suite_is_300_trials_a_planner_on_a_seed_of_its_own():
     assert not {heldout.scene_seed(*k) for k in heldout.trial_keys()} & {
         nightly.scene_seed(*k) for k in nightly.trial_keys()
     }
+
+
+def test_report_bars_leave_room_for_long_names_and_their_counts():
+    """The bar chart's right-hand labels ("1.00 (n=4)") were cut off at the SVG's edge, and a long class name
+    (an imported object's) ran under its bar."""
+    import re
+
+    from grasp_eval.report import _bars
+
+    rows = {"reconstructed/handset": {"success_rate": 0.5, "ci95": [0.3, 0.7], "trials": 1000}}
+    svg = _bars("per class", rows)
+    width = float(re.search(r'<svg width="([\d.]+)"', svg)[1])
+    bar_x = float(re.search(r'<rect x="([\d.]+)"', svg)[1])
+    label = re.findall(r'<text x="([\d.]+)" y="[\d.]+">([^<]+)</text>', svg)
+    name_x, name = label[0]
+    count_x, count = label[-1]
+    assert count == "0.50 (n=1000)"
+    assert float(count_x) + 7 * len(count) <= width  # ~7 px a character at 12 px sans-serif
+    assert float(name_x) + 7 * len(name) <= bar_x
