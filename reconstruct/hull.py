@@ -17,7 +17,10 @@ from above, such as the recessed lid of a can):
    ``max_misses`` of the photos that see it put it outside their silhouette (one bad silhouette then
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
    ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
-   voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps.
+   voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps. A depth map frees a ray
+   only up to the first of those held voxels (and the board's core) that the silhouettes keep too: a depth
+   more than ``stereo_keep`` + a voxel beyond it sees through a surface other maps hold, so it is a false
+   match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of it away.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
    cubes (scikit-image), closed on the board plane z = 0: watertight by construction; then ``taubin``
    iterations of Taubin smoothing (trimesh), which keep the volume.
@@ -69,6 +72,10 @@ class HullConfig:
     # stay); its upright set alone 0.936 -> 0.945; the benchmark handset 0.969 -> 0.969. It roughens the
     # can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.
     stereo_keep: float = 0.002
+    # Free space ends at the first voxel stereo or the board's core holds along a ray (module docstring, step 2).
+    # Carve inputs of the default captures, true poses: the striped can F@2mm 0.621 -> 0.825 (volume error
+    # 19.9% -> 6.4%); the other nine within -0.003 / +0.004 (checked with held-out objects in the same run).
+    free_stops_at_held: bool = True
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
     # The board's print (board_print_mask): a pixel shows it when, in a window of print_window px, the
@@ -425,6 +432,35 @@ def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return z, d
 
 
+def _held_depth(s: StereoDepth, held: np.ndarray, voxel: float, points: np.ndarray) -> np.ndarray:
+    """(N,) depth in the rectified camera of ``s`` of the nearest ``held`` voxel centre (M, 3) at the pixel of each
+    of ``points`` (N, 3) (inf where none): a z-buffer of the held voxels, each spread over the pixels its cube
+    covers (a minimum filter of its size at the nearest depth)."""
+    from scipy import ndimage
+
+    h, w = s.depth.shape
+    buf = np.full((h, w), np.inf, np.float32)
+    cam = (held - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+    front = cam[:, 2] > 1e-6
+    if front.any():
+        cam = cam[front]
+        u = np.round(cam[:, 0] / cam[:, 2] * s.K[0, 0] + s.K[0, 2]).astype(int)
+        v = np.round(cam[:, 1] / cam[:, 2] * s.K[1, 1] + s.K[1, 2]).astype(int)
+        ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        np.minimum.at(buf, (v[ok], u[ok]), cam[ok, 2].astype(np.float32))
+        size = 1 + 2 * int(np.ceil(0.5 * s.K[0, 0] * voxel / max(float(cam[:, 2].min()), 1e-3)))
+        buf = ndimage.minimum_filter(buf, size=size, mode="nearest")
+    cam = (points - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+    out = np.full(len(points), np.inf, np.float32)
+    front = cam[:, 2] > 1e-6
+    u = np.round(cam[front, 0] / cam[front, 2] * s.K[0, 0] + s.K[0, 2]).astype(int)
+    v = np.round(cam[front, 1] / cam[front, 2] * s.K[1, 1] + s.K[1, 2]).astype(int)
+    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx = np.flatnonzero(front)[ok]
+    out[idx] = buf[v[ok], u[ok]]
+    return out
+
+
 def set_silhouettes(
     ps: PhotoSet,
     cfg: HullConfig = HullConfig(),
@@ -507,6 +543,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     axes = [lo[i] + cfg.voxel * (np.arange(shape[i]) + 0.5) for i in range(3)]
     world_centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     misses = np.zeros(len(world_centres), np.int16)
+    outside = np.zeros(len(world_centres), np.int16)  # silhouettes that leave out a held voxel
     free = np.zeros(len(world_centres), np.int16)
     alive = np.arange(len(world_centres))  # voxels not carved yet: only these are projected
     used = 0
@@ -547,10 +584,20 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             on = np.zeros(len(alive), bool)
             on[inside_image] = sil[p[inside_image, 1], p[inside_image, 0]]
             misses[alive] += inside_image & ~on & ~protected[alive]
+            outside[alive] += inside_image & ~on & protected[alive]
             alive = alive[misses[alive] <= cfg.max_misses]
+    # The held voxels that stop free space: those the silhouettes would keep too (a false stereo match in
+    # front of the object is held, but lies outside them, and would stop rays that rightly pass it).
+    held = np.flatnonzero(protected & (outside <= cfg.max_misses))
     for ps, in_set in zip(sets, centres, strict=True):
         for s in ps.stereo:
             z, d = _depth_at(s, in_set[alive])
+            if cfg.free_stops_at_held and len(held):
+                # A ray sees nothing behind what stereo (in free_votes maps) or the board's core holds: a depth
+                # beyond it is a false match (a striped can's, one stripe off), and frees only up to it.
+                # Within stereo_keep + a voxel of it, a depth is the same surface seen from another side.
+                first = _held_depth(s, in_set[held], cfg.voxel, in_set[alive])
+                d = np.where(d > first + cfg.stereo_keep + cfg.voxel, first, d)
             free[alive] += (d > 0) & (z < d - cfg.free_margin)
             alive = alive[free[alive] < cfg.free_votes]
     if used < 3:

@@ -710,7 +710,8 @@ def _steps(cfg, photos, out, known_poses, board, sets: list[_Photos], surface: _
         f"(voxel {cfg.dense.voxel * 1000:.1f} mm, baselines {dense.baseline[0] * 100:.0f}-{dense.baseline[1] * 100:.0f} cm).",
         (
             f"Surface: the visual hull of {surface.silhouettes} GrabCut silhouettes (seeded by the stereo surface and the "
-            f"board), carved by the stereo free space ({cfg.hull.voxel * 1000:.1f} mm voxels), marching cubes"
+            f"board), carved by the stereo free space up to the first surface stereo holds "
+            f"({cfg.hull.voxel * 1000:.1f} mm voxels), marching cubes"
             if cfg.surface == "hull"
             else f"Surface: Poisson (depth {cfg.clean.poisson_depth}) on the fused stereo"
         )
