@@ -76,6 +76,7 @@ class HullConfig:
     # Carve inputs of the default captures, true poses: the striped can F@2mm 0.621 -> 0.825 (volume error
     # 19.9% -> 6.4%); the other nine within -0.003 / +0.004 (checked with held-out objects in the same run).
     free_stops_at_held: bool = True
+    free_stop_tolerance: float = 0.003  # metres
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
     grabcut_iterations: int = 5
     # The board's print (board_print_mask): a pixel shows it when, in a window of print_window px, the
@@ -595,9 +596,9 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             if cfg.free_stops_at_held and len(held):
                 # A ray sees nothing behind what stereo (in free_votes maps) or the board's core holds: a depth
                 # beyond it is a false match (a striped can's, one stripe off), and frees only up to it.
-                # Within stereo_keep + a voxel of it, a depth is the same surface seen from another side.
+                # Within free_stop_tolerance of it, a depth is the same surface seen from another side.
                 first = _held_depth(s, in_set[held], cfg.voxel, in_set[alive])
-                d = np.where(d > first + cfg.stereo_keep + cfg.voxel, first, d)
+                d = np.where(d > first + cfg.free_stop_tolerance, first, d)
             free[alive] += (d > 0) & (z < d - cfg.free_margin)
             alive = alive[free[alive] < cfg.free_votes]
     if used < 3:

@@ -1,0 +1,83 @@
+"""Stereo free space stops at a surface other depth maps hold (reconstruct.hull.carve_sets).
+
+A 60 mm box seen by a ring of cameras, its silhouettes and depth maps made exactly (Open3D ray casting), and two
+depth maps that agree on a false match 15 mm behind the front face, as a striped can's one stripe off do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+o3d = pytest.importorskip("open3d")
+
+import trimesh  # noqa: E402
+
+from reconstruct.dense import StereoDepth  # noqa: E402
+from reconstruct.hull import HullConfig, PhotoSet, carve_sets  # noqa: E402
+
+W, H, F = 320, 240, 300.0  # 1 mm a pixel at 0.3 m, as the photos have it
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """world_from_camera (4, 4), OpenCV axes (z forward, y down)."""
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    out = np.eye(4)
+    out[:3, :3] = np.column_stack([x, y, z])
+    out[:3, 3] = eye
+    return out
+
+
+def _render(box: trimesh.Trimesh, pose: np.ndarray) -> np.ndarray:
+    """(H, W) depth (z in the camera, metres, 0 = none) of ``box`` seen from ``pose``."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(box.vertices.astype(np.float32)), o3d.core.Tensor(box.faces.astype(np.uint32)))
+    v, u = np.mgrid[:H, :W]
+    dirs = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u, float)], -1).reshape(-1, 3)
+    world = dirs @ pose[:3, :3].T
+    rays = np.hstack([np.broadcast_to(pose[:3, 3], world.shape), world]).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(H, W)
+    return np.where(np.isfinite(t), t, 0.0).astype(np.float32)  # t along a ray of unit z: the depth
+
+
+def _carve(stops: bool, false_maps: bool = True) -> trimesh.Trimesh:
+    box = trimesh.creation.box(extents=(0.06, 0.06, 0.06))
+    box.apply_translation([0, 0, 0.03])
+    poses = {}
+    for k, a in enumerate(np.linspace(0, 2 * np.pi, 12, endpoint=False)):
+        eye = np.array([0.3 * np.cos(a), 0.3 * np.sin(a), 0.2])
+        poses[f"view_{k:03d}.png"] = _look_at(eye, np.array([0.0, 0.0, 0.03]))
+    depths = {n: _render(box, p) for n, p in poses.items()}
+    sils = {n: d > 0 for n, d in depths.items()}
+    grey = np.zeros((H, W, 3), np.uint8)
+    stereo = [StereoDepth(n, depths[n], grey, K, poses[n]) for n in list(poses)[:6]]
+    for n in (
+        list(poses)[:2] if false_maps else []
+    ):  # two maps agree on a false match: 15 mm behind the face in a central patch
+        wrong = depths[n].copy()
+        wrong[H // 2 - 24 : H // 2 + 24, W // 2 - 24 : W // 2 + 24] += 0.015
+        stereo.append(StereoDepth(n + "_wrong", wrong, grey, K, poses[n]))
+    surface, _ = trimesh.sample.sample_surface(box, 20_000, seed=0)
+    ps = PhotoSet(images=None, K=K, radial=0.0, poses=poses, stereo=stereo, object_points=surface)
+    cfg = dataclasses.replace(HullConfig(), voxel=0.001, taubin=0, free_stops_at_held=stops)
+    mesh, used = carve_sets([ps], cfg, silhouettes=[sils])
+    assert used == 12
+    return mesh
+
+
+def test_a_false_match_behind_a_held_surface_does_not_carve_it():
+    right = _carve(stops=False, false_maps=False).volume  # the hull of 12 views, carved by the right maps alone
+    # With right maps only, the stop costs a little carving where a face is seen at a grazing angle (its z-buffer
+    # of held voxels is a pixel nearer there): 0.75% of this box at the default 3 mm tolerance.
+    assert _carve(stops=True, false_maps=False).volume == pytest.approx(right, rel=0.01)
+    kept = _carve(stops=True).volume
+    carved = _carve(stops=False).volume
+    # Without the stop the two agreeing false maps dig a pocket into the front face; with it, they cannot.
+    assert carved < right - 0.03 * 0.06**3
+    assert kept == pytest.approx(right, rel=0.01)
