@@ -554,18 +554,23 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     # (along its rays), in ``free_votes`` maps or more. No silhouette carves them.
     # Only voxels near the fused surfaces can be (a k-d tree query is much cheaper than projecting all).
     protected = np.zeros(len(world_centres), bool)
+    # What each set's own maps (and its board core) hold: the voxels that stop that set's free space.
+    held_by = [np.zeros(len(world_centres), bool) for _ in sets]
     if cfg.stereo_keep > 0:
         from scipy.spatial import cKDTree
 
         gap, _ = cKDTree(points).query(world_centres, distance_upper_bound=cfg.stereo_keep + cfg.voxel)
         near = np.flatnonzero(np.isfinite(gap))
         behind = np.zeros(len(near), np.int16)
-        for ps, in_set in zip(sets, centres, strict=True):
+        for k, (ps, in_set) in enumerate(zip(sets, centres, strict=True)):
+            own = np.zeros(len(near), np.int16)
             for s in ps.stereo:
                 z, d = _depth_at(s, in_set[near])
-                behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
+                own += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
+            behind += own
+            held_by[k][near[own >= cfg.free_votes]] = True
         protected[near[behind >= cfg.free_votes]] = True
-    for ps in sets:  # the board's certain core: no silhouette carves it either
+    for k, ps in enumerate(sets):  # the board's certain core: no silhouette carves it either
         if ps.board_core is not None and len(ps.board_core):
             from scipy.spatial import cKDTree
 
@@ -574,6 +579,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 distance_upper_bound=0.87 * cfg.board_hull_voxel,  # half the cell diagonal
             )
             protected |= np.isfinite(gap)
+            held_by[k] |= np.isfinite(gap)
     for ps, in_set, sils in zip(
         sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
     ):
@@ -589,8 +595,11 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             alive = alive[misses[alive] <= cfg.max_misses]
     # The held voxels that stop free space: those the silhouettes would keep too (a false stereo match in
     # front of the object is held, but lies outside them, and would stop rays that rightly pass it).
-    held = np.flatnonzero(protected & (outside <= cfg.max_misses))
-    for ps, in_set in zip(sets, centres, strict=True):
+    # Each set's own: the other set stands where a registration put it, ~1 mm off, and its held voxels stopped
+    # this set's free space short of the handset's surface (two sets, F@2mm 0.969 -> 0.948).
+    silhouettes_keep = outside <= cfg.max_misses
+    for ps, in_set, mine in zip(sets, centres, held_by, strict=True):
+        held = np.flatnonzero(mine & silhouettes_keep)
         for s in ps.stereo:
             z, d = _depth_at(s, in_set[alive])
             if cfg.free_stops_at_held and len(held):
