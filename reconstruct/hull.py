@@ -18,7 +18,8 @@ from above, such as the recessed lid of a can):
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
    ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
    voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps. A depth map frees a ray
-   only up to the first of those held voxels (and the board's core) that the silhouettes keep too: a depth
+   only up to the first of the voxels its own photo set's maps so hold (and its board core) that the
+   silhouettes keep too: a depth
    more than ``stereo_keep`` + a voxel beyond it sees through a surface other maps hold, so it is a false
    match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of it away.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
@@ -73,8 +74,8 @@ class HullConfig:
     # can's wall (median normal error 5.8 -> 7.9 deg): ``taubin`` smooths it.
     stereo_keep: float = 0.002
     # Free space ends at the first voxel stereo or the board's core holds along a ray (module docstring, step 2).
-    # Carve inputs of the default captures, true poses: the striped can F@2mm 0.621 -> 0.825 (volume error
-    # 19.9% -> 6.4%); the other nine within -0.003 / +0.004 (checked with held-out objects in the same run).
+    # The benchmark (SfM poses): the striped can F@2mm 0.634 -> 0.815 (volume error 21% -> 7%), the other nine
+    # within -0.001 / +0.005, held out +0.013 / +0.029 (docs/results-reconstruct.md, 2026-12-21).
     free_stops_at_held: bool = True
     free_stop_tolerance: float = 0.003  # metres
     board_tol: float = 0.0015  # metres: stereo points this near the board plane seed the background
@@ -595,8 +596,8 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             alive = alive[misses[alive] <= cfg.max_misses]
     # The held voxels that stop free space: those the silhouettes would keep too (a false stereo match in
     # front of the object is held, but lies outside them, and would stop rays that rightly pass it).
-    # Each set's own: the other set stands where a registration put it, ~1 mm off, and its held voxels stopped
-    # this set's free space short of the handset's surface (two sets, F@2mm 0.969 -> 0.948).
+    # Each set's own: the other set stands where a registration put it, and its held voxels stopped this set's
+    # free space short of the handset's surface (two sets, F@2mm 0.969 -> 0.948; each set's own: 0.966).
     silhouettes_keep = outside <= cfg.max_misses
     for ps, in_set, mine in zip(sets, centres, held_by, strict=True):
         held = np.flatnonzero(mine & silhouettes_keep)
