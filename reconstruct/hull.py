@@ -18,8 +18,8 @@ from above, such as the recessed lid of a can):
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
    ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
    voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps. A depth map frees a ray
-   only up to the first of the voxels its own photo set's maps so hold (and its board core) that the
-   silhouettes keep too: a depth
+   only up to the first of the voxels its photo set's maps so hold (and its board core) that the
+   silhouettes keep too (one set; with two, free space is as before): a depth
    more than ``stereo_keep`` + a voxel beyond it sees through a surface other maps hold, so it is a false
    match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of it away.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
@@ -596,14 +596,14 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
             alive = alive[misses[alive] <= cfg.max_misses]
     # The held voxels that stop free space: those the silhouettes would keep too (a false stereo match in
     # front of the object is held, but lies outside them, and would stop rays that rightly pass it).
-    # Each set's own: the other set stands where a registration put it, and its held voxels stopped this set's
-    # free space short of the handset's surface (two sets, F@2mm 0.969 -> 0.948; each set's own: 0.966).
+    # One set only: with two sets the stop cost the handset (both sets' held voxels: F@2mm 0.969 -> 0.948; each
+    # set's own: 0.966, volume error 1.4% -> 2.5%, and 0.049 in tests/test_reconstruct_run.py, over its 0.04).
     silhouettes_keep = outside <= cfg.max_misses
     for ps, in_set, mine in zip(sets, centres, held_by, strict=True):
         held = np.flatnonzero(mine & silhouettes_keep)
         for s in ps.stereo:
             z, d = _depth_at(s, in_set[alive])
-            if cfg.free_stops_at_held and len(held):
+            if cfg.free_stops_at_held and len(sets) == 1 and len(held):
                 # A ray sees nothing behind what stereo (in free_votes maps) or the board's core holds: a depth
                 # beyond it is a false match (a striped can's, one stripe off), and frees only up to it.
                 # Within free_stop_tolerance of it, a depth is the same surface seen from another side.
