@@ -76,10 +76,11 @@ class BoardConfig:
                 f"the board description {path} has unknown field(s) {', '.join(unknown)} "
                 f"(known: {', '.join(kinds)}); {fix}"
             )
+        accepts = {"int": ((int,), "a whole number"), "float": ((int, float), "a number")}
+        accepts["str"] = ((str,), "a name such as DICT_5X5_100")
         for name, value in data.items():
-            want = {"int": (int,), "float": (int, float), "str": (str,)}[kinds[name]]
+            want, what = accepts[kinds[name]]
             if isinstance(value, bool) or not isinstance(value, want):
-                what = {"int": "a whole number", "float": "a number", "str": "a name such as DICT_5X5_100"}[kinds[name]]
                 raise UserError(f"the board description {path}: {name} is {value!r}, not {what}")
         try:
             return BoardConfig(**data)

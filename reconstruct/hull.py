@@ -17,11 +17,11 @@ from above, such as the recessed lid of a can):
    ``max_misses`` of the photos that see it put it outside their silhouette (one bad silhouette then
    does not cut the object), and when fewer than ``free_votes`` stereo depth maps see it more than
    ``free_margin`` in front of their surface (free space). Silhouettes do not carve what stereo saw:
-   voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps. A depth map frees a ray
-   only up to the first of the voxels its photo set's maps so hold (and its board core) that the
-   silhouettes keep too (one set; with two, free space is as before): a depth
-   more than ``stereo_keep`` + a voxel beyond it sees through a surface other maps hold, so it is a false
-   match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of it away.
+   voxels up to ``stereo_keep`` behind the surface of ``free_votes`` depth maps. With one photo set, a
+   depth map frees a ray only up to the first of those voxels (or the board's core) that the silhouettes
+   keep too: a depth more than ``free_stop_tolerance`` beyond it sees through a surface other maps hold, so
+   it is a false match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of
+   it away. With two sets free space is as before.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
    cubes (scikit-image), closed on the board plane z = 0: watertight by construction; then ``taubin``
    iterations of Taubin smoothing (trimesh), which keep the volume.
@@ -417,9 +417,9 @@ def carve(
     return carve_sets([PhotoSet(Path(images), K, radial, poses, stereo, object_points, board)], cfg, progress)
 
 
-def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each point's depth in the rectified camera of ``s`` and the stereo depth at its pixel (N,) each,
-    metres (0 where the map has none or the point is outside the image or behind the camera)."""
+def _rectified_pixels(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(z, u, v, ok) (N,) each: the points' depth in the rectified camera of ``s``, their pixel (-1 behind
+    the camera), and whether that pixel is in the map's image with the point in front."""
     cam = (points - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
     h, w = s.depth.shape
     z = cam[:, 2]
@@ -429,6 +429,13 @@ def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     u[front] = np.round(cam[front, 0] / z[front] * s.K[0, 0] + s.K[0, 2])
     v[front] = np.round(cam[front, 1] / z[front] * s.K[1, 1] + s.K[1, 2])
     ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    return z, u, v, ok
+
+
+def _depth_at(s: StereoDepth, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's depth in the rectified camera of ``s`` and the stereo depth at its pixel (N,) each,
+    metres (0 where the map has none or the point is outside the image or behind the camera)."""
+    z, u, v, ok = _rectified_pixels(s, points)
     d = np.zeros(len(points), np.float32)
     d[ok] = s.depth[v[ok], u[ok]]
     return z, d
@@ -440,26 +447,16 @@ def _held_depth(s: StereoDepth, held: np.ndarray, voxel: float, points: np.ndarr
     covers (a minimum filter of its size at the nearest depth)."""
     from scipy import ndimage
 
-    h, w = s.depth.shape
-    buf = np.full((h, w), np.inf, np.float32)
-    cam = (held - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
-    front = cam[:, 2] > 1e-6
-    if front.any():
-        cam = cam[front]
-        u = np.round(cam[:, 0] / cam[:, 2] * s.K[0, 0] + s.K[0, 2]).astype(int)
-        v = np.round(cam[:, 1] / cam[:, 2] * s.K[1, 1] + s.K[1, 2]).astype(int)
-        ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        np.minimum.at(buf, (v[ok], u[ok]), cam[ok, 2].astype(np.float32))
-        size = 1 + 2 * int(np.ceil(0.5 * s.K[0, 0] * voxel / max(float(cam[:, 2].min()), 1e-3)))
+    buf = np.full(s.depth.shape, np.inf, np.float32)
+    z, u, v, ok = _rectified_pixels(s, held)
+    if ok.any():
+        np.minimum.at(buf, (v[ok], u[ok]), z[ok].astype(np.float32))
+        nearest = float(z[z > 1e-6].min())  # of all in front, in the image or not
+        size = 1 + 2 * int(np.ceil(0.5 * s.K[0, 0] * voxel / max(nearest, 1e-3)))
         buf = ndimage.minimum_filter(buf, size=size, mode="nearest")
-    cam = (points - s.world_from_cam[:3, 3]) @ s.world_from_cam[:3, :3]
+    z, u, v, ok = _rectified_pixels(s, points)
     out = np.full(len(points), np.inf, np.float32)
-    front = cam[:, 2] > 1e-6
-    u = np.round(cam[front, 0] / cam[front, 2] * s.K[0, 0] + s.K[0, 2]).astype(int)
-    v = np.round(cam[front, 1] / cam[front, 2] * s.K[1, 1] + s.K[1, 2]).astype(int)
-    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx = np.flatnonzero(front)[ok]
-    out[idx] = buf[v[ok], u[ok]]
+    out[ok] = buf[v[ok], u[ok]]
     return out
 
 
@@ -555,23 +552,18 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     # (along its rays), in ``free_votes`` maps or more. No silhouette carves them.
     # Only voxels near the fused surfaces can be (a k-d tree query is much cheaper than projecting all).
     protected = np.zeros(len(world_centres), bool)
-    # What each set's own maps (and its board core) hold: the voxels that stop that set's free space.
-    held_by = [np.zeros(len(world_centres), bool) for _ in sets]
     if cfg.stereo_keep > 0:
         from scipy.spatial import cKDTree
 
         gap, _ = cKDTree(points).query(world_centres, distance_upper_bound=cfg.stereo_keep + cfg.voxel)
         near = np.flatnonzero(np.isfinite(gap))
         behind = np.zeros(len(near), np.int16)
-        for k, (ps, in_set) in enumerate(zip(sets, centres, strict=True)):
-            own = np.zeros(len(near), np.int16)
+        for ps, in_set in zip(sets, centres, strict=True):
             for s in ps.stereo:
                 z, d = _depth_at(s, in_set[near])
-                own += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
-            behind += own
-            held_by[k][near[own >= cfg.free_votes]] = True
+                behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
         protected[near[behind >= cfg.free_votes]] = True
-    for k, ps in enumerate(sets):  # the board's certain core: no silhouette carves it either
+    for ps in sets:  # the board's certain core: no silhouette carves it either
         if ps.board_core is not None and len(ps.board_core):
             from scipy.spatial import cKDTree
 
@@ -580,7 +572,6 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 distance_upper_bound=0.87 * cfg.board_hull_voxel,  # half the cell diagonal
             )
             protected |= np.isfinite(gap)
-            held_by[k] |= np.isfinite(gap)
     for ps, in_set, sils in zip(
         sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
     ):
@@ -598,16 +589,17 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     # front of the object is held, but lies outside them, and would stop rays that rightly pass it).
     # One set only: with two sets the stop cost the handset (both sets' held voxels: F@2mm 0.969 -> 0.948; each
     # set's own: 0.966, volume error 1.4% -> 2.5%, and 0.049 in tests/test_reconstruct_run.py, over its 0.04).
-    silhouettes_keep = outside <= cfg.max_misses
-    for ps, in_set, mine in zip(sets, centres, held_by, strict=True):
-        held = np.flatnonzero(mine & silhouettes_keep)
+    held = np.flatnonzero(protected & (outside <= cfg.max_misses))
+    stop = cfg.free_stops_at_held and len(sets) == 1 and len(held) > 0
+    held_points = centres[0][held]  # in the (one) set's frame
+    for ps, in_set in zip(sets, centres, strict=True):
         for s in ps.stereo:
             z, d = _depth_at(s, in_set[alive])
-            if cfg.free_stops_at_held and len(sets) == 1 and len(held):
+            if stop:
                 # A ray sees nothing behind what stereo (in free_votes maps) or the board's core holds: a depth
                 # beyond it is a false match (a striped can's, one stripe off), and frees only up to it.
                 # Within free_stop_tolerance of it, a depth is the same surface seen from another side.
-                first = _held_depth(s, in_set[held], cfg.voxel, in_set[alive])
+                first = _held_depth(s, held_points, cfg.voxel, in_set[alive])
                 d = np.where(d > first + cfg.free_stop_tolerance, first, d)
             free[alive] += (d > 0) & (z < d - cfg.free_margin)
             alive = alive[free[alive] < cfg.free_votes]

@@ -57,9 +57,8 @@ def _carve(stops: bool, false_maps: bool = True) -> trimesh.Trimesh:
     sils = {n: d > 0 for n, d in depths.items()}
     grey = np.zeros((H, W, 3), np.uint8)
     stereo = [StereoDepth(n, depths[n], grey, K, poses[n]) for n in list(poses)[:6]]
-    for n in (
-        list(poses)[:2] if false_maps else []
-    ):  # two maps agree on a false match: 15 mm behind the face in a central patch
+    # Two maps agree on a false match: 15 mm behind the face, in a central patch.
+    for n in list(poses)[:2] if false_maps else []:
         wrong = depths[n].copy()
         wrong[H // 2 - 24 : H // 2 + 24, W // 2 - 24 : W // 2 + 24] += 0.015
         stereo.append(StereoDepth(n + "_wrong", wrong, grey, K, poses[n]))
