@@ -9,7 +9,11 @@ For each seed, in one process, one after the other:
 - ``bare``: the same scene's physics and rendering alone: ``settle_layout`` (every attempt and drop batch:
   compose, compile, simulate), then one compile, one RGB and one depth render with a new renderer, as a
   script that only simulates and renders each scene would.
-``full_over_bare`` and ``analytic_over_bare`` are the labelling overheads (issue 21's targets: 2x, 1.3x).
+- ``bare_one_gl``: the same bare work drawn with ``graspkit.render.Renderer`` (one GL context for the
+  process, as the pipeline now draws) instead of a new ``mujoco.Renderer`` a scene.
+``full_over_bare`` and ``analytic_over_bare`` are the labelling overheads (issue 21's targets: 2x, 1.3x),
+against the bare script as issue 21 defined it; ``*_over_bare_one_gl`` are the same against the faster bare
+script, i.e. what the labels cost beyond the simulation and rendering done as cheaply as the pipeline does.
 Run it on an idle machine: it times wall clock.
 """
 
@@ -26,10 +30,12 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _bare(cfg, layout) -> tuple[float, float]:
-    """(settle seconds, render seconds) of the scene's bare physics and rendering."""
+def _bare(cfg, layout, one_gl: bool = False) -> tuple[float, float]:
+    """(settle seconds, render seconds) of the scene's bare physics and rendering (``one_gl``: with
+    graspkit.render.Renderer, else a new mujoco.Renderer)."""
     import mujoco
 
+    from graspkit.render import Renderer
     from scenegen.compose import CAMERA, compose
     from scenegen.scene import settle_layout
 
@@ -39,7 +45,7 @@ def _bare(cfg, layout) -> tuple[float, float]:
     model = compose(cfg, layout).compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    with mujoco.Renderer(model, cfg.height, cfg.width) as r:
+    with (Renderer if one_gl else mujoco.Renderer)(model, cfg.height, cfg.width) as r:
         r.update_scene(data, camera=CAMERA)
         r.render()
         r.enable_depth_rendering()
@@ -78,8 +84,9 @@ def main() -> None:
     started = provenance()  # at the start: a commit made during the run is not the code it ran
     objects = tuple(args.objects.split(","))
     make_scene(SceneConfig(objects=objects, seed=10**6, clutter=args.clutter))  # warm-up: imports, mesh caches
-    times: dict[str, list[float]] = {"full": [], "analytic": [], "bare": []}
-    stages: dict[str, dict[str, float]] = {"full": {}, "analytic": {}, "bare": {}}
+    modes = ("full", "analytic", "bare", "bare_one_gl")
+    times: dict[str, list[float]] = {m: [] for m in modes}
+    stages: dict[str, dict[str, float]] = {m: {} for m in modes}
     trials = attempts = 0
     for seed in range(args.first_seed, args.first_seed + args.scenes):
         cfg = SceneConfig(objects=objects, seed=seed, clutter=args.clutter)
@@ -91,10 +98,11 @@ def main() -> None:
             if mode == "full":
                 trials += sum(tr is not None for tr in scene.trials)
                 attempts += len(scene.attempts) + 1
-        settle_s, render_s = _bare(cfg, scene.layout)
-        times["bare"].append(settle_s + render_s)
-        stages["bare"]["settle"] = stages["bare"].get("settle", 0.0) + settle_s
-        stages["bare"]["render"] = stages["bare"].get("render", 0.0) + render_s
+        for mode in ("bare", "bare_one_gl"):
+            settle_s, render_s = _bare(cfg, scene.layout, one_gl=mode == "bare_one_gl")
+            times[mode].append(settle_s + render_s)
+            stages[mode]["settle"] = stages[mode].get("settle", 0.0) + settle_s
+            stages[mode]["render"] = stages[mode].get("render", 0.0) + render_s
     n = args.scenes
     total = {k: sum(v) for k, v in times.items()}
     result = {
@@ -111,6 +119,8 @@ def main() -> None:
         "scenes_per_s": {k: n / v for k, v in total.items()},
         "full_over_bare": total["full"] / total["bare"],
         "analytic_over_bare": total["analytic"] / total["bare"],
+        "full_over_bare_one_gl": total["full"] / total["bare_one_gl"],
+        "analytic_over_bare_one_gl": total["analytic"] / total["bare_one_gl"],
         "targets": {"full_over_bare": 2.0, "analytic_over_bare": 1.3},
         "stage_s_per_scene": {m: {k: round(v / n, 4) for k, v in s.items()} for m, s in stages.items()},
         "cpu_count": os.cpu_count(),

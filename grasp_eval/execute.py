@@ -31,6 +31,7 @@ import numpy as np
 from assets.robots import GRIPPER_CLOSED, GRIPPER_OPEN
 from grasp_eval.kinematics import ArmKinematics, IKConfig
 from grasp_eval.robot import HOME, RobotConfig, RobotHandles, add_robot, gen3_xml, tcp_in_bracelet
+from graspkit.render import Renderer
 from scenegen.compose import body_name
 
 OUTCOMES = ("success", "ik failure", "collision", "wrong object", "slip", "missed", "unstable")
@@ -202,7 +203,7 @@ class Executor:
 
     def render(self, camera: str, width: int = 480, height: int = 360) -> np.ndarray:
         """(height, width, 3) uint8 RGB from the named MuJoCo camera."""
-        with mujoco.Renderer(self.model, height, width) as r:
+        with Renderer(self.model, height, width) as r:  # the thread's GL context, kept between calls
             r.update_scene(self.data, camera=camera)
             return r.render().copy()
 

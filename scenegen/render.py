@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from graspkit.errors import gl_error
+from graspkit.render import Renderer
 from scenegen.compose import CAMERA, instance_bodies
 from scenegen.layout import Layout
 
@@ -104,9 +105,9 @@ def _disjoint(a, b) -> bool:
     return b is not None and (a[2] < b[0] or b[2] < a[0] or a[3] < b[1] or b[3] < a[1])
 
 
-def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+def _renderer(model: mujoco.MjModel, width: int, height: int) -> Renderer:
     try:
-        return mujoco.Renderer(model, height, width)
+        return Renderer(model, height, width)  # on the thread's GL context: ~90 ms a scene less than mujoco.Renderer
     except Exception as exc:  # no usable OpenGL: say how to get one instead of a traceback
         raise gl_error(exc) from None
 
