@@ -11,7 +11,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from graspkit.render import Renderer  # noqa: E402
+from graspkit.render import Renderer
 
 XML = """
 <mujoco>
@@ -53,9 +53,10 @@ def test_same_pixels_as_mujoco_renderer(camera):
     ours = _images(Renderer, model, data, camera)
     theirs = _images(mujoco.Renderer, model, data, camera)
     for a, b in zip(ours, theirs, strict=True):
-        assert a.dtype == b.dtype and a.shape == b.shape
+        assert a.dtype == b.dtype
+        assert a.shape == b.shape
         assert np.array_equal(a, b)
-    rgb, depth, seg = ours
+    _rgb, depth, seg = ours
     assert len(np.unique(seg[..., 0])) >= 4  # the plane and the three bodies are all in view
     assert 0.3 < float(np.median(depth)) < 2.0  # metres, not the z-buffer's [0, 1]
 
