@@ -419,10 +419,16 @@ def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_pa
 def test_an_rle_mask_that_runs_past_its_image_is_named_when_training_loads_it(split, tmp_path):
     """Counts that sum past height x width pass every cheap check; pycocotools finds them only when it decodes
     the mask, which training does at the image's first batch: one line naming the annotation, not 'internal error'."""
+    from pycocotools import mask as mask_utils
+
     from perception.train_detector import CocoSplit
 
     e = Env(tmp_path, split, [])
-    data = _rle(e, "P" * 40)
+    h, w = json.loads((e.data / "coco.json").read_text())["annotations"][0]["segmentation"]["size"]
+    # A whole image of background, then 10 more pixels of object: a well-formed string whose area (10) passes,
+    # which only decoding refuses (a string that ends mid-number, as "P" * 40 did, made pycocotools read past it).
+    counts = mask_utils.frPyObjects({"size": [h, w], "counts": [h * w, 10]}, h, w)["counts"].decode()
+    data = _rle(e, counts)
     loaded = CocoSplit(data)
     k = loaded.ids.index(json.loads((data / "coco.json").read_text())["annotations"][0]["image_id"])
     with pytest.raises(UserError, match=r"annotation \d+ \(image \d+\) has an RLE mask pycocotools cannot decode"):
