@@ -69,6 +69,15 @@ class AssetSpec:
     # reconstruct.pipeline.ReconstructConfig): their hulls in a fifth to a third of the time.
     coacd_iterations: int = COACD_ITERATIONS
     coacd_faces: int = 0
+    # CoACD's manifold pre-processing: "auto" (its default: it remeshes at resolution 50 where it judges the mesh
+    # not manifold) or "off" for a solid already checked watertight, as CoACD's own docs advise. Reconstructions
+    # set "off": the striped can's parts in 34 s instead of 59 s, the mug's in 8.5 s instead of 30.5 s and 1.2%
+    # over the solid instead of 4.9% (the remesh had grown them), the rest unchanged (docs/results-reconstruct.md).
+    coacd_preprocess: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.coacd_preprocess not in ("auto", "off"):
+            raise ValueError(f"coacd_preprocess must be 'auto' or 'off', got {self.coacd_preprocess!r}")
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
@@ -141,13 +150,15 @@ def decompose(
     single_within: float = 0.0,
     iterations: int = COACD_ITERATIONS,
     faces: int = 0,
+    preprocess: str = "auto",
 ) -> tuple[list[trimesh.Trimesh], str]:
     """(hulls, how) of a CoACD approximate convex decomposition; each part returned as its (closed) convex hull of at most
     ``max_vertices`` vertices (a finely tessellated round part loses ~2.5% of its volume at 256).
     ``single_within`` > 0: a mesh within that fraction of its convex hull's volume gets one part, that hull,
     and so does a mesh whose parts would hold more than that hull. ``iterations``: CoACD's tree-search
     iterations. A mesh of over ``COACD_MAX_FACES`` (``faces`` > 0: ``faces``) triangles is decomposed from its
-    decimated copy (:func:`coacd_input`). ``how``: "parts", "nearly_convex" or "parts_over_hull" (the one hull)."""
+    decimated copy (:func:`coacd_input`). ``preprocess``: CoACD's preprocess_mode ("off" only for a watertight
+    ``mesh``). ``how``: "parts", "nearly_convex" or "parts_over_hull" (the one hull)."""
     import coacd
 
     def run(src: trimesh.Trimesh, threshold: float, max_hulls: int, max_vertices: int) -> list[trimesh.Trimesh]:
@@ -158,6 +169,7 @@ def decompose(
             max_convex_hull=max_hulls,
             seed=seed,
             mcts_iterations=iterations,
+            preprocess_mode=preprocess,
             decimate=True,  # at most max_ch_vertex vertices a hull: cheaper collisions, same shape
             max_ch_vertex=max_vertices,
         )
@@ -318,6 +330,7 @@ def write_asset(
                 single_within=spec.single_hull_within,
                 iterations=spec.coacd_iterations,
                 faces=spec.coacd_faces,
+                preprocess=spec.coacd_preprocess,
             )
         for k, hull in enumerate(hulls):
             write_obj(meshes / f"{spec.name}_collision_{k}.obj", hull.vertices, hull.faces)
@@ -350,6 +363,7 @@ def write_asset(
                 # Only where set (the shipped assets' records stay as they were): CoACD's iterations, its input.
                 **({"mcts_iterations": spec.coacd_iterations} if spec.coacd_iterations != COACD_ITERATIONS else {}),
                 **({"input_faces": spec.coacd_faces} if spec.coacd_faces > 0 else {}),
+                **({"preprocess_mode": spec.coacd_preprocess} if spec.coacd_preprocess != "auto" else {}),
                 **(
                     {
                         "single_hull_within": spec.single_hull_within,

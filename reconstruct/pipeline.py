@@ -781,6 +781,7 @@ def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         single_hull_within=cfg.single_hull_within,
         coacd_iterations=cfg.coacd_iterations,
         coacd_faces=cfg.coacd_faces,
+        coacd_preprocess="off",  # the solid is watertight (write_asset checks): CoACD's remesh only slowed and grew it
     )
     material = Material(rgba=(1.0, 1.0, 1.0, 1.0), specular=0.3, shininess=0.3, texture=textured.texture)
     write_asset(
