@@ -63,6 +63,22 @@ def menagerie_xml(robot: str, entry: str) -> Path:
         ) from e
 
 
+GRIPPER_MODEL = ("robotiq_2f85", "2f85")
+ARM_MODEL = ("kinova_gen3", "gen3")
+
+
+def check_menagerie(*models: tuple[str, str]) -> None:
+    """Raise the one-line UserError of :func:`menagerie_xml` now, before any work, where a (robot, entry) of
+    ``models`` cannot be had or its file is missing (a scene's trials found out after settling and rendering it)."""
+    for robot, entry in models:
+        path = menagerie_xml(robot, entry)
+        if not path.is_file():
+            raise UserError(
+                f"the Menagerie model {robot}/{entry} should be at {path}, which is not a file; "
+                "point MENAGERIE_ROOT at a complete local MuJoCo Menagerie copy"
+            )
+
+
 def apply_grasp_options(spec: mujoco.MjSpec) -> None:
     """Solver options a scene needs for the 2F-85 to hold objects.
 
@@ -78,9 +94,9 @@ def apply_grasp_options(spec: mujoco.MjSpec) -> None:
 def robotiq_2f85() -> mujoco.MjSpec:
     """Menagerie's Robotiq 2F-85 as a spec. Attach ``spec.body("base")`` (not ``base_mount``: that is
     the coupling used on UR/Franka arms, and the Kinova Gen3 has it built in)."""
-    return mujoco.MjSpec.from_file(str(menagerie_xml("robotiq_2f85", "2f85")))
+    return mujoco.MjSpec.from_file(str(menagerie_xml(*GRIPPER_MODEL)))
 
 
 def kinova_gen3() -> mujoco.MjSpec:
     """Menagerie's Kinova Gen3 (7 DoF) as a spec."""
-    return mujoco.MjSpec.from_file(str(menagerie_xml("kinova_gen3", "gen3")))
+    return mujoco.MjSpec.from_file(str(menagerie_xml(*ARM_MODEL)))

@@ -118,6 +118,9 @@ def _run(args: argparse.Namespace) -> int:
     if len(set(planners)) != len(planners):
         raise UserError("a planner is named twice in --planner")
     configs = [_config(args, p) for p in planners]
+    from assets.robots import ARM_MODEL, GRIPPER_MODEL, check_menagerie
+
+    check_menagerie(ARM_MODEL, GRIPPER_MODEL)  # before the folder and the first trial's progress bar
     check_output_dir(args.out, "--out", args.overwrite)
     history = args.history or (Path("reports/history.jsonl") if args.suite else None)
     if history is not None:

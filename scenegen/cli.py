@@ -140,6 +140,10 @@ def _build(args: argparse.Namespace) -> int:
     from graspkit.files import check_output_dir
 
     check_output_dir(out, "--out", args.overwrite)  # before the work and its progress line
+    if cfg.grasp_trials > 0:
+        from assets.robots import GRIPPER_MODEL, check_menagerie
+
+        check_menagerie(GRIPPER_MODEL)  # build_scene checks it too, but after this line said the work began
     t0 = time.perf_counter()
     print(f"scenegen: building {','.join(objects)} + {cfg.clutter} distractors, seed {cfg.seed} ...", file=sys.stderr)
     build_scene(cfg, out, overwrite=args.overwrite)

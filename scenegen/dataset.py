@@ -712,6 +712,10 @@ def build_dataset(
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out)
     _check_existing(cfg, out)
+    if cfg.grasp_trials > 0:  # the trials' gripper, before a folder or a worker: not once a scene, retried
+        from assets.robots import GRIPPER_MODEL, check_menagerie
+
+        check_menagerie(GRIPPER_MODEL)
     if executor == "ray":
         _check_ray(ray_address)
     out.mkdir(parents=True, exist_ok=True)

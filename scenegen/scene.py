@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 import assets
+from assets.robots import GRIPPER_MODEL, check_menagerie
 from graspkit.errors import UserError
 from graspkit.files import write_encoded
 from graspkit.formats.categories import category_ids
@@ -258,6 +259,8 @@ def _label(trial: Trial | None) -> int | None:
 def build_scene(cfg: SceneConfig, out: Path, overwrite: bool = False) -> Path:
     """Make one scene and write it to ``out`` atomically. Returns ``out``."""
     out = Path(out)
+    if cfg.grasp_trials > 0:  # the trials' gripper, before the scene is settled and rendered
+        check_menagerie(GRIPPER_MODEL)
     with atomic_output_dir(out, overwrite=overwrite) as tmp:  # checks --out before the work starts
         scene = make_scene(cfg)
         write_scene(scene, tmp)

@@ -416,6 +416,38 @@ def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_pa
     assert children(os.getpid()) <= procs, "the failed command left a process behind"
 
 
+@pytest.mark.parametrize(
+    ("cli", "argv", "model"),
+    [
+        ("scenegen", ["build", "--objects", "cola", "--out", "s"], "robotiq_2f85/2f85"),
+        ("scenegen", ["dataset", "--objects", "cola", "--scenes", "4", "--out", "d"], "robotiq_2f85/2f85"),
+        ("grasp-eval", ["run", "--objects", "cola", "--trials", "1", "--out", "r"], "kinova_gen3/gen3"),
+    ],
+    ids=["build", "dataset", "grasp-eval"],
+)
+def test_no_menagerie_fails_before_any_work(cli, argv, model, tmp_path, capsys, monkeypatch):
+    """MENAGERIE_ROOT at a folder without the models: one line at once, nothing written. A scene found out after
+    settling and rendering, a dataset after four tries of its first scene (and left its folder), grasp-eval after
+    its first trial began."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("GRASPKIT_DEBUG", "0")
+    monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path / "empty"))
+    (tmp_path / "empty").mkdir()
+    t0 = time.perf_counter()
+    rc = MAINS[cli](argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if ": error: " in line]
+    assert len(lines) == 1, err
+    assert f"cannot get the Menagerie model {model}" in lines[0]
+    assert "MENAGERIE_ROOT" in lines[0]
+    assert "scenes:" not in err  # no progress bar: no work began
+    assert "building" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]
+    assert time.perf_counter() - t0 < 10
+
+
 def test_an_rle_mask_that_runs_past_its_image_is_named_when_training_loads_it(split, tmp_path):
     """Counts that sum past height x width pass every cheap check; pycocotools finds them only when it decodes
     the mask, which training does at the image's first batch: one line naming the annotation, not 'internal error'."""
