@@ -55,7 +55,8 @@ class RunConfig:
         if self.trials < 1:
             raise UserError(f"--trials must be >= 1, got {self.trials}")
         if not self.clutter or any(not 0 <= k <= 12 for k in self.clutter):
-            raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {self.clutter}")
+            got = ",".join(map(str, self.clutter)) or "none"
+            raise UserError(f"--clutter must be levels from 0 to 12 like 0,3,6, got {got}")
         if self.seed < 0:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
         if self.grasp_choice not in GRASP_CHOICES:

@@ -325,6 +325,7 @@ def _checked_mesh(mesh: Path) -> np.ndarray:
             f"reconstruct capture renders OBJ or STL meshes, not {mesh.suffix or 'a file without a suffix'}: {via_import}"
         )
     vertices = load_mesh(mesh, process=False).vertices
+    _check_mujoco_takes(mesh)
     largest = float(np.max(np.ptp(vertices, axis=0)))
     lo, hi = 0.001, SIZE_RANGE_M[1]  # down to 1 mm: the tests photograph a near-empty board around a 3 mm cube
     if not lo <= largest <= hi:  # a mesh in millimetres would be photographed as a building on the board
@@ -333,6 +334,31 @@ def _checked_mesh(mesh: Path) -> np.ndarray:
             f"{hi:g} m); {via_import}"
         )
     return vertices
+
+
+def _check_mujoco_takes(mesh: Path) -> None:
+    """MuJoCo's own refusal of the mesh (under 4 vertices, flat, or open with no volume), as one line before any
+    photo, instead of an internal error from the scene's compile."""
+    import mujoco
+
+    xml = (
+        f'<mujoco><asset><mesh name="m" file="{mesh}"/></asset>'
+        '<worldbody><body><freejoint/><geom type="mesh" mesh="m"/></body></worldbody></mujoco>'
+    )
+    try:
+        mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        text = str(exc)
+        known = {
+            "at least 4 vertices": "it has fewer than 4 vertices",
+            "coplanar": "all its vertices lie in one plane",
+            "volume is too small": "its faces enclose almost no volume: an open surface",
+        }
+        why = next((v for k, v in known.items() if k in text), text.splitlines()[0].removeprefix("Error: ")[:120])
+        raise UserError(
+            f"MuJoCo cannot photograph the mesh {mesh.name}: {why}; capture photographs a solid object, so pass a "
+            "closed mesh (OBJ or STL, metres)"
+        ) from None
 
 
 def capture(cfg: CaptureConfig, mesh: Path, out: Path, texture: Path | None = None, overwrite: bool = False) -> Path:
