@@ -45,6 +45,9 @@ if TYPE_CHECKING:
     from reconstruct.sfm import BoardAdjustment, BoardAlignment, SfmResult
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+# Photo formats the pipeline does not read (it takes JPEG and PNG, with their EXIF): named, never silently left
+# out (phones export HEIC; cameras raw files).
+OTHER_PHOTO_SUFFIXES = (".heic", ".heif", ".avif", ".webp", ".tif", ".tiff", ".bmp", ".dng", ".cr2", ".nef", ".arw")
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,20 @@ def check_photos(images: Path, min_views: int) -> list[str]:
     """The photo names in ``images`` after checking there are at least ``min_views`` readable JPEG/PNG files; one-line errors otherwise."""
     check_input_dir(images, "PHOTOS", "photo")
     names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    others = sorted(p.name for p in images.iterdir() if p.suffix.lower() in OTHER_PHOTO_SUFFIXES)
+    if others:
+        listed = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+        kinds = "/".join(sorted({Path(o).suffix.lower().lstrip(".").upper() for o in others}))
+        if not names:
+            raise UserError(
+                f"no JPEG or PNG photos in {images}, but {len(others)} {kinds} file(s) ({listed}); reconstruct reads "
+                "JPEG and PNG: convert them (e.g. heif-convert, or export as JPEG), keeping the EXIF"
+            )
+        print(
+            f"reconstruct: notice: {images}: {len(others)} {kinds} file(s) left out ({listed}): reconstruct reads JPEG "
+            "and PNG; convert them to use them",
+            file=sys.stderr,
+        )
     if not names:
         raise UserError(f"no JPEG or PNG photos in {images}; point at the folder of photos")
     for n in names:

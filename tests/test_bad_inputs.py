@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -169,6 +170,16 @@ def _rle(e: Env, counts: str, size: list[int] | None = None) -> Path:
     seg = coco["annotations"][0]["segmentation"]
     coco["annotations"][0]["segmentation"] = {"size": size or seg["size"], "counts": counts}
     return _coco(e, json.dumps(coco))
+
+
+def _heic(e: Env, jpegs: int) -> Path:
+    """A folder of ``jpegs`` random JPEGs and five HEIC files (their first bytes only), as a phone's export may be."""
+    folder = e.tmp / "phone"
+    for k in range(5):
+        e.file(f"phone/IMG_{k:04d}.HEIC", b"\x00\x00\x00\x18ftypheic")
+    for k in range(jpegs):
+        cv2.imwrite(str(folder / f"j{k:02d}.jpg"), np.random.default_rng(k).integers(0, 255, (480, 640, 3), np.uint8))
+    return folder
 
 
 def _det_image(e: Env, how: str) -> Path:
@@ -361,6 +372,7 @@ CASES = [
     # reconstruct
     ("rec-name-upper", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "Mug", "--out", str(e.tmp / "a")], 2, "--name must be lower-case letters", False),
     ("rec-photos-missing", "reconstruct", lambda e: ["run", str(e.tmp / "nope"), "--name", "x", "--out", str(e.tmp / "a")], 2, "not a folder of photos", False),
+    ("rec-photos-heic", "reconstruct", lambda e: ["run", str(_heic(e, 0)), "--name", "x", "--out", str(e.tmp / "a")], 2, "phone, but 5 HEIC file(s) (IMG_0000.HEIC, IMG_0001.HEIC, IMG_0002.HEIC and 2 more); reconstruct reads JPEG and PNG", False),
     ("rec-photos-none", "reconstruct", lambda e: ["run", str(e.file("empty/readme.txt", "x").parent), "--name", "x", "--out", str(e.tmp / "a")], 2, "no JPEG or PNG photos", False),
     ("rec-photo-corrupt", "reconstruct", lambda e: ["run", str(_photos(e, corrupt=True)), "--name", "x", "--out", str(e.tmp / "a")], 2, "cannot read the photo", False),
     ("rec-photos-too-few", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.tmp / "a")], 2, "only 3 photos", False),
@@ -418,6 +430,19 @@ def test_bad_input_gives_one_line(cli, argv, code, message, mount, split, tmp_pa
     assert message in lines[0]
     assert tree(tmp_path) == before, "the failed command wrote or changed files"
     assert children(os.getpid()) <= procs, "the failed command left a process behind"
+
+
+def test_photos_in_formats_not_read_are_named(split, tmp_path, capsys, monkeypatch):
+    """HEIC files beside JPEGs are left out with a notice naming them, never silently; alone, they are the error."""
+    monkeypatch.setenv("GRASPKIT_DEBUG", "0")
+    e = Env(tmp_path / "case", split, [])
+    e.tmp.mkdir()
+    rc = reconstruct_main(["run", str(_heic(e, 14)), "--name", "x", "--out", str(e.tmp / "a")])
+    err = capsys.readouterr().err
+    assert rc == 2, err  # random pictures: no board in them
+    assert "reconstruct: notice:" in err
+    assert "5 HEIC file(s) left out (IMG_0000.HEIC, IMG_0001.HEIC, IMG_0002.HEIC and 2 more)" in err
+    assert "shows in only 0 of 14 photos" in err
 
 
 @pytest.mark.parametrize(
