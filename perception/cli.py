@@ -129,13 +129,14 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from perception.grasp_data import generated_split
+    from perception.grasp_data import check_rectangles, generated_split
     from perception.inference import load_grasp_net
     from perception.train_grasp import evaluate
 
     _check_eval(args)
     weights = weights_or_shipped(args.weights, "grasp", "--weights")
     files = generated_split(args.data, args.depth)
+    check_rectangles(files, str(args.data), "score")
     model = load_grasp_net(weights)
     net = (
         json.loads(Path(weights).with_suffix(".json").read_text())

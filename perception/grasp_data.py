@@ -59,6 +59,22 @@ class GraspFile:
         return cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB), depth, rects
 
 
+def check_rectangles(files: list[GraspFile], what: str, use: str) -> None:
+    """A one-line error where no item of ``files`` has a positive grasp rectangle: training would fit empty maps
+    and an evaluation score 0 of 0 images, both with exit 0. ``what`` names the items, ``use`` what they are for."""
+    if not files:
+        raise UserError(f"{what} holds no images, nothing to {use}; give a split with grasp labels")
+    for f in files:
+        if read_cornell(f.rects) if f.kind == "cornell" else read_jacquard(f.rects):
+            return
+    example = f"{f.rects.parent.name}/{f.rects.name}"
+    raise UserError(
+        f"{what}: none of its {len(files)} images has a positive grasp rectangle (its rectangle files, e.g. "
+        f"{example}, are all empty), nothing to {use}; build scenes of objects the gripper can grasp (scenegen "
+        "warns when an object gets none) or use another split"
+    )
+
+
 def depth_in_metres(depth: np.ndarray, path: Path) -> np.ndarray:
     """(H, W) float32 metres of a depth image as read: float (metres, as Cornell's and Jacquard's tools
     write it) or uint16 millimetres (a depth camera's PNG); one-line errors for what is not a depth image."""

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from graspkit.errors import UserError
-from perception.grasp_data import GraspDataset, cornell, generated_split, jacquard, split_files
+from perception.grasp_data import GraspDataset, check_rectangles, cornell, generated_split, jacquard, split_files
 from perception.grasp_metric import correct, detect_grasps
 from perception.grasp_net import GraspNetConfig
 from perception.inference import predict_maps
@@ -173,6 +173,8 @@ class _GraspTrainer:
 
     def __init__(self, cfg: TrainGraspConfig, out: Path, torch) -> None:
         train_files, self.val_files = grasp_files(cfg)
+        check_rectangles(train_files, f"the training share of {cfg.data}", "learn from")
+        check_rectangles(self.val_files, f"the validation share of {cfg.data}", "choose the best epoch by")
         self.channels = {4: "rgbd", 3: "rgb", 1: "depth"}[cfg.net.input_channels]
         self.ds = GraspDataset(
             train_files, crop=cfg.crop, scale=cfg.scale, augment=cfg.augment, seed=cfg.seed, channels=self.channels

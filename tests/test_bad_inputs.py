@@ -232,6 +232,13 @@ def _dataset_copy(e: Env) -> Path:
     return d
 
 
+def _no_rects(folder: Path) -> Path:
+    """``folder`` with every Cornell positive-rectangle file emptied (a split, or a dataset's splits)."""
+    for f in folder.glob("**/cornell/*/pcd*cpos.txt"):
+        f.write_text("")
+    return folder
+
+
 def _no_val(e: Env) -> Path:
     d = _dataset_copy(e)
     shutil.rmtree(d / "val")
@@ -305,6 +312,8 @@ CASES = [
     ("train-grasp-data-missing", "perception", lambda e: ["train-grasp", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
     ("train-grasp-out-is-file", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
     ("train-grasp-epochs-0", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--epochs", "0"], 2, "--epochs and --batch", False),
+    ("grasp-no-rects", "perception", lambda e: ["eval-grasp", "--data", str(_no_rects(e.data))], 2, "none of its 1 images has a positive grasp rectangle", False),
+    ("train-grasp-no-rects", "perception", lambda e: ["train-grasp", "--data", str(_no_rects(_dataset_copy(e))), "--out", str(e.tmp / "run"), "--batch", "1"], 2, "has a positive grasp rectangle (its rectangle files, e.g. 01/pcd0100cpos.txt, are all empty), nothing to learn from", False),
     ("train-grasp-no-val", "perception", lambda e: ["train-grasp", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
     ("train-grasp-batch", "perception", lambda e: ["train-grasp", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "50"], 2, "fewer than one batch of 50", False),
     ("train-det-no-val", "perception", lambda e: ["train-detector", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
