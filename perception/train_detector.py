@@ -235,6 +235,11 @@ def evaluate_detector(
     ids = split.ids[:limit] if limit else split.ids
     names = model.cfg.class_names
     shared = [c for c in split.category_ids if c in names]
+    if not shared:
+        raise UserError(
+            f"the detector's classes ({', '.join(names)}) and the split's ({', '.join(split.category_ids)}) share none"
+        )
+    _check_instances(split, shared, ids, f"{split_dir}")
     results, times, shown = [], [], []
     for img_id in ids:
         info = split.coco.loadImgs(img_id)[0]
@@ -272,12 +277,20 @@ def evaluate_detector(
         "classes_the_model_lacks": [c for c in split.category_ids if c not in names],
         "classes_the_split_lacks": [c for c in names if c not in split.category_ids],
     }
-    if not shared:
-        raise UserError(
-            f"the detector's classes ({', '.join(names)}) and the split's ({', '.join(split.category_ids)}) share none"
-        )
     cat_ids = [split.category_ids[c] for c in shared]
     return {**out, **coco_metrics(split.coco, ids, results, cat_ids)}
+
+
+def _check_instances(split: CocoSplit, classes: list[str], ids: list[int], what: str, use: str = "score") -> None:
+    """A one-line error where the images ``ids`` of ``split`` hold no instance of ``classes``: COCO's mAP is then
+    undefined (pycocotools reports -1), and an evaluation would print it with exit 0."""
+    cats = {split.category_ids[c] for c in classes if c in split.category_ids}
+    wanted = set(ids)
+    if not any(a["category_id"] in cats and a["image_id"] in wanted for a in split.coco.dataset["annotations"]):
+        raise UserError(
+            f"{what} holds no instance of {', '.join(classes)} in its {len(ids)} image(s): nothing to {use} (COCO mAP "
+            "is undefined without one); use a split with objects in view"
+        )
 
 
 def coco_metrics(coco: COCO, ids: list[int], results: list[dict], cat_ids: list[int] | None = None) -> dict:
@@ -381,6 +394,8 @@ class _DetectorTrainer:
 
         self.train = CocoSplit(dataset_split(cfg.data, "train"), cfg.model.classes)
         self.val_dir = dataset_split(cfg.data, "val")
+        val = CocoSplit(self.val_dir, cfg.model.classes)  # checked now: validation comes after an epoch's work
+        _check_instances(val, list(cfg.model.classes), val.ids, f"the val split of {cfg.data}", "validate on")
         torch.manual_seed(cfg.seed)
         self.model = SOLOv2(cfg.model).to(memory_format=torch.channels_last)
         self.opt = torch.optim.SGD(

@@ -245,10 +245,10 @@ def _no_val(e: Env) -> Path:
     return d
 
 
-def _no_train_instances(e: Env) -> Path:
+def _no_train_instances(e: Env, split: str = "train") -> Path:
     d = _dataset_copy(e)
-    coco = json.loads((d / "train" / "coco.json").read_text())
-    (d / "train" / "coco.json").write_text(json.dumps({**coco, "annotations": []}))
+    coco = json.loads((d / split / "coco.json").read_text())
+    (d / split / "coco.json").write_text(json.dumps({**coco, "annotations": []}))
     return d
 
 
@@ -318,6 +318,8 @@ CASES = [
     ("train-grasp-batch", "perception", lambda e: ["train-grasp", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "50"], 2, "fewer than one batch of 50", False),
     ("train-det-no-val", "perception", lambda e: ["train-detector", "--data", str(_no_val(e)), "--out", str(e.tmp / "run")], 2, "has no val split (its splits: train)", False),
     ("train-det-batch", "perception", lambda e: ["train-detector", "--data", str(_dataset_copy(e)), "--out", str(e.tmp / "run"), "--batch", "5"], 2, "holds 1 training item, fewer than one batch of 5", False),
+    ("train-det-val-no-instances", "perception", lambda e: ["train-detector", "--data", str(_no_train_instances(e, "val")), "--out", str(e.tmp / "run"), "--batch", "1"], 2, "image(s): nothing to validate on", False),
+    ("det-no-instances", "perception", lambda e: ["eval-detector", "--data", str(_coco(e, json.dumps({**json.loads((e.data / "coco.json").read_text()), "annotations": []})))], 2, "in its 1 image(s): nothing to score (COCO mAP is undefined without one)", False),
     ("train-det-no-instances", "perception", lambda e: ["train-detector", "--data", str(_no_train_instances(e)), "--out", str(e.tmp / "run"), "--batch", "1"], 2, "holds no instance of the classes to learn", False),
     ("train-det-data-missing", "perception", lambda e: ["train-detector", "--data", str(e.tmp / "nope"), "--out", str(e.tmp / "run")], 2, "no such dataset folder", False),
     ("train-det-out-is-file", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.file("run", "x"))], 2, "is a file", False),
