@@ -198,7 +198,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     check_input_file(args.reference, "--reference", "reference mesh")
     if args.out is not None:
         check_output_file(args.out, "--out", args.overwrite)
-    print(format_metrics(evaluate(args.asset_dir, args.reference, args.out)))
+    metrics = evaluate(args.asset_dir, args.reference, args.out)
+    for warning in metrics.get("warnings", []):
+        print(f"reconstruct evaluate: WARNING: {warning}", file=sys.stderr)
+    print(format_metrics(metrics))
     return 0
 
 

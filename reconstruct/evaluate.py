@@ -162,6 +162,23 @@ def stereo_agreement(
     }
 
 
+def frame_mismatch(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: str, bound: float = 0.25) -> str | None:
+    """A warning where the two bounding boxes' centres lie more than ``bound`` of the reference's largest extent
+    apart: the meshes are then most likely not in one frame, and the figures measure that offset, not the shape
+    (a box imported with ``assets import`` against its own source file, centred at the origin: 13 mm Chamfer and
+    F@2mm 0.41 for an exact copy). A reconstruction a fifth too tall moves its centre a tenth of its height."""
+    gap = float(np.linalg.norm(asset.bounds.mean(axis=0) - reference.bounds.mean(axis=0)))
+    size = float(np.max(reference.extents))
+    if gap <= bound * size:
+        return None
+    return (
+        f"the asset's bounding box is centred {1000 * gap:.0f} mm from {name}'s ({100 * gap / size:.0f}% of its "
+        f"size): the two are probably not in one frame, so these figures measure where they are, not their shapes; "
+        "give the reference in the asset's frame (z up, footprint centre at the origin, as `assets import` and "
+        "`reconstruct capture` place it)"
+    )
+
+
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
     """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
     asset, ref = load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference))
@@ -169,6 +186,8 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
     metrics = compare_meshes(asset, ref, cfg)
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
+    if (warning := frame_mismatch(asset, ref, Path(reference).name)) is not None:
+        metrics["warnings"] = [warning]
     if out is not None:
         write_text(Path(out), dumps({**metrics, "config": cfg, "provenance": provenance()}))
     return metrics

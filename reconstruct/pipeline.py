@@ -766,10 +766,13 @@ def _underside_step(cfg: ReconstructConfig, second: _Photos, surface: _Surface) 
 def _compare_to_reference(solid, reference: Path, facts: dict) -> str:
     """Record the surface's quality against ``reference`` in ``facts``; returns the README line."""
     from graspkit.meshes import load_mesh
-    from reconstruct.evaluate import EvalConfig, compare_meshes
+    from reconstruct.evaluate import EvalConfig, compare_meshes, frame_mismatch
 
-    metrics = compare_meshes(solid, load_mesh(reference), EvalConfig())
+    ref = load_mesh(reference)
+    metrics = compare_meshes(solid, ref, EvalConfig())
     facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
+    if (warning := frame_mismatch(solid, ref, reference.name)) is not None:
+        facts["warnings"] = [*facts.get("warnings", []), warning]
     return (
         f"Against the reference {reference.name}: Chamfer {metrics['chamfer_mm']:.2f} mm, "
         f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "

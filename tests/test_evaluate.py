@@ -144,3 +144,21 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert both["stereo_off_surface"] < 0.01
     assert both["surface_unsupported"] < 0.05
     assert surface_warnings(both, cfg) == []
+
+
+def test_a_reference_in_another_frame_is_warned_about(tmp_path, capsys):
+    """The pear against its own mesh centred at the origin (as a mesh file often is, and as the asset is not):
+    figures of the offset, with a WARNING saying so; the mesh where the asset has it gets none."""
+    from reconstruct.cli import main
+
+    ref = trimesh.load(assets.ROOT / "pear" / "meshes" / "pear_watertight.obj", force="mesh")
+    centred = ref.copy()
+    centred.apply_translation(-centred.bounds.mean(axis=0))
+    centred.export(tmp_path / "centred.stl")
+    ref.export(tmp_path / "same.stl")
+    assert main(["evaluate", str(assets.ROOT / "pear"), "--reference", str(tmp_path / "centred.stl")]) == 0
+    err = capsys.readouterr().err
+    assert "reconstruct evaluate: WARNING: the asset's bounding box is centred" in err
+    assert "probably not in one frame" in err
+    assert main(["evaluate", str(assets.ROOT / "pear"), "--reference", str(tmp_path / "same.stl")]) == 0
+    assert "WARNING" not in capsys.readouterr().err
