@@ -123,14 +123,37 @@ class Renderer:
         finally:
             np.copyto(self._scene.flags, flags)
 
+    def render_depth_and_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(depth, segmentation) as :meth:`render` gives them in those two modes, from one draw: both modes draw
+        the same segment-coloured scene, and one read takes its colour and depth buffers."""
+        if self._ctx is None:
+            raise RuntimeError("render called after close")
+        flags = self._scene.flags.copy()
+        try:
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            if self._gl is not None:
+                self._gl.make_current()
+            mujoco.mjr_render(self._rect, self._scene, self._ctx)
+            rgb = np.empty((self._height, self._width, 3), np.uint8)
+            depth = np.empty((self._height, self._width), np.float32)
+            mujoco.mjr_readPixels(rgb, depth, self._rect, self._ctx)
+            return self._upright(self._metres(depth)), self._segments(rgb)
+        finally:
+            np.copyto(self._scene.flags, flags)
+
     def _upright(self, image: np.ndarray) -> np.ndarray:
         """GL rows run bottom-up (cv2.flip: a tenth of numpy's flipud and copy here)."""
         return cv2.flip(image, 0) if self._gl is not None else image
 
     def _read_depth(self) -> np.ndarray:
-        """The z-buffer as metres along the optical axis, by mujoco.Renderer's arithmetic (reversed z)."""
+        """The z-buffer as metres along the optical axis."""
         buf = np.empty((self._height, self._width), np.float32)
         mujoco.mjr_readPixels(None, buf, self._rect, self._ctx)
+        return self._metres(buf)
+
+    def _metres(self, buf: np.ndarray) -> np.ndarray:
+        """z-buffer values -> metres along the optical axis, by mujoco.Renderer's arithmetic (reversed z)."""
         extent = self._model.stat.extent
         zfar = np.float32(self._model.vis.map.zfar * extent)
         znear = np.float32(self._model.vis.map.znear * extent)
@@ -145,9 +168,12 @@ class Renderer:
         return z.astype(np.float32)
 
     def _read_segmentation(self) -> np.ndarray:
-        """Segment colours -> (object id, object type) per pixel, upright; (-1, -1) for background."""
         rgb = np.empty((self._height, self._width, 3), np.uint8)
         mujoco.mjr_readPixels(rgb, None, self._rect, self._ctx)
+        return self._segments(rgb)
+
+    def _segments(self, rgb: np.ndarray) -> np.ndarray:
+        """Segment colours (as read, bottom-up) -> (object id, object type) per pixel, upright; (-1, -1) for background."""
         c = rgb.astype(np.uint32)
         segid = c[..., 0] | (c[..., 1] << 8) | (c[..., 2] << 16)  # r + g * 2**8 + b * 2**16, as mujoco.Renderer sums
         if self._gl is not None:

@@ -37,13 +37,10 @@ def render(model: mujoco.MjModel, layout: Layout, width: int, height: int) -> Fr
     with _renderer(model, width, height) as r:
         r.update_scene(data, camera=CAMERA)
         rgb = r.render().copy()
-        r.enable_depth_rendering()
         r.update_scene(data, camera=CAMERA)
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
+        depth, seg = r.render_depth_and_segmentation()  # one draw: both are the segment-coloured scene
+        visible = _instances(seg, geom_instance)
         r.enable_segmentation_rendering()
-        r.update_scene(data, camera=CAMERA)
-        visible = _instances(r.render(), geom_instance)
         amodal = {}
         opt = mujoco.MjvOption()
         opt.geomgroup[:] = 0

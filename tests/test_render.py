@@ -57,6 +57,11 @@ def test_same_pixels_as_mujoco_renderer(camera):
         assert a.shape == b.shape
         assert np.array_equal(a, b)
     _rgb, depth, seg = ours
+    with Renderer(model, 240, 320) as r:  # the scene's depth and segmentation from one draw: the same arrays
+        r.update_scene(data, camera=camera)
+        both = r.render_depth_and_segmentation()
+    assert np.array_equal(both[0], depth)
+    assert np.array_equal(both[1], seg)
     assert len(np.unique(seg[..., 0])) >= 4  # the plane and the three bodies are all in view
     assert 0.3 < float(np.median(depth)) < 2.0  # metres, not the z-buffer's [0, 1]
 
