@@ -384,7 +384,7 @@ def _reconstruct(
     any way about the vertical): it is registered to the first (``reconstruct.sides``) and carves the
     underside that the board hid; ``turned_over_poses``: its known poses, as ``known_poses``."""
     out = Path(out)
-    _check_inputs(cfg, out, overwrite, reference, known_poses, turned_over)
+    _check_inputs(cfg, out, overwrite, reference, known_poses, turned_over, Path(photos))
     times: dict[str, float] = {}
     if board is None:  # the first set's board.json (a capture writes one), else the default board; both sets use it
         board_file = Path(photos) / "board.json"
@@ -416,8 +416,17 @@ def _reconstruct(
     return facts
 
 
-def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turned_over) -> None:
+def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turned_over, photos: Path) -> None:
     """Every check that needs no photo processed, before any work."""
+    target = out.resolve()
+    for folder, flag in ((photos, "PHOTOS"), (turned_over, "--turned-over")):
+        if folder is not None and (target == Path(folder).resolve() or target in Path(folder).resolve().parents):
+            # A capture's photo folder is graspkit output, so --overwrite would have replaced the photos with the asset.
+            raise UserError(f"--out {out} is the {flag} folder {folder} or holds it; write the asset to another folder")
+    if turned_over is not None and Path(turned_over).resolve() == photos.resolve():
+        raise UserError(
+            f"--turned-over {turned_over} is the PHOTOS folder itself; give the photos of the object upside down"
+        )
     check_output_dir(out, overwrite=overwrite)  # before any work, and the old asset stays until the new is written
     if reference is not None:
         from graspkit.meshes import load_mesh

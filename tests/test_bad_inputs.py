@@ -226,6 +226,14 @@ def _photos(e: Env, n: int = 3, corrupt: bool = False) -> Path:
     return d
 
 
+def _marked(folder: Path) -> Path:
+    """``folder`` marked as graspkit's output, as a `reconstruct capture` photo set is (so --overwrite may replace it)."""
+    from graspkit.files import MARKER
+
+    (folder / MARKER).write_text("written by graspkit\n")
+    return folder
+
+
 def _dataset_copy(e: Env) -> Path:
     d = e.tmp / "ds"
     shutil.copytree(e.split.parent, d)
@@ -394,6 +402,9 @@ CASES = [
     ("rec-board-corrupt", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", "[1, 2")), "--out", str(e.tmp / "a")], 2, "board description", False),
     ("rec-board-unknown-field", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", '{"squares": 9}')), "--out", str(e.tmp / "a")], 2, "unknown field(s) squares (known: squares_x,", False),
     ("rec-board-field-text", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", '{"squares_x": "9"}')), "--out", str(e.tmp / "a")], 2, "squares_x is '9', not a whole number", False),
+    ("rec-out-is-the-photos", "reconstruct", lambda e: ["run", str(_marked(_photos(e, 12))), "--name", "x", "--out", str(e.tmp / "photos"), "--overwrite"], 2, "is the PHOTOS folder", False),
+    ("rec-out-holds-the-photos", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--out", str(e.tmp), "--overwrite"], 2, "is the PHOTOS folder", False),
+    ("rec-turned-over-is-the-photos", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--turned-over", str(e.tmp / "photos"), "--out", str(e.tmp / "a")], 2, "photos is the PHOTOS folder itself; give the photos of the object upside down", False),
     ("rec-turned-over-missing", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--turned-over", str(e.tmp / "nope"), "--out", str(e.tmp / "a")], 2, "no such photo folder", False),
     ("rec-out-file", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.file("mine.txt", "x")), "--overwrite"], 2, "is a file, not a folder", False),
     ("rec-out-readonly", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--out", str(e.readonly() / "a")], 1, "read-only file system", True),
