@@ -69,14 +69,19 @@ def is_tool_output(folder: Path) -> bool:
     return (folder / MARKER).is_file() or any((folder / f).is_file() for f in _LEGACY_MARKS)
 
 
+def is_or_holds(folder: Path, path: Path) -> bool:
+    """Whether ``folder`` is ``path`` or one of the folders above it (both resolved)."""
+    folder, path = Path(folder).resolve(), Path(path).resolve()
+    return folder == path or folder in path.parents
+
+
 def check_output_dir(out: Path, flag: str = "--out", overwrite: bool = False) -> Path:
     """Validate a result folder before any work: not a file, not the current folder or one holding it,
     absent or empty or (with ``overwrite``) written by graspkit, and creatable. Returns ``out``."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{flag} {out} is a file, not a folder; choose another {flag} (nothing was changed)")
-    here, target = Path.cwd().resolve(), out.resolve()
-    if target == here or target in here.parents:
+    if is_or_holds(out, Path.cwd()):
         raise UserError(f"{flag} {out} is the current folder or holds it; choose a new folder for the result")
     if out.is_dir() and any(out.iterdir()):
         if not overwrite:

@@ -103,42 +103,39 @@ class Renderer:
 
     def render(self) -> np.ndarray:
         """(H, W, 3) uint8 RGB, (H, W) float32 depth in metres, or (H, W, 2) int32 (object id, object type)."""
+        self._draw(
+            segment=self._depth or self._segmentation
+        )  # as mujoco.Renderer: segment colours make far depth exact
+        if self._depth:
+            return self._upright(self._read_depth())
+        if self._segmentation:
+            return self._read_segmentation()
+        out = np.empty((self._height, self._width, 3), np.uint8)
+        mujoco.mjr_readPixels(out, None, self._rect, self._ctx)
+        return self._upright(out)
+
+    def render_depth_and_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(depth, segmentation) as :meth:`render` gives them in those two modes, from one draw: both modes draw
+        the same segment-coloured scene, and one read takes its colour and depth buffers."""
+        self._draw(segment=True)
+        rgb = np.empty((self._height, self._width, 3), np.uint8)
+        depth = np.empty((self._height, self._width), np.float32)
+        mujoco.mjr_readPixels(rgb, depth, self._rect, self._ctx)
+        return self._upright(self._metres(depth)), self._segments(rgb)
+
+    def _draw(self, segment: bool) -> None:
+        """Draw the posed scene into the offscreen buffer (``segment``: in segment colours), leaving the GL
+        context current for the reads; the scene's flags are as they were afterwards."""
         if self._ctx is None:
             raise RuntimeError("render called after close")
         flags = self._scene.flags.copy()
         try:
-            if self._depth or self._segmentation:  # as mujoco.Renderer: segment colours make far depth exact
+            if segment:
                 self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
                 self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
             if self._gl is not None:
                 self._gl.make_current()
             mujoco.mjr_render(self._rect, self._scene, self._ctx)
-            if self._depth:
-                return self._upright(self._read_depth())
-            if self._segmentation:
-                return self._read_segmentation()
-            out = np.empty((self._height, self._width, 3), np.uint8)
-            mujoco.mjr_readPixels(out, None, self._rect, self._ctx)
-            return self._upright(out)
-        finally:
-            np.copyto(self._scene.flags, flags)
-
-    def render_depth_and_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
-        """(depth, segmentation) as :meth:`render` gives them in those two modes, from one draw: both modes draw
-        the same segment-coloured scene, and one read takes its colour and depth buffers."""
-        if self._ctx is None:
-            raise RuntimeError("render called after close")
-        flags = self._scene.flags.copy()
-        try:
-            self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
-            self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
-            if self._gl is not None:
-                self._gl.make_current()
-            mujoco.mjr_render(self._rect, self._scene, self._ctx)
-            rgb = np.empty((self._height, self._width, 3), np.uint8)
-            depth = np.empty((self._height, self._width), np.float32)
-            mujoco.mjr_readPixels(rgb, depth, self._rect, self._ctx)
-            return self._upright(self._metres(depth)), self._segments(rgb)
         finally:
             np.copyto(self._scene.flags, flags)
 

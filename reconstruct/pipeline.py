@@ -30,7 +30,7 @@ import numpy as np
 from assets import check_new_name
 from graspkit.charuco import BoardConfig
 from graspkit.errors import UserError
-from graspkit.files import check_input_dir, check_input_file, check_output_dir, read_json
+from graspkit.files import check_input_dir, check_input_file, check_output_dir, is_or_holds, read_json
 from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
@@ -128,8 +128,9 @@ def photo_folder(photos: Path) -> Path:
 def check_photos(images: Path, min_views: int) -> list[str]:
     """The photo names in ``images`` after checking there are at least ``min_views`` readable JPEG/PNG files; one-line errors otherwise."""
     check_input_dir(images, "PHOTOS", "photo")
-    names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    others = sorted(p.name for p in images.iterdir() if p.suffix.lower() in OTHER_PHOTO_SUFFIXES)
+    listing = sorted(images.iterdir())
+    names = [p.name for p in listing if p.suffix.lower() in IMAGE_SUFFIXES]
+    others = [p.name for p in listing if p.suffix.lower() in OTHER_PHOTO_SUFFIXES]
     if others:
         listed = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
         kinds = "/".join(sorted({Path(o).suffix.lower().lstrip(".").upper() for o in others}))
@@ -418,9 +419,8 @@ def _reconstruct(
 
 def _check_inputs(cfg, out: Path, overwrite: bool, reference, known_poses, turned_over, photos: Path) -> None:
     """Every check that needs no photo processed, before any work."""
-    target = out.resolve()
     for folder, flag in ((photos, "PHOTOS"), (turned_over, "--turned-over")):
-        if folder is not None and (target == Path(folder).resolve() or target in Path(folder).resolve().parents):
+        if folder is not None and is_or_holds(out, folder):
             # A capture's photo folder is graspkit output, so --overwrite would have replaced the photos with the asset.
             raise UserError(f"--out {out} is the {flag} folder {folder} or holds it; write the asset to another folder")
     if turned_over is not None and Path(turned_over).resolve() == photos.resolve():

@@ -37,7 +37,6 @@ def render(model: mujoco.MjModel, layout: Layout, width: int, height: int) -> Fr
     with _renderer(model, width, height) as r:
         r.update_scene(data, camera=CAMERA)
         rgb = r.render().copy()
-        r.update_scene(data, camera=CAMERA)
         depth, seg = r.render_depth_and_segmentation()  # one draw: both are the segment-coloured scene
         visible = _instances(seg, geom_instance)
         r.enable_segmentation_rendering()
