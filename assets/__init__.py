@@ -22,6 +22,7 @@ Each object's frame has z up and its origin at the centre of its footprint (the 
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -95,7 +96,19 @@ def add_roots(folders: Iterable[str | Path]) -> None:
     folders = [Path(f).expanduser() for f in folders]
     for f in folders:
         if not f.is_dir():
-            raise UserError(f"--assets {f}: no such folder; give a folder of asset folders (as `assets import` writes)")
+            what = f"--assets {f} is a file, not a folder" if f.exists() else f"--assets {f}: no such folder"
+            raise UserError(f"{what}; give a folder of asset folders (as `assets import` writes)")
+        if _is_asset(f):  # `assets import --out lib` wrote lib/NAME: the root is lib
+            raise UserError(
+                f"--assets {f} is one object's asset folder, not a folder of them; give the folder that holds it: "
+                f"--assets {f.parent}"
+            )
+        if not _scan((f.resolve(),))[0]:
+            print(
+                f"{Path(sys.argv[0]).name}: notice: --assets {f} holds no asset folders (NAME/NAME.xml with asset.json, as `assets import` "
+                "writes); only the other roots' objects are known",
+                file=sys.stderr,
+            )
     paths = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
     paths += [str(f.resolve()) for f in folders if str(f.resolve()) not in paths]
     os.environ[ENV] = os.pathsep.join(paths)

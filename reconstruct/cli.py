@@ -102,6 +102,7 @@ def _main(args: argparse.Namespace) -> int:
 
 def _capture(args: argparse.Namespace) -> int:
     from reconstruct.capture import CaptureConfig, capture
+    from reconstruct.pipeline import MIN_VIEWS
 
     try:
         import mujoco  # noqa: F401  (sets up OpenGL on import)
@@ -119,6 +120,13 @@ def _capture(args: argparse.Namespace) -> int:
         yaw_deg=args.yaw,
         offset=offset,
     )
+    if cfg.n_views < MIN_VIEWS:  # the set is made, as asked, but `run` will not take it
+        print(
+            f"reconstruct capture: notice: {cfg.n_views} photos ({args.views_per_ring} a ring) are fewer than the "
+            f"{MIN_VIEWS} that `reconstruct run` takes; pass --views-per-ring {-(-MIN_VIEWS // len(cfg.elevations_deg))} or more "
+            "(24, the default, for plain objects)",
+            file=sys.stderr,
+        )
     out = capture(cfg, args.mesh, args.out, texture=args.texture, overwrite=args.overwrite)
     print(f"reconstruct: wrote {cfg.n_views} photos and their true camera poses to {out}/")
     return 0

@@ -47,6 +47,7 @@ if TYPE_CHECKING:
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 # Photo formats the pipeline does not read (it takes JPEG and PNG, with their EXIF): named, never silently left
 # out (phones export HEIC; cameras raw files).
+MIN_VIEWS = 12  # photos a set needs at least (`run` refuses fewer; `capture` says so)
 OTHER_PHOTO_SUFFIXES = (".heic", ".heif", ".avif", ".webp", ".tif", ".tiff", ".bmp", ".dng", ".cr2", ".nef", ".arw")
 
 
@@ -55,7 +56,7 @@ class ReconstructConfig:
     name: str
     density: float = 1000.0  # kg/m^3 of the watertight mesh
     friction: tuple[float, float, float] = (0.8, 0.01, 0.001)
-    min_views: int = 12
+    min_views: int = MIN_VIEWS
     min_registered_fraction: float = 0.6
     coacd_threshold: float = 0.05
     coacd_max_hulls: int = 16

@@ -102,11 +102,13 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | No
 
 @contextlib.contextmanager
 def colmap_log(verbose: bool) -> Iterator[None]:
-    """COLMAP's log (hundreds of lines a run) on stderr only when ``verbose``; errors always."""
+    """COLMAP's log (hundreds of lines a run) on stderr only when ``verbose``. Its error lines too: every
+    failed step is checked here and said in graspkit's one line (``E... sfm.cc:310] Failed to create any
+    sparse model`` came before "structure from motion registered no images")."""
     pycolmap = _pycolmap()
 
     level = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = level if verbose else max(level, 2)
+    pycolmap.logging.minloglevel = level if verbose else max(level, 3)
     try:
         yield
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: a COLMAP step runs on in its thread until the exit, quietly

@@ -342,6 +342,8 @@ CASES = [
     ("build-clutter", "scenegen", lambda e: ["build", "--objects", "cola", "--clutter", "99", "--out", str(e.tmp / "s")], 2, "--clutter must be", False),
     ("build-size", "scenegen", lambda e: ["build", "--objects", "cola", "--width", "8", "--out", str(e.tmp / "s")], 2, "image size", False),
     ("build-assets-missing", "scenegen", lambda e: ["build", "--objects", "cola", "--assets", str(e.tmp / "nope"), "--out", str(e.tmp / "s")], 2, "--assets", False),
+    ("build-assets-a-file", "scenegen", lambda e: ["build", "--objects", "cola", "--assets", str(e.file("lib", "x")), "--out", str(e.tmp / "s")], 2, "is a file, not a folder", False),
+    ("build-assets-one-asset", "scenegen", lambda e: ["build", "--objects", "pear", "--assets", str(ROOT / "assets" / "pear"), "--out", str(e.tmp / "s")], 2, "is one object's asset folder, not a folder of them; give the folder that holds it", False),
     ("build-distractor-unknown", "scenegen", lambda e: ["build", "--objects", "cola", "--distractors", "fork", "--out", str(e.tmp / "s")], 2, "unknown object fork in --distractors", False),
     ("build-turned-trials", "scenegen", lambda e: ["build", "--objects", "cola", "--turned-trials", "-2", "--out", str(e.tmp / "s")], 2, "--turned-trials must be a whole number >= 0, got -2", False),
     ("build-seed", "scenegen", lambda e: ["build", "--objects", "cola", "--seed", "-1", "--out", str(e.tmp / "s")], 2, "--seed must be", False),
@@ -772,3 +774,54 @@ def test_a_signal_during_coacd_stops_the_import_at_once(tmp_path, sig):
     assert "Traceback" not in err
     assert not out.exists()
     assert not (tmp_path / "lib").exists() or not any((tmp_path / "lib").iterdir())  # no half-written folder
+
+
+def test_a_failed_sfm_is_said_in_graspkit_lines_only(tmp_path):
+    """COLMAP's own error line (``E... sfm.cc:310] Failed to create any sparse model``) came before the one
+    line saying what to do; without --verbose stderr holds graspkit's lines alone."""
+    from reconstruct.capture import CaptureConfig, capture
+
+    one = capture(
+        CaptureConfig(width=640, height=480, elevations_deg=(40.0,), views_per_ring=1),
+        ROOT / "assets/pear/meshes/pear.obj",
+        tmp_path / "one",
+    )
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    (img,) = (one / "images").iterdir()
+    for k in range(12):  # the board in every photo, but no baseline between them
+        shutil.copy(img, photos / f"IMG_{k:04d}{img.suffix}")
+    done = subprocess.run(
+        [sys.executable, "-m", "reconstruct.cli", "run", str(photos), "--name", "x", "--out", str(tmp_path / "a")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert all(line.startswith("reconstruct") for line in lines), done.stderr
+    assert "structure from motion registered" in lines[-1]
+    assert not (tmp_path / "a").exists()
+
+
+def test_an_assets_root_without_assets_is_named(tmp_path, capsys, monkeypatch):
+    """A wrong --assets folder (empty, or the photos) gave no word: only an unknown name later, or nothing."""
+    import assets
+
+    monkeypatch.setenv(assets.ENV, "")  # add_roots extends it; restored after the test
+    (tmp_path / "lib").mkdir()
+    assets.add_roots([tmp_path / "lib"])
+    assert "notice: --assets" in capsys.readouterr().err
+    (tmp_path / "lib" / "pear").symlink_to(ROOT / "assets" / "pear")  # a root that holds one asset: nothing said
+    assets.add_roots([tmp_path / "lib"])
+    assert capsys.readouterr().err == ""
+
+
+def test_capture_says_when_its_set_is_too_small_for_run(tmp_path, capsys):
+    """`capture --views-per-ring 2` made 4 photos without a word; `run` then refuses fewer than 12."""
+    from reconstruct.cli import main as reconstruct_main
+
+    mesh = str(ROOT / "assets/pear/meshes/pear.obj")
+    argv = ["capture", "--mesh", mesh, "--width", "320", "--height", "240", "--views-per-ring", "2"]
+    assert reconstruct_main([*argv, "--out", str(tmp_path / "p")]) == 0
+    assert "4 photos (2 a ring) are fewer than the 12 that `reconstruct run` takes" in capsys.readouterr().err
