@@ -175,8 +175,10 @@ def all_names() -> tuple[str, ...]:
 
 
 def names() -> tuple[str, ...]:
-    """The paper's five, in category-id order (the default distractors)."""
-    return DEFAULT
+    """The paper's five, in category-id order (the default distractors): the shipped ones, qualified
+    (``assets/cola``) where another root also has an object of that name."""
+    entries = catalogue()
+    return tuple(n if sum(e.name == n for e in entries) <= 1 else f"{ROOT.name}/{n}" for n in DEFAULT)
 
 
 def _matches(name: str) -> list[Entry]:
@@ -195,7 +197,9 @@ def entry(name: str) -> Entry:
         )
     if len(found) > 1:
         where = " and ".join(str(e.folder) for e in found)
-        raise UserError(f"object {name!r} is in two catalogue roots ({where}); qualify it: {found[0].qualified}")
+        raise UserError(
+            f"object {name!r} is in two catalogue roots ({where}); qualify it: {' or '.join(e.qualified for e in found)}"
+        )
     return found[0]
 
 

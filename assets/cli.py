@@ -67,9 +67,21 @@ def _import(args: argparse.Namespace) -> int:
         license=args.license,
         coacd_max_hulls=args.max_hulls,
     )
+    import assets
+
     out = import_mesh(cfg, args.mesh, args.out, overwrite=args.overwrite)
     print(f"assets import: wrote {out}/ ({cfg.name}.xml, meshes/, asset.json, README.md)")
-    print(f"  use it: scenegen build --assets {out.parent} --objects {cfg.name} --out out/{cfg.name}")
+    name = cfg.name
+    entries, _ = assets._scan((*assets.roots(), out.parent.resolve()))
+    others = [e for e in entries if e.name == name and e.folder != out.resolve()]
+    if others:  # a plain name that two roots hold is an error wherever it is used: say the one that works
+        name = f"{out.parent.resolve().name}/{name}"
+        print(
+            f"assets import: notice: the catalogue already has an object {cfg.name!r} ({others[0].folder}): "
+            f"call this one {name}, or import it under another --name",
+            file=sys.stderr,
+        )
+    print(f"  use it: scenegen build --assets {out.parent} --objects {name} --out out/{cfg.name}")
     return 0
 
 

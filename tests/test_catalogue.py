@@ -160,6 +160,30 @@ def test_name_clash_across_roots_needs_a_qualified_name(library, tmp_path, monke
     assert "two catalogue roots" in capsys.readouterr().err
 
 
+def test_an_object_named_like_a_shipped_one_leaves_the_default_distractors_working(tmp_path, monkeypatch, capsys):
+    """A user's `pear` made every scene with the default distractors fail ("'pear' is in two catalogue roots"),
+    even one that did not name it; `assets import` then suggested the plain name, which fails too."""
+    import trimesh
+
+    monkeypatch.setenv(assets.ENV, "")
+    trimesh.creation.box((0.04, 0.05, 0.06)).export(tmp_path / "box.obj")
+    mine = tmp_path / "mine"
+    assert assets_main(["import", str(tmp_path / "box.obj"), "--name", "pear", "--out", str(mine)]) == 0
+    io = capsys.readouterr()
+    assert "already has an object 'pear'" in io.err
+    assert "--objects mine/pear" in io.out
+    monkeypatch.setenv(assets.ENV, str(mine))
+    assert assets.names() == ("cola", "cup", "handset", "apple", "assets/pear")
+    rc = scenegen_main(
+        ["build", "--objects", "cup,mine/pear", "--clutter", "4", "--grasp-trials", "0", "--out", str(tmp_path / "s")]
+    )
+    assert rc == 0, capsys.readouterr().err
+    meta = json.loads((tmp_path / "s" / "meta.json").read_text())
+    assert {i["name"] for i in meta["instances"]} <= {"cup", "mine/pear", *assets.names()}
+    with pytest.raises(assets.UserError, match="qualify it: assets/pear or mine/pear"):
+        assets.path("pear")
+
+
 def test_assets_list_shows_every_root(library, capsys):
     assert assets_main(["list", "--assets", str(library), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
