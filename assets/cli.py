@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -81,7 +82,7 @@ def _import(args: argparse.Namespace) -> int:
             f"call this one {name}, or import it under another --name",
             file=sys.stderr,
         )
-    print(f"  use it: scenegen build --assets {out.parent} --objects {name} --out out/{cfg.name}")
+    print(f"  use it: scenegen build --assets {shlex.quote(str(out.parent))} --objects {name} --out out/{cfg.name}")
     return 0
 
 

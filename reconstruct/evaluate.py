@@ -1,7 +1,8 @@
 """Accuracy of a reconstructed asset against a reference mesh: Chamfer distance, F-score, volume error.
 
-Both meshes are in metres in the same frame (the asset's object frame: z up, footprint centre at the
-origin). Points sampled uniformly by area (seeded) on each surface are measured to the other *surface*
+Both meshes are in metres, z up, and compared in an asset's frame: each is moved so that the centre of its
+bounds in x and y and its lowest point are at the origin (:func:`in_asset_frame`), so a reference file centred
+at the origin, or standing where a capture put it, measures the shape and not the offset. Points sampled uniformly by area (seeded) on each surface are measured to the other *surface*
 (closest point on its triangles, not the nearest sample, so there is no sampling floor):
 
 * ``chamfer_mm``: mean of the two mean point-to-surface distances (asset -> reference, reference ->
@@ -162,32 +163,59 @@ def stereo_agreement(
     }
 
 
-def frame_mismatch(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: str, bound: float = 0.25) -> str | None:
-    """A warning where the two bounding boxes' centres lie more than ``bound`` of the reference's largest extent
-    apart: the meshes are then most likely not in one frame, and the figures measure that offset, not the shape
-    (a box imported with ``assets import`` against its own source file, centred at the origin: 13 mm Chamfer and
-    F@2mm 0.41 for an exact copy). A reconstruction a fifth too tall moves its centre a tenth of its height."""
-    gap = float(np.linalg.norm(asset.bounds.mean(axis=0) - reference.bounds.mean(axis=0)))
-    size = float(np.max(reference.extents))
-    if gap <= bound * size:
+def footprint_shift(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(3,) metres: where an asset's origin is in ``mesh``'s frame: the centre of its bounds in x and y (the
+    footprint centre), its lowest point in z. Every asset's frame has it at the origin (`assets import`,
+    `reconstruct run`)."""
+    lo, hi = mesh.bounds
+    return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+
+
+def in_asset_frame(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """(a copy of ``mesh`` in an asset's frame, the shift taken off (3,) metres). A reference is compared in it:
+    a mesh file is often centred at the origin, or stood wherever the capture put it (a perfect reconstruction
+    of a capsule measured 12 mm Chamfer and F@2mm 0.07 against its own file, 22 mm lower)."""
+    shift = footprint_shift(mesh)
+    moved = mesh.copy()
+    moved.apply_translation(-shift)
+    return moved, shift
+
+
+def turned_reference(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: str, bound: float = 0.15) -> str | None:
+    """A warning where the two meshes' extents agree only in another order of the axes (each within ``bound``):
+    the reference is then most likely turned (y up, or lying on another side), and the figures measure the turn,
+    not the shape. None when the extents agree axis by axis, or differ in size (a shape error: the figures say it)."""
+    a, r = np.asarray(asset.extents), np.asarray(reference.extents)
+    if np.all(np.abs(a - r) <= bound * r) or not np.all(np.abs(np.sort(a) - np.sort(r)) <= bound * np.sort(r)):
         return None
+    mm = lambda e: " x ".join(f"{1000 * v:.0f}" for v in e)  # noqa: E731
     return (
-        f"the asset's bounding box is centred {1000 * gap:.0f} mm from {name}'s ({100 * gap / size:.0f}% of its "
-        f"size): the two are probably not in one frame, so these figures measure where they are, not their shapes; "
-        "give the reference in the asset's frame (z up, footprint centre at the origin, as `assets import` and "
-        "`reconstruct capture` place it)"
+        f"the asset is {mm(a)} mm (x, y, z) and {name} {mm(r)} mm: the same sizes along other axes, so the reference "
+        "is probably turned (y up, or lying on another side) and these figures measure the turn, not the shape; "
+        "give the reference z up, turned about z as it stood on the board"
     )
 
 
+def reference_metrics(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: str, cfg: EvalConfig) -> dict:
+    """:func:`compare_meshes` with both meshes in an asset's frame (:func:`in_asset_frame`); the shift the reference
+    took (``reference_shift_mm``) and any warning (:func:`turned_reference`) recorded."""
+    a, _ = in_asset_frame(asset)
+    ref, shift = in_asset_frame(reference)
+    metrics = compare_meshes(a, ref, cfg)
+    metrics["reference_shift_mm"] = [round(1000 * float(v), 3) for v in shift]
+    if (warning := turned_reference(a, ref, name)) is not None:
+        metrics["warnings"] = [warning]
+    return metrics
+
+
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
-    """Compare an asset folder's watertight mesh with ``reference``; write JSON to ``out`` if given."""
+    """Compare an asset folder's watertight mesh with ``reference`` (both in an asset's frame: footprint centre at
+    the origin, bottom at z = 0; see :func:`in_asset_frame`); write JSON to ``out`` if given."""
     asset, ref = load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference))
     check_reference_units(ref, reference, float(np.max(asset.extents)))
-    metrics = compare_meshes(asset, ref, cfg)
+    metrics = reference_metrics(asset, ref, Path(reference).name, cfg)
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
-    if (warning := frame_mismatch(asset, ref, Path(reference).name)) is not None:
-        metrics["warnings"] = [warning]
     if out is not None:
         write_text(Path(out), dumps({**metrics, "config": cfg, "provenance": provenance()}))
     return metrics

@@ -34,6 +34,7 @@ from graspkit.files import check_input_dir, check_input_file, check_output_dir, 
 from graspkit.formats.categories import CATEGORY_IDS
 from reconstruct.clean import CleanConfig
 from reconstruct.dense import DenseConfig
+from reconstruct.evaluate import footprint_shift
 from reconstruct.hull import HullConfig
 from reconstruct.photos import read_photo, unreadable_photo
 from reconstruct.sides import RegisterConfig
@@ -406,8 +407,18 @@ def _reconstruct(
     t = time.perf_counter()
     textured = _texture(cfg, sets, surface)
     times["texture_s"] = time.perf_counter() - t
+    # The asset's origin at its footprint centre, as every asset's: the object may have stood anywhere on the
+    # board, and scenes place an object by its origin (one 5 cm off the board's centre fell 5 cm off its spot).
+    origin = footprint_shift(surface.solid)
+    surface.solid.apply_translation(-origin)
+    textured.vertices = textured.vertices - origin
     facts = _facts(cfg, sets, surface, textured, colour, times)
+    facts["reconstruction"]["origin_on_board_mm"] = [round(1000 * float(v), 2) for v in origin]
     steps = _steps(cfg, photos, out, known_poses, board, sets, surface, textured)
+    steps.append(
+        "Frame: z up, the origin at the footprint's centre on the board plane; it stood at "
+        f"({1000 * origin[0]:.1f}, {1000 * origin[1]:.1f}) mm from the board's centre."
+    )
     if reference is not None:
         steps.append(_compare_to_reference(surface.solid, Path(reference), facts))
     say("collision hulls (CoACD), resting pose and the asset folder ...")
@@ -776,13 +787,14 @@ def _underside_step(cfg: ReconstructConfig, second: _Photos, surface: _Surface) 
 def _compare_to_reference(solid, reference: Path, facts: dict) -> str:
     """Record the surface's quality against ``reference`` in ``facts``; returns the README line."""
     from graspkit.meshes import load_mesh
-    from reconstruct.evaluate import EvalConfig, compare_meshes, frame_mismatch
+    from reconstruct.evaluate import EvalConfig, reference_metrics
 
     ref = load_mesh(reference)
-    metrics = compare_meshes(solid, ref, EvalConfig())
+    metrics = reference_metrics(solid, ref, reference.name, EvalConfig())
+    warnings = metrics.pop("warnings", [])
     facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
-    if (warning := frame_mismatch(solid, ref, reference.name)) is not None:
-        facts["warnings"] = [*facts.get("warnings", []), warning]
+    if warnings:
+        facts["warnings"] = [*facts.get("warnings", []), *warnings]
     return (
         f"Against the reference {reference.name}: Chamfer {metrics['chamfer_mm']:.2f} mm, "
         f"F@2mm {metrics['fscore_2mm']:.3f}, F@5mm {metrics['fscore_5mm']:.3f}, "

@@ -146,19 +146,37 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert surface_warnings(both, cfg) == []
 
 
-def test_a_reference_in_another_frame_is_warned_about(tmp_path, capsys):
-    """The pear against its own mesh centred at the origin (as a mesh file often is, and as the asset is not):
-    figures of the offset, with a WARNING saying so; the mesh where the asset has it gets none."""
+def test_a_reference_anywhere_is_measured_in_the_assets_frame_and_a_turned_one_is_warned_about(tmp_path, capsys):
+    """A reference file centred at the origin (as a mesh file often is, and an asset is not) measured the offset:
+    a perfect capsule reconstruction gave 12 mm Chamfer and F@2mm 0.07 against its own file, and no warning. Now
+    both are compared with their footprint centres at the origin; a reference lying on another side (y up) gets
+    a WARNING, since no shift can fix that."""
     from reconstruct.cli import main
 
-    ref = trimesh.load(assets.ROOT / "pear" / "meshes" / "pear_watertight.obj", force="mesh")
+    ref = trimesh.load(assets.ROOT / "handset" / "meshes" / "handset_watertight.obj", force="mesh")
     centred = ref.copy()
-    centred.apply_translation(-centred.bounds.mean(axis=0))
+    centred.apply_translation(-centred.bounds.mean(axis=0) + [0.03, -0.02, 0.0])
     centred.export(tmp_path / "centred.stl")
     ref.export(tmp_path / "same.stl")
-    assert main(["evaluate", str(assets.ROOT / "pear"), "--reference", str(tmp_path / "centred.stl")]) == 0
+    turned = ref.copy()
+    turned.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # y up
+    turned.export(tmp_path / "turned.stl")
+    figures = []
+    for name in ("same.stl", "centred.stl"):
+        out = tmp_path / f"{name}.json"
+        assert (
+            main(["evaluate", str(assets.ROOT / "handset"), "--reference", str(tmp_path / name), "--out", str(out)])
+            == 0
+        )
+        assert "WARNING" not in capsys.readouterr().err
+        figures.append(json.loads(out.read_text()))
+    assert figures[0]["chamfer_mm"] < 0.01
+    assert figures[0]["fscore_2mm"] == 1.0
+    assert figures[1]["chamfer_mm"] == pytest.approx(figures[0]["chamfer_mm"], abs=1e-6)
+    assert figures[1]["reference_shift_mm"][:2] != pytest.approx(figures[0]["reference_shift_mm"][:2], abs=1.0)
+    assert main(["evaluate", str(assets.ROOT / "handset"), "--reference", str(tmp_path / "turned.stl")]) == 0
     err = capsys.readouterr().err
-    assert "reconstruct evaluate: WARNING: the asset's bounding box is centred" in err
-    assert "probably not in one frame" in err
-    assert main(["evaluate", str(assets.ROOT / "pear"), "--reference", str(tmp_path / "same.stl")]) == 0
-    assert "WARNING" not in capsys.readouterr().err
+    assert (
+        "reconstruct evaluate: WARNING: the asset is 203 x 56 x 42 mm (x, y, z) and turned.stl 203 x 42 x 56 mm" in err
+    )
+    assert "probably turned" in err

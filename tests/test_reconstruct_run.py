@@ -203,3 +203,30 @@ def test_photos_of_the_handset_upside_down_carve_the_space_under_its_bar(tmp_pat
     assert "upside down" in readme
     facts = json.loads((tmp_path / "two" / "asset.json").read_text())
     assert facts["hull_volume_ratio"] <= facts["hull_volume_ratio_max"]
+
+
+@pytest.mark.slow
+def test_an_object_standing_off_the_boards_centre_gets_its_origin_at_its_footprint(tmp_path):
+    """The asset stayed in the board's frame: a cola photographed 40 mm off the board's centre had its origin 40 mm
+    beside it, and scenes place objects by their origin. Its reference file (the mesh the capture placed) is
+    measured in the asset's frame, wherever it stood."""
+    cfg = CaptureConfig(seed=5, offset=(0.04, -0.03))
+    photos = capture(cfg, assets.ROOT / "cola" / "meshes" / "cola.obj", tmp_path / "photos")
+    out = tmp_path / "cola_rec"
+    ref = assets.ROOT / "cola" / "meshes" / "cola_watertight.obj"
+    assert cli(["run", str(photos), "--name", "cola", "--out", str(out), "--reference", str(ref)]) == 0
+    facts = json.loads((out / "asset.json").read_text())
+    assert facts["reconstruction"]["origin_on_board_mm"][:2] == pytest.approx([40.0, -30.0], abs=1.5)
+    lo, hi = trimesh_bounds(out / "meshes" / "cola_watertight.obj")
+    assert np.abs((lo[:2] + hi[:2]) / 2).max() < 1e-6  # the footprint centre is the origin
+    assert abs(lo[2]) < 1e-6
+    q = facts["quality_vs_reference"]
+    assert q["chamfer_mm"] < 1.0  # 40 mm off before the frame
+    assert q["fscore_2mm"] > 0.9
+    assert "stood at (" in (out / "README.md").read_text()
+
+
+def trimesh_bounds(path):
+    import trimesh
+
+    return trimesh.load(path, force="mesh").bounds
