@@ -155,6 +155,25 @@ def _pad(x: np.ndarray, mult: int = 32) -> np.ndarray:
     return np.pad(x, ((0, ph), (0, pw)) + ((0, 0),) * (x.ndim - 2))
 
 
+def check_rgb(rgb) -> None:
+    """A one-line error unless ``rgb`` is an (H, W, 3) uint8 image: a grey, RGBA or float image gave a torch error
+    (``permute(sparse_coo)``...) or, for floats in [0, 1], no detection at all."""
+    if not isinstance(rgb, np.ndarray):
+        raise UserError(f"the image must be a numpy array (H, W, 3) of uint8 RGB, got {type(rgb).__name__}")
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        grey = rgb.ndim == 2 or (rgb.ndim == 3 and rgb.shape[2] == 1)
+        rgba = rgb.ndim == 3 and rgb.shape[2] == 4
+        fix = " (grey: np.dstack([g, g, g]))" if grey else " (RGBA: pass img[..., :3])" if rgba else ""
+        raise UserError(f"the image must be (H, W, 3) RGB, got shape {rgb.shape}{fix}")
+    if rgb.dtype != np.uint8:
+        hint = " (floats in [0, 1]: (img * 255).round().astype(np.uint8))" if rgb.dtype.kind == "f" else ""
+        raise UserError(f"the image must be uint8 RGB (0-255), got {rgb.dtype}{hint}")
+    if min(rgb.shape[:2]) < 32:
+        raise UserError(
+            f"the image is {rgb.shape[1]}x{rgb.shape[0]} pixels: too small to detect in (32 or more a side)"
+        )
+
+
 def detect(
     model: SOLOv2, rgb: np.ndarray, scale: float = 0.5, bf16: bool | None = None
 ) -> list[tuple[str, float, tuple, np.ndarray]]:
@@ -164,6 +183,7 @@ def detect(
 
     from perception.solov2 import predict
 
+    check_rgb(rgb)
     h, w = rgb.shape[:2]
     sh, sw = round(h * scale), round(w * scale)
     small = _pad(cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA))
