@@ -145,6 +145,10 @@ class DGBCM:
         bf16: bool | None = None,
         threads: int = 2,
     ):
+        if rule not in ("box", "mask"):
+            from graspkit.errors import UserError
+
+            raise UserError(f"rule must be 'box' (the paper's) or 'mask', got {rule!r}")
         self.detector, self.model, self.rule = detector, grasp_model, rule
         self.scale, self.candidates, self.min_distance = scale, candidates, min_distance
         from perception.inference import resolve_bf16
@@ -166,8 +170,10 @@ class DGBCM:
 
         from perception.grasp_data import normalise_input
         from perception.grasp_metric import detect_grasps
-        from perception.inference import predict_maps
+        from perception.inference import check_depth, check_rgb, predict_maps
 
+        check_rgb(rgb)
+        check_depth(depth, rgb)
         h, w = depth.shape
         sh, sw = (round(h * self.scale) // 4) * 4, (round(w * self.scale) // 4) * 4
         rgb_s = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA)

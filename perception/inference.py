@@ -174,6 +174,26 @@ def check_rgb(rgb) -> None:
         )
 
 
+def check_depth(depth, rgb: np.ndarray) -> None:
+    """A one-line error unless ``depth`` is an (H, W) float image in metres of ``rgb``'s size (a depth in
+    millimetres read as metres puts every grasp 1000x too far: no error, nonsense maps)."""
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype.kind != "f":
+        got = f"{depth.dtype} {depth.shape}" if isinstance(depth, np.ndarray) else type(depth).__name__
+        raise UserError(f"the depth must be an (H, W) float array in metres, got {got}")
+    if depth.shape != rgb.shape[:2]:
+        raise UserError(
+            f"the depth is {depth.shape[1]}x{depth.shape[0]} and the RGB {rgb.shape[1]}x{rgb.shape[0]}: give both of one frame"
+        )
+    sample = depth[::4, ::4]  # the median of every 16th pixel: ~0.3 ms a frame
+    seen = sample[np.isfinite(sample) & (sample > 0)]
+    if seen.size == 0:
+        raise UserError("the depth has no finite value above 0: nothing is seen")
+    median = float(np.median(seen))
+    if not 0.05 <= median <= 10.0:
+        unit = " (millimetres? divide by 1000)" if median > 10 else ""
+        raise UserError(f"the depth reads {median:.4g} at its median: depth here is in metres{unit}")
+
+
 def detect(
     model: SOLOv2, rgb: np.ndarray, scale: float = 0.5, bf16: bool | None = None
 ) -> list[tuple[str, float, tuple, np.ndarray]]:

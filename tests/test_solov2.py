@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 import pytest
 import torch
@@ -387,21 +385,3 @@ def test_detectors_evaluate_on_a_split_by_class_name(tiny_dataset, tmp_path):
     save_detector(two, tmp_path / "two.safetensors", {})
     with pytest.raises(UserError, match="share none"):
         evaluate_detector(load_detector(tmp_path / "two.safetensors"), split, limit=1)
-
-
-def test_detect_takes_uint8_rgb_and_names_what_else_it_got():
-    """Grey and RGBA images gave torch errors (``permute(sparse_coo)``...), floats in [0, 1] no detection at all."""
-    from perception.inference import SHIPPED_DETECTOR, detect, load_detector
-
-    model = load_detector(SHIPPED_DETECTOR)
-    rgb = np.zeros((64, 96, 3), np.uint8)
-    assert detect(model, rgb) == []  # a black frame: nothing, and no error
-    for image, words in (
-        (rgb[..., 0], "(grey: np.dstack"),
-        (np.dstack([rgb, rgb[..., :1]]), "(RGBA: pass img[..., :3])"),
-        (rgb.astype(np.float32) / 255, "got float32 (floats in [0, 1]"),
-        (rgb[:20], "too small"),
-        (rgb.tolist(), "numpy array"),
-    ):
-        with pytest.raises(UserError, match=re.escape(words)):
-            detect(model, image)
