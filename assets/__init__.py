@@ -21,6 +21,7 @@ Each object's frame has z up and its origin at the centre of its footprint (the 
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from dataclasses import dataclass
@@ -67,6 +68,7 @@ class Entry:
     name: str
     root: Path
     folder: Path
+    model: str = ""  # its model's name (``<model>.xml``), where it is not the folder's
 
     @property
     def qualified(self) -> str:
@@ -75,8 +77,9 @@ class Entry:
 
     @property
     def body(self) -> str:
-        """The body name in its model file (the folder's name)."""
-        return self.folder.name
+        """The body name in its model file: the folder's name, or the asset's own (``reconstruct run --name
+        bottle --out x/asset`` writes ``asset/bottle.xml``)."""
+        return self.model or self.folder.name
 
 
 def roots() -> tuple[Path, ...]:
@@ -114,8 +117,28 @@ def add_roots(folders: Iterable[str | Path]) -> None:
     os.environ[ENV] = os.pathsep.join(paths)
 
 
+def model_name(folder: Path) -> str | None:
+    """The model name of an asset folder: the folder's (``NAME/NAME.xml``), else the ``name`` its asset.json gives
+    where that model is there (``reconstruct run --name bottle --out x/asset``); None when it is no asset."""
+    folder = Path(folder)
+    if not (folder / "asset.json").is_file():
+        return None
+    if (folder / f"{folder.name}.xml").is_file():
+        return folder.name
+    try:
+        name = json.loads((folder / "asset.json").read_text()).get("name")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return name if isinstance(name, str) and name and (folder / f"{name}.xml").is_file() else None
+
+
 def _is_asset(folder: Path) -> bool:
-    return (folder / f"{folder.name}.xml").is_file() and (folder / "asset.json").is_file()
+    return model_name(folder) is not None
+
+
+def _entry(name: str, root: Path, folder: Path) -> Entry:
+    model = model_name(folder)
+    return Entry(name, root, folder, "" if model == folder.name else model)
 
 
 def _scan(roots_: tuple[Path, ...]) -> tuple[tuple[Entry, ...], list[Path]]:
@@ -126,11 +149,11 @@ def _scan(roots_: tuple[Path, ...]) -> tuple[tuple[Entry, ...], list[Path]]:
             continue
         for d in sorted(p for p in root.iterdir() if p.is_dir()):
             if _is_asset(d):
-                out.append(Entry(d.name, root, d))
+                out.append(_entry(d.name, root, d))
             else:  # one level of grouping: reconstructed/cola
                 looked.append(d)
                 out += [
-                    Entry(f"{d.name}/{s.name}", root, s) for s in sorted(d.iterdir()) if s.is_dir() and _is_asset(s)
+                    _entry(f"{d.name}/{s.name}", root, s) for s in sorted(d.iterdir()) if s.is_dir() and _is_asset(s)
                 ]
     return tuple(out), looked
 
@@ -245,7 +268,7 @@ def check_folder(folder: Path) -> None:
     import mujoco
 
     folder = Path(folder)
-    name = folder.name
+    name = model_name(folder) or folder.name
     model, mesh = folder / f"{name}.xml", folder / "meshes" / f"{name}_watertight.obj"
     files = [model, folder / "asset.json", folder / "meshes", mesh]
     stamp = tuple(_file_stamp(f) for f in files)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -187,6 +188,8 @@ def _run(args: argparse.Namespace) -> int:
         progress=lambda line: print(f"reconstruct: {line}", file=sys.stderr, flush=True),
     )
     print(f"reconstruct: wrote the asset {args.out}/ ({args.name}.xml, meshes/, README.md)")
+    root, folder = Path(args.out).resolve().parent, Path(args.out).name
+    print(f"  use it: scenegen build --assets {shlex.quote(str(root))} --objects {folder} --out out/{args.name}")
     for w in facts.get("warnings", []):
         print(f"reconstruct: WARNING: {w} (also in {args.out / 'README.md'})", file=sys.stderr)
     print("  " + json.dumps(facts["reconstruction"]))

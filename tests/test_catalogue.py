@@ -184,6 +184,21 @@ def test_an_object_named_like_a_shipped_one_leaves_the_default_distractors_worki
         assets.path("pear")
 
 
+def test_an_asset_folder_named_otherwise_than_its_model_is_found(tmp_path, monkeypatch):
+    """`reconstruct run --name bottle --out x/asset` writes asset/bottle.xml: the catalogue looked for asset.xml
+    and knew no such object ("unknown object asset")."""
+    lib = tmp_path / "lib"
+    shutil.copytree(assets.ROOT / "pear", lib / "thing")
+    monkeypatch.setenv(assets.ENV, str(lib))
+    assert "thing" in assets.all_names()
+    assert assets.path("thing") == lib / "thing" / "pear.xml"
+    assert assets.class_of("thing") == "pear"
+    rc = scenegen_main(["build", "--objects", "thing", "--grasp-trials", "0", "--out", str(tmp_path / "s")])
+    assert rc == 0
+    meta = json.loads((tmp_path / "s" / "meta.json").read_text())
+    assert meta["instances"][0]["name"] == "thing"
+
+
 def test_assets_list_shows_every_root(library, capsys):
     assert assets_main(["list", "--assets", str(library), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
