@@ -64,9 +64,22 @@ def _trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--turned-trials",
         type=int,
-        default=1,
+        default=None,
         help="tried grasps turned 30-90 deg and tried again, per object (default 1)",
     )
+
+
+def _turned_trials(args: argparse.Namespace) -> int:
+    """--turned-trials, 1 when not given; a notice where it was given but nothing is tried to turn."""
+    if args.turned_trials is None:
+        return 1
+    if args.turned_trials > 0 and args.grasp_trials == 0:
+        print(
+            f"scenegen: notice: --turned-trials {args.turned_trials} turns tried grasps, and --grasp-trials 0 tries "
+            "none: no turned trials (labels are analytic)",
+            file=sys.stderr,
+        )
+    return args.turned_trials
 
 
 def _range(text: str, name: str) -> tuple[int, int]:
@@ -95,7 +108,7 @@ def _dataset(args: argparse.Namespace) -> int:
         split=split,
         shard_size=args.shard_size,
         grasp_trials=args.grasp_trials,
-        grasp_turned_trials=args.turned_trials,
+        grasp_turned_trials=_turned_trials(args),
         cornell_items=args.cornell_items,
     )
     t0 = time.perf_counter()
@@ -134,7 +147,7 @@ def _build(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         grasp_trials=args.grasp_trials,
-        grasp_turned_trials=args.turned_trials,
+        grasp_turned_trials=_turned_trials(args),
     )
     out = args.out or Path("out") / f"scene-seed{args.seed}"
     from graspkit.files import check_output_dir

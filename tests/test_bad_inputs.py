@@ -825,3 +825,12 @@ def test_capture_says_when_its_set_is_too_small_for_run(tmp_path, capsys):
     argv = ["capture", "--mesh", mesh, "--width", "320", "--height", "240", "--views-per-ring", "2"]
     assert reconstruct_main([*argv, "--out", str(tmp_path / "p")]) == 0
     assert "4 photos (2 a ring) are fewer than the 12 that `reconstruct run` takes" in capsys.readouterr().err
+
+
+def test_turned_trials_with_no_trials_are_said_to_be_none(tmp_path, capsys):
+    """`--turned-trials 2 --grasp-trials 0` made analytic labels without a word about the turned trials asked for."""
+    argv = ["build", "--objects", "cola", "--turned-trials", "2", "--grasp-trials", "0", "--out", str(tmp_path / "s")]
+    assert scenegen_main(argv) == 0
+    assert "--turned-trials 2 turns tried grasps, and --grasp-trials 0 tries none" in capsys.readouterr().err
+    assert scenegen_main(["build", "--objects", "cola", "--grasp-trials", "0", "--out", str(tmp_path / "t")]) == 0
+    assert "notice" not in capsys.readouterr().err
