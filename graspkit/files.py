@@ -118,6 +118,33 @@ def replace_dir(tmp: Path, out: Path, marker: bool = True) -> None:
 
 
 @contextlib.contextmanager
+def job_lock(folder: Path, command: str, resumes: str) -> Iterator[None]:
+    """Hold ``folder``/job.lock (an exclusive ``flock``, freed by the kernel when the process dies, even by
+    kill -9) while a job writes into the folder; a second job on the same folder gets a one-line error at once.
+    Two `scenegen dataset` runs on one --out removed each other's half-made shards ("no such file or folder").
+    ``resumes``: what the user reruns once the first job is done."""
+    import fcntl
+
+    path = Path(folder) / "job.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
+        os.close(fd)
+        who = f" (process {holder})" if holder.isdigit() else ""
+        raise UserError(
+            f"another {command} job{who} is writing {Path(folder).parent}; let it finish or stop it, then {resumes}"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing frees the lock
+
+
+@contextlib.contextmanager
 def staged_dir(out: Path, marker: bool = True) -> Iterator[Path]:
     """Yield a new temporary folder beside ``out``; on success it becomes ``out`` (:func:`replace_dir`: an
     old ``out`` goes only once the new one is in place), on any error it is removed. No checks of ``out``

@@ -35,7 +35,7 @@ import numpy as np
 
 import assets
 from graspkit.errors import EnvironmentFaultError, UserError
-from graspkit.files import check_output_dir, imwrite, read_json, staged_dir, write_text
+from graspkit.files import check_output_dir, imwrite, job_lock, read_json, staged_dir, write_text
 from graspkit.formats.categories import CATEGORY_IDS, category_ids, coco_categories
 from graspkit.formats.grasp import GraspRect, cornell_text
 from graspkit.provenance import dumps, provenance, source, versions, write_json
@@ -721,6 +721,12 @@ def build_dataset(
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
+    with job_lock(logs, "scenegen dataset", "rerun this command to finish the dataset"):
+        return _build(cfg, out, logs, workers, executor, ray_address)
+
+
+def _build(cfg: DatasetConfig, out: Path, logs: Path, workers: int, executor: str, ray_address: str | None) -> dict:
+    """:func:`build_dataset` once its checks passed and the folder is this job's."""
     _remove_stale(out)  # left by an interrupted run
     splits = split_assignment(cfg)
     record = {"format_version": DATASET_FORMAT_VERSION, "config": cfg, "splits": splits, "versions": versions()}

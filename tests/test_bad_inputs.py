@@ -834,3 +834,21 @@ def test_turned_trials_with_no_trials_are_said_to_be_none(tmp_path, capsys):
     assert "--turned-trials 2 turns tried grasps, and --grasp-trials 0 tries none" in capsys.readouterr().err
     assert scenegen_main(["build", "--objects", "cola", "--grasp-trials", "0", "--out", str(tmp_path / "t")]) == 0
     assert "notice" not in capsys.readouterr().err
+
+
+def test_a_second_dataset_job_on_one_folder_is_refused_at_once(tmp_path, capsys):
+    """Two `scenegen dataset` runs on one --out removed each other's half-made shards: the first died with "no
+    such file or folder: .../.shard-00000.tmp-.../scene-000000". The folder is now one job's at a time."""
+    from graspkit.files import job_lock
+
+    out = tmp_path / "d"
+    argv = ["dataset", "--objects", "cola", "--scenes", "2", "--grasp-trials", "0", "--out", str(out)]
+    assert scenegen_main(argv) == 0
+    capsys.readouterr()
+    with job_lock(out / "logs", "scenegen dataset", "rerun"):  # a first job, still running
+        before = tree(tmp_path)
+        assert scenegen_main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"scenegen: error: another scenegen dataset job (process {os.getpid()}) is writing {out}" in err
+        assert tree(tmp_path) == before
+    assert scenegen_main(argv) == 0  # the first job done: this one runs

@@ -1,0 +1,1 @@
+/dev/fd/3: line 170: scenegen: command not found
