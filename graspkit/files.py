@@ -118,14 +118,14 @@ def replace_dir(tmp: Path, out: Path, marker: bool = True) -> None:
 
 
 @contextlib.contextmanager
-def job_lock(folder: Path, command: str, resumes: str) -> Iterator[None]:
-    """Hold ``folder``/job.lock (an exclusive ``flock``, freed by the kernel when the process dies, even by
-    kill -9) while a job writes into the folder; a second job on the same folder gets a one-line error at once.
+def job_lock(folder: Path, command: str, resumes: str, lock: Path | None = None) -> Iterator[None]:
+    """Hold ``lock`` (default ``folder``/job.lock; an exclusive ``flock``, freed by the kernel when the process
+    dies, even by kill -9) while a job writes into ``folder``; a second job on it gets a one-line error at once.
     Two `scenegen dataset` runs on one --out removed each other's half-made shards ("no such file or folder").
     ``resumes``: what the user reruns once the first job is done."""
     import fcntl
 
-    path = Path(folder) / "job.lock"
+    path = Path(folder) / "job.lock" if lock is None else Path(lock)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -134,7 +134,7 @@ def job_lock(folder: Path, command: str, resumes: str) -> Iterator[None]:
         os.close(fd)
         who = f" (process {holder})" if holder.isdigit() else ""
         raise UserError(
-            f"another {command} job{who} is writing {Path(folder).parent}; let it finish or stop it, then {resumes}"
+            f"another {command} job{who} is writing {folder}; let it finish or stop it, then {resumes}"
         ) from None
     try:
         os.ftruncate(fd, 0)

@@ -67,6 +67,15 @@ def check_batches(items: int, batch: int, what: str) -> int:
     return items // batch
 
 
+def run_lock(out: Path):
+    """The run folder ``out`` (made if new) as this process's while the returned context is held: a second
+    training on the same --out is refused at once (two would overwrite each other's checkpoints)."""
+    from graspkit.files import job_lock
+
+    Path(out).mkdir(parents=True, exist_ok=True)
+    return job_lock(out, "perception training", "rerun the same command to resume")
+
+
 def open_run(out: Path, cfg: Any) -> Path:
     """Create or reopen the run folder ``out`` for the dataclass ``cfg``. A folder holding another config
     is refused; only ``epochs`` (a finished run trains on when asked for more, a running one can be cut

@@ -36,6 +36,7 @@ from perception.runs import (
     open_run,
     plot_curves,
     resolve_run_bf16,
+    run_lock,
     save_fp16,
     split_folders,
     train_loop,
@@ -372,16 +373,17 @@ def train_detector(cfg: TrainDetectorConfig, out: Path, progress: bool = True, m
     cfg = with_data_classes(cfg)
     cfg = resolve_run_bf16(cfg, out)
     trainer = _DetectorTrainer(cfg, Path(out))  # the data checked before the run folder is made
-    out = open_run(out, cfg)
-    ckpt = Checkpoint(out, trainer.model, trainer.opt)
-    state = ckpt.load()
-    if cfg.init is not None and state[2] == 0:  # a fresh run from trained weights (a resumed one has its own)
-        grown = init_from(trainer.model, Path(cfg.init))
-        if progress:
-            print(f"perception: from {cfg.init}: kept {grown['kept'] or 'none'}, new {grown['new'] or 'none'}")
-    schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
-    fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
-    return train_loop(out, trainer, ckpt, state, schedule, fields, progress, max_steps)
+    with run_lock(out):
+        out = open_run(out, cfg)
+        ckpt = Checkpoint(out, trainer.model, trainer.opt)
+        state = ckpt.load()
+        if cfg.init is not None and state[2] == 0:  # a fresh run from trained weights (a resumed one has its own)
+            grown = init_from(trainer.model, Path(cfg.init))
+            if progress:
+                print(f"perception: from {cfg.init}: kept {grown['kept'] or 'none'}, new {grown['new'] or 'none'}")
+        schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
+        fields = ["epoch", "step", "lr", "loss", "focal", "dice", "segm_mAP", "segm_mAP50", "seconds"]
+        return train_loop(out, trainer, ckpt, state, schedule, fields, progress, max_steps)
 
 
 class _DetectorTrainer:

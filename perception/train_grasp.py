@@ -37,6 +37,7 @@ from perception.runs import (
     open_run,
     plot_curves,
     resolve_run_bf16,
+    run_lock,
     save_fp16,
     train_loop,
 )
@@ -161,11 +162,12 @@ def train_grasp(cfg: TrainGraspConfig, out: Path, progress: bool = True, max_ste
     torch = _torch(cfg.threads)
     cfg = resolve_run_bf16(cfg, out)
     trainer = _GraspTrainer(cfg, Path(out), torch)  # the data checked before the run folder is made
-    out = open_run(out, cfg)
-    ckpt = Checkpoint(out, trainer.model, trainer.opt)
-    schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
-    fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
-    return train_loop(out, trainer, ckpt, ckpt.load(), schedule, fields, progress, max_steps)
+    with run_lock(out):
+        out = open_run(out, cfg)
+        ckpt = Checkpoint(out, trainer.model, trainer.opt)
+        schedule = Schedule(cfg.epochs, cfg.batch, cfg.log_every, cfg.checkpoint_every, cfg.eval_every)
+        fields = ["epoch", "step", "loss", "quality", "cos", "sin", "width", "val_accuracy", "seconds"]
+        return train_loop(out, trainer, ckpt, ckpt.load(), schedule, fields, progress, max_steps)
 
 
 class _GraspTrainer:

@@ -721,7 +721,7 @@ def build_dataset(
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
-    with job_lock(logs, "scenegen dataset", "rerun this command to finish the dataset"):
+    with job_lock(out, "scenegen dataset", "rerun this command to finish the dataset", lock=logs / "job.lock"):
         return _build(cfg, out, logs, workers, executor, ray_address)
 
 

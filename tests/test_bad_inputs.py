@@ -845,10 +845,26 @@ def test_a_second_dataset_job_on_one_folder_is_refused_at_once(tmp_path, capsys)
     argv = ["dataset", "--objects", "cola", "--scenes", "2", "--grasp-trials", "0", "--out", str(out)]
     assert scenegen_main(argv) == 0
     capsys.readouterr()
-    with job_lock(out / "logs", "scenegen dataset", "rerun"):  # a first job, still running
+    with job_lock(out, "scenegen dataset", "rerun", lock=out / "logs" / "job.lock"):  # a first job, still running
         before = tree(tmp_path)
         assert scenegen_main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert f"scenegen: error: another scenegen dataset job (process {os.getpid()}) is writing {out}" in err
         assert tree(tmp_path) == before
     assert scenegen_main(argv) == 0  # the first job done: this one runs
+
+
+def test_a_second_training_on_one_run_folder_is_refused_at_once(split, tmp_path, capsys):
+    """Two trainings on one --out would overwrite each other's checkpoints and log."""
+    from perception.runs import run_lock
+
+    e = Env(tmp_path / "case", split, [])
+    e.tmp.mkdir()
+    data, run = _dataset_copy(e), tmp_path / "run"
+    with run_lock(run):  # a first training, running
+        before = tree(tmp_path)
+        assert perception_main(["train-grasp", "--data", str(data), "--out", str(run), "--batch", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"perception: error: another perception training job (process {os.getpid()}) is writing {run};" in err
+        assert err.endswith("then rerun the same command to resume")
+        assert tree(tmp_path) == before
