@@ -108,8 +108,8 @@ def add_roots(folders: Iterable[str | Path]) -> None:
             )
         if not _scan((f.resolve(),))[0]:
             print(
-                f"{Path(sys.argv[0]).name}: notice: --assets {f} holds no asset folders (NAME/NAME.xml with asset.json, as `assets import` "
-                "writes); only the other roots' objects are known",
+                f"{Path(sys.argv[0]).name}: notice: --assets {f} holds no asset folders (NAME/NAME.xml with "
+                "asset.json, as `assets import` writes); only the other roots' objects are known",
                 file=sys.stderr,
             )
     paths = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
