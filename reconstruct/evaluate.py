@@ -196,16 +196,45 @@ def turned_reference(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: s
     )
 
 
-def reference_metrics(asset: trimesh.Trimesh, reference: trimesh.Trimesh, name: str, cfg: EvalConfig) -> dict:
-    """:func:`compare_meshes` with both meshes in an asset's frame (:func:`in_asset_frame`); the shift the reference
-    took (``reference_shift_mm``) and any warning (:func:`turned_reference`) recorded."""
-    a, _ = in_asset_frame(asset)
-    ref, shift = in_asset_frame(reference)
-    metrics = compare_meshes(a, ref, cfg)
-    metrics["reference_shift_mm"] = [round(1000 * float(v), 3) for v in shift]
+def reference_metrics(
+    asset: trimesh.Trimesh,
+    reference: trimesh.Trimesh,
+    name: str,
+    cfg: EvalConfig,
+    asset_from_reference: np.ndarray | None = None,
+) -> dict:
+    """:func:`compare_meshes` of ``asset`` (in its asset frame) and ``reference``: placed by
+    ``asset_from_reference`` (4, 4) where the photos were a capture of it, which knows where it stood (the strict
+    comparison: a reconstruction off its true place measures so), else both with their footprint centres at the
+    origin (:func:`in_asset_frame`; the reference's shift is recorded as ``reference_shift_mm``). ``frame`` says
+    which; a warning (:func:`turned_reference`) where the reference seems turned."""
+    if asset_from_reference is not None:
+        a, ref = asset, reference.copy()
+        ref.apply_transform(np.asarray(asset_from_reference, float))
+        metrics = compare_meshes(a, ref, cfg)
+        metrics["frame"] = "the capture's placement of the reference"
+    else:
+        a, _ = in_asset_frame(asset)
+        ref, shift = in_asset_frame(reference)
+        metrics = compare_meshes(a, ref, cfg)
+        metrics["frame"] = "footprint centres at the origin"
+        metrics["reference_shift_mm"] = [round(1000 * float(v), 3) for v in shift]
     if (warning := turned_reference(a, ref, name)) is not None:
         metrics["warnings"] = [warning]
     return metrics
+
+
+def capture_placement(asset_dir: Path) -> np.ndarray | None:
+    """(4, 4) pose of the captured mesh in the asset's frame, where the asset was reconstructed from a
+    `reconstruct capture` photo set (``asset.json``: ``reconstruction.capture_asset_from_object``), else None."""
+    record = Path(asset_dir) / "asset.json"
+    if not record.is_file():
+        return None
+    from graspkit.files import read_json
+
+    placed = (read_json(record, "asset record").get("reconstruction") or {}).get("capture_asset_from_object")
+    m = np.asarray(placed, float) if placed is not None else None
+    return m if m is not None and m.shape == (4, 4) and np.isfinite(m).all() else None
 
 
 def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: EvalConfig = EvalConfig()) -> dict:
@@ -213,7 +242,7 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
     the origin, bottom at z = 0; see :func:`in_asset_frame`); write JSON to ``out`` if given."""
     asset, ref = load_mesh(asset_mesh_path(asset_dir)), load_mesh(Path(reference))
     check_reference_units(ref, reference, float(np.max(asset.extents)))
-    metrics = reference_metrics(asset, ref, Path(reference).name, cfg)
+    metrics = reference_metrics(asset, ref, Path(reference).name, cfg, capture_placement(asset_dir))
     metrics["asset"] = Path(asset_dir).name
     metrics["reference"] = Path(reference).name
     if out is not None:

@@ -414,13 +414,17 @@ def _reconstruct(
     textured.vertices = textured.vertices - origin
     facts = _facts(cfg, sets, surface, textured, colour, times)
     facts["reconstruction"]["origin_on_board_mm"] = [round(1000 * float(v), 2) for v in origin]
+    placed = _capture_placement(Path(photos))
+    if placed is not None:  # a capture's photos: where its mesh stood, for comparing it in its true place
+        placed[:3, 3] -= origin
+        facts["reconstruction"]["capture_asset_from_object"] = np.round(placed, 9).tolist()
     steps = _steps(cfg, photos, out, known_poses, board, sets, surface, textured)
     steps.append(
         "Frame: z up, the origin at the footprint's centre on the board plane; it stood at "
         f"({1000 * origin[0]:.1f}, {1000 * origin[1]:.1f}) mm from the board's centre."
     )
     if reference is not None:
-        steps.append(_compare_to_reference(surface.solid, Path(reference), facts))
+        steps.append(_compare_to_reference(surface.solid, Path(reference), facts, placed))
     say("collision hulls (CoACD), resting pose and the asset folder ...")
     _write(cfg, sets, surface, textured, facts, steps, out)
     written = json.loads((out / "asset.json").read_text())  # the asset step may add warnings (its hulls)
@@ -784,13 +788,26 @@ def _underside_step(cfg: ReconstructConfig, second: _Photos, surface: _Surface) 
     )
 
 
-def _compare_to_reference(solid, reference: Path, facts: dict) -> str:
-    """Record the surface's quality against ``reference`` in ``facts``; returns the README line."""
+def _capture_placement(photos: Path) -> np.ndarray | None:
+    """The world_from_object (4, 4) of a `reconstruct capture` photo set (its ``cameras.json``), else None."""
+    record = photos / "cameras.json"
+    if not record.is_file():
+        return None
+    try:
+        m = np.asarray(json.loads(record.read_text()).get("world_from_object"), float)
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+    return m if m.shape == (4, 4) and np.isfinite(m).all() else None
+
+
+def _compare_to_reference(solid, reference: Path, facts: dict, placed: np.ndarray | None) -> str:
+    """Record the surface's quality against ``reference`` in ``facts`` (placed by ``placed``, the capture's
+    pose of it in the asset's frame, when known); returns the README line."""
     from graspkit.meshes import load_mesh
     from reconstruct.evaluate import EvalConfig, reference_metrics
 
     ref = load_mesh(reference)
-    metrics = reference_metrics(solid, ref, reference.name, EvalConfig())
+    metrics = reference_metrics(solid, ref, reference.name, EvalConfig(), placed)
     warnings = metrics.pop("warnings", [])
     facts["quality_vs_reference"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}
     if warnings:

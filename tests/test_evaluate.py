@@ -172,6 +172,7 @@ def test_a_reference_anywhere_is_measured_in_the_assets_frame_and_a_turned_one_i
         figures.append(json.loads(out.read_text()))
     assert figures[0]["chamfer_mm"] < 0.01
     assert figures[0]["fscore_2mm"] == 1.0
+    assert figures[1]["frame"] == "footprint centres at the origin"  # no capture knows where it stood
     assert figures[1]["chamfer_mm"] == pytest.approx(figures[0]["chamfer_mm"], abs=1e-6)
     assert figures[1]["reference_shift_mm"][:2] != pytest.approx(figures[0]["reference_shift_mm"][:2], abs=1.0)
     assert main(["evaluate", str(assets.ROOT / "handset"), "--reference", str(tmp_path / "turned.stl")]) == 0

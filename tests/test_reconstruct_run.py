@@ -221,9 +221,16 @@ def test_an_object_standing_off_the_boards_centre_gets_its_origin_at_its_footpri
     assert np.abs((lo[:2] + hi[:2]) / 2).max() < 1e-6  # the footprint centre is the origin
     assert abs(lo[2]) < 1e-6
     q = facts["quality_vs_reference"]
+    assert q["frame"] == "the capture's placement of the reference"  # where the cola truly stood
     assert q["chamfer_mm"] < 1.0  # 40 mm off before the frame
     assert q["fscore_2mm"] > 0.9
     assert "stood at (" in (out / "README.md").read_text()
+    # `reconstruct evaluate` of the asset places the reference as the capture did, from asset.json
+    metrics = tmp_path / "m.json"
+    assert cli(["evaluate", str(out), "--reference", str(ref), "--out", str(metrics)]) == 0
+    again = json.loads(metrics.read_text())
+    assert again["frame"] == q["frame"]
+    assert again["chamfer_mm"] == pytest.approx(q["chamfer_mm"], abs=0.01)
 
 
 def trimesh_bounds(path):
