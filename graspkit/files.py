@@ -129,13 +129,15 @@ def job_lock(folder: Path, command: str, resumes: str, lock: Path | None = None)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except BlockingIOError:
         holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
         os.close(fd)
         who = f" (process {holder})" if holder.isdigit() else ""
         raise UserError(
             f"another {command} job{who} is writing {folder}; let it finish or stop it, then {resumes}"
         ) from None
+    except OSError:  # a file system without locks (some NFS mounts): the job runs unguarded, as before
+        pass
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
