@@ -46,9 +46,9 @@ if TYPE_CHECKING:
     from reconstruct.sfm import BoardAdjustment, BoardAlignment, SfmResult
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+MIN_VIEWS = 12  # photos a set needs at least (`run` refuses fewer; `capture` says so)
 # Photo formats the pipeline does not read (it takes JPEG and PNG, with their EXIF): named, never silently left
 # out (phones export HEIC; cameras raw files).
-MIN_VIEWS = 12  # photos a set needs at least (`run` refuses fewer; `capture` says so)
 OTHER_PHOTO_SUFFIXES = (".heic", ".heif", ".avif", ".webp", ".tif", ".tiff", ".bmp", ".dng", ".cr2", ".nef", ".arw")
 
 
@@ -408,7 +408,7 @@ def _reconstruct(
     textured = _texture(cfg, sets, surface)
     times["texture_s"] = time.perf_counter() - t
     # The asset's origin at its footprint centre, as every asset's: the object may have stood anywhere on the
-    # board, and scenes place an object by its origin (one 5 cm off the board's centre fell 5 cm off its spot).
+    # board, and scenes take an object's origin for its footprint's centre (scenegen.layout's bounding spheres).
     origin = footprint_shift(surface.solid)
     surface.solid.apply_translation(-origin)
     textured.vertices = textured.vertices - origin
