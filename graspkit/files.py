@@ -95,11 +95,17 @@ def check_output_dir(out: Path, flag: str = "--out", overwrite: bool = False) ->
     return out
 
 
-def replace_dir(tmp: Path, out: Path, marker: bool = True) -> None:
+def replace_dir(tmp: Path, out: Path, marker: bool = True, replace: bool = True) -> None:
     """Move the finished folder ``tmp`` to ``out``; an old ``out`` is removed only once the new one is
     in place, and comes back if the move fails. ``marker``: write :data:`MARKER` into it first (an
-    asset folder goes without: its ``asset.json`` marks it)."""
+    asset folder goes without: its ``asset.json`` marks it). ``replace`` False: an ``out`` that holds files
+    now (another job wrote it since the check before the work) stays, and this is a one-line error."""
     tmp, out = Path(tmp), Path(out)
+    if not replace and out.is_dir() and any(out.iterdir()):
+        raise UserError(
+            f"{out} was written by another job while this one ran; it is left as it is and this result was not "
+            "kept: rerun with another --out (or --overwrite to replace it)"
+        )
     if marker:
         (tmp / MARKER).write_text("written by graspkit; --overwrite may replace this folder\n")
     os.chmod(tmp, 0o755)  # mkdtemp makes it 0700
@@ -147,7 +153,7 @@ def job_lock(folder: Path, command: str, resumes: str, lock: Path | None = None)
 
 
 @contextlib.contextmanager
-def staged_dir(out: Path, marker: bool = True) -> Iterator[Path]:
+def staged_dir(out: Path, marker: bool = True, replace: bool = True) -> Iterator[Path]:
     """Yield a new temporary folder beside ``out``; on success it becomes ``out`` (:func:`replace_dir`: an
     old ``out`` goes only once the new one is in place), on any error it is removed. No checks of ``out``
     (:func:`graspkit.provenance.atomic_output_dir` checks first)."""
@@ -156,7 +162,7 @@ def staged_dir(out: Path, marker: bool = True) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.absolute().parent))
     try:
         yield tmp
-        replace_dir(tmp, out, marker=marker)
+        replace_dir(tmp, out, marker=marker, replace=replace)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

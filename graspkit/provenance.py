@@ -139,5 +139,5 @@ def atomic_output_dir(out: Path, overwrite: bool = False) -> Iterator[Path]:
     from graspkit.files import check_output_dir, staged_dir
 
     out = check_output_dir(Path(out), overwrite=overwrite)
-    with staged_dir(out) as tmp:
+    with staged_dir(out, replace=overwrite) as tmp:  # a folder another job filled meanwhile stays, unless asked
         yield tmp

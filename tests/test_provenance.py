@@ -101,3 +101,28 @@ def test_image_reads_from_threads_leave_stderr_where_it_was(tmp_path):
         assert all(im.shape == (8, 8, 3) for im in pool.map(lambda _: imread(tmp_path / "a.png"), range(2000)))
     after = os.fstat(2)
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+
+
+def test_a_folder_another_job_filled_meanwhile_is_not_overwritten(tmp_path: Path):
+    """Two jobs with one new --out both passed the check before their work; the later rename replaced the
+    earlier result although neither was given --overwrite."""
+    from graspkit.errors import UserError
+    from graspkit.files import MARKER
+    from graspkit.provenance import atomic_output_dir
+
+    out = tmp_path / "r"
+
+    def race() -> None:
+        with atomic_output_dir(out) as tmp:
+            (tmp / "a.txt").write_text("mine")
+            out.mkdir()  # the other job finishes first
+            (out / "b.txt").write_text("theirs")
+            (out / MARKER).write_text("written by graspkit\n")
+
+    with pytest.raises(UserError, match="written by another job while this one ran; it is left as it is"):
+        race()
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "b.txt"])
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no temporary folder left
+    with atomic_output_dir(out, overwrite=True) as tmp:  # asked for: replaced
+        (tmp / "a.txt").write_text("mine")
+    assert (out / "a.txt").read_text() == "mine"
