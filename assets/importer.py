@@ -560,5 +560,6 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         extra_facts=facts,
         license_text=cfg.license or None,
         hulls=hulls,
+        replace=overwrite,
     )
     return out

@@ -298,8 +298,10 @@ def write_asset(
     license_text: str | None = None,
     extra_files: dict[str, dict] | None = None,
     hulls: list[trimesh.Trimesh] | None = None,
+    replace: bool = True,
 ) -> Path:
     """Write the asset folder ``out_dir`` (replaced atomically). Returns the path of ``<name>.xml``.
+    ``replace`` False (no --overwrite): a folder another job filled meanwhile stays, and this is an error.
 
     ``visual_parts``: (mesh name, vertices (V, 3), faces (F, 3), uv (V, 2), material name);
     ``extra_files``: file name -> JSON content, written beside ``asset.json`` (e.g. a run's ``timing.json``);
@@ -309,7 +311,7 @@ def write_asset(
     if not watertight.is_watertight:
         raise ValueError(f"{spec.name}: the mesh for mass, inertia and collision must be watertight")
     out_dir = Path(out_dir)
-    with staged_dir(out_dir, marker=False) as tmp:  # the old folder goes only once the new one is in place
+    with staged_dir(out_dir, marker=False, replace=replace) as tmp:  # the old folder goes once the new is in place
         meshes = tmp / "meshes"
         meshes.mkdir()
         textured = {}

@@ -426,7 +426,7 @@ def _reconstruct(
     if reference is not None:
         steps.append(_compare_to_reference(surface.solid, Path(reference), facts, placed))
     say("collision hulls (CoACD), resting pose and the asset folder ...")
-    _write(cfg, sets, surface, textured, facts, steps, out)
+    _write(cfg, sets, surface, textured, facts, steps, out, replace=overwrite)
     written = json.loads((out / "asset.json").read_text())  # the asset step may add warnings (its hulls)
     if written.get("warnings"):
         facts["warnings"] = written["warnings"]
@@ -819,7 +819,9 @@ def _compare_to_reference(solid, reference: Path, facts: dict, placed: np.ndarra
     )
 
 
-def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, facts, steps, out: Path) -> None:
+def _write(
+    cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textured, facts, steps, out: Path, replace: bool
+) -> None:
     """The asset folder (atomically, by assets.mjcf.write_asset): meshes, hulls, MJCF, README, asset.json."""
     from assets.mjcf import AssetSpec, Material, write_asset
 
@@ -853,4 +855,5 @@ def _write(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
         # The stage times differ from run to run: beside asset.json, which the same photos make the same.
         extra_facts={**facts, "reconstruction": {k: v for k, v in facts["reconstruction"].items() if k != "seconds"}},
         extra_files={"timing.json": {"seconds": facts["reconstruction"]["seconds"]}},
+        replace=replace,
     )
