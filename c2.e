@@ -1,1 +1,0 @@
-/dev/fd/3: line 170: scenegen: command not found
