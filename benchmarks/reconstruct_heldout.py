@@ -5,7 +5,8 @@ them. Measure a change on them only once it is chosen, and report them beside th
     python benchmarks/reconstruct_accuracy.py --library data/heldout
 
 A jar with a checker print (a repeating pattern in two directions), a box with horizontal stripes (along the
-stereo pairs' epipolar lines) and a speckled ball. Deterministic: the same command gives the same files.
+stereo pairs' epipolar lines), a speckled ball, and since 2026-12-23 a tin with horizontal bands and a carton
+printed in rows with plain margins. Deterministic: the same command gives the same files.
 """
 
 from __future__ import annotations
@@ -35,6 +36,29 @@ def _hstripes(size=1024, period=56) -> np.ndarray:
     return img
 
 
+def _bands(rng, size=1024) -> np.ndarray:
+    """Horizontal bands of random heights (8-60 px) and colours: a label printed in rows."""
+    img = np.empty((size, size, 3), np.uint8)
+    y = 0
+    while y < size:
+        h = int(rng.integers(8, 61))
+        img[y : y + h] = rng.integers(20, 236, 3)
+        y += h
+    return img
+
+
+def _text_rows(rng, size=1024) -> np.ndarray:
+    """Rows of dark dashes of random lengths on a light print, like lines of text, with plain margins."""
+    img = np.full((size, size, 3), 225, np.uint8)
+    for y in range(60, size - 60, 36):
+        x = int(rng.integers(40, 120))
+        while x < size - 60:
+            w = int(rng.integers(10, 90))
+            img[y : y + 16, x : x + w] = rng.integers(10, 90, 3)
+            x += w + int(rng.integers(8, 30))
+    return img
+
+
 def objects(rng: np.random.Generator) -> dict:
     """name -> (mesh, uv, texture BGR, Kd, Ks, Ns, density, what it stands for), as reconstruct_objects.objects."""
     jar = _on_board(trimesh.creation.cylinder(radius=0.040, height=0.100, sections=96))
@@ -44,7 +68,7 @@ def objects(rng: np.random.Generator) -> dict:
         [np.arctan2(ball.vertices[:, 1], ball.vertices[:, 0]) / (2 * np.pi) + 0.5, ball.vertices[:, 2] / 0.06]
     )
     white, ks, ns = (1, 1, 1), 0.1, 50
-    return {
+    out = {
         "jar_checker": (jar, _cylinder_uv(jar.vertices, 0.1), _checker(), white, ks, ns, 600, "checker print, round"),
         "box_hstripes": (
             box,
@@ -58,6 +82,21 @@ def objects(rng: np.random.Generator) -> dict:
         ),
         "ball_speckled": (ball, ball_uv, _noise(rng, cell=6), white, ks, ns, 300, "speckled ball"),
     }
+    # Added 2026-12-23, drawn after the ball's noise so that the first three stay the same files.
+    tin = _on_board(trimesh.creation.cylinder(radius=0.032, height=0.105, sections=96))
+    out["tin_bands"] = (tin, _cylinder_uv(tin.vertices, 0.105), _bands(rng), white, ks, ns, 700, "horizontal bands")
+    carton = _on_board(trimesh.creation.box((0.09, 0.04, 0.13)))
+    out["carton_text"] = (
+        carton,
+        _box_uv(carton.vertices, (0.09, 0.04, 0.13)),
+        _text_rows(rng),
+        white,
+        ks,
+        ns,
+        300,
+        "rows of print, plain margins",
+    )
+    return out
 
 
 def main() -> None:
