@@ -115,8 +115,7 @@ def obj_materials(obj: Path) -> dict[str, dict]:
             elif name is None or len(words) < 2:
                 continue
             elif words[0] == "map_Kd":
-                image = Path(words[-1])  # options (-s, -o ...) come before the file name
-                out[name]["map_Kd"] = image if image.is_absolute() else (mtl.parent / image).resolve()
+                out[name]["map_Kd"] = _map_file(row.strip(), mtl.parent)
             elif words[0] in ("Kd", "Ks", "Ns"):
                 try:
                     values = [float(w) for w in words[1:4]]
@@ -124,6 +123,22 @@ def obj_materials(obj: Path) -> dict[str, dict]:
                     continue
                 out[name][words[0]] = values[0] if words[0] == "Ns" else values
     return out
+
+
+def _map_file(row: str, folder: Path) -> Path:
+    """The image a ``map_Kd`` line names, resolved against ``folder``. Options (-s, -o ...) come before the file
+    name, and exporters (Blender) write a name with spaces as it is: the longest tail of the line that is a file,
+    else its last word."""
+    import re
+
+    starts = [m.start() for m in re.finditer(r"\S+", row)][1:]
+    for at in starts:
+        tail = Path(row[at:])
+        image = tail if tail.is_absolute() else folder / tail
+        if image.is_file():
+            return image.resolve()
+    last = Path(row[starts[-1] :])
+    return last if last.is_absolute() else (folder / last).resolve()
 
 
 def check_obj_files(obj: Path) -> None:

@@ -74,6 +74,27 @@ def test_units_up_axis_texture_and_footprint(library):
     assert bottle.extents[2] == pytest.approx(0.15, abs=1e-3)  # stands on its base
 
 
+def test_a_texture_whose_name_has_spaces_is_found(tmp_path):
+    """Blender writes ``map_Kd`` names with spaces as they are (after any options): the importer took the last word."""
+    import cv2
+    import numpy as np
+    import trimesh
+
+    box = trimesh.creation.box((0.06, 0.04, 0.03))
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[:, :32] = (40, 200, 30)
+    folder = tmp_path / "my exports"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "Material Base Color.png"), img)
+    uv = (box.vertices[:, :2] - box.vertices[:, :2].min(0)) / np.ptp(box.vertices[:, :2], axis=0)
+    obj = makers.write_obj_mtl(
+        folder / "soap box.obj", "mat", box.vertices, uv, box.faces, "-s 1 1 1 Material Base Color.png"
+    )
+    assert assets_main(["import", str(obj), "--name", "soapbox", "--out", str(tmp_path / "lib" / "soapbox")]) == 0
+    written = cv2.imread(str(tmp_path / "lib" / "soapbox" / "meshes" / "soapbox.png"))
+    assert written is not None and np.array_equal(written, img)
+
+
 @pytest.mark.parametrize(
     ("case", "extra", "message"),
     [
