@@ -92,7 +92,8 @@ def test_a_texture_whose_name_has_spaces_is_found(tmp_path):
     )
     assert assets_main(["import", str(obj), "--name", "soapbox", "--out", str(tmp_path / "lib" / "soapbox")]) == 0
     written = cv2.imread(str(tmp_path / "lib" / "soapbox" / "meshes" / "soapbox.png"))
-    assert written is not None and np.array_equal(written, img)
+    assert written is not None
+    assert np.array_equal(written, img)
 
 
 @pytest.mark.parametrize(
