@@ -126,6 +126,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
         help="DenseConfig.agree_maps for every run (the multi-view depth check; default: the pipeline's own)",
     )
     ap.add_argument("--dense", default="", help="other DenseConfig fields for every run, e.g. contrast_sigma=15")
+    ap.add_argument("--hull", default="", help="other HullConfig fields for every run, e.g. snap_radius=0.002")
     args = ap.parse_args()
     from graspkit.provenance import provenance
 
@@ -140,6 +141,14 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
 
         try:
             run_cfg = dataclasses.replace(run_cfg, dense=with_changes(run_cfg.dense, args.dense))
+        except UserError as exc:
+            ap.error(str(exc))
+    if args.hull:  # e.g. snap_radius=0.002
+        from graspkit.errors import UserError
+        from reconstruct.dense import with_changes
+
+        try:
+            run_cfg = dataclasses.replace(run_cfg, hull=with_changes(run_cfg.hull, args.hull, "--hull"))
         except UserError as exc:
             ap.error(str(exc))
     if args.library is not None:
@@ -158,7 +167,11 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
             "realistic": args.realistic,
             "turned_over": {"objects": args.turned_over, "seed": 3, "yaw_deg": 35.0, "offset_m": [0.015, -0.01]},
         },
-        "run": {"agree_maps": run_cfg.dense.agree_maps, "dense": dataclasses.asdict(run_cfg.dense)},
+        "run": {
+            "agree_maps": run_cfg.dense.agree_maps,
+            "dense": dataclasses.asdict(run_cfg.dense),
+            "hull": dataclasses.asdict(run_cfg.hull),
+        },
         "objects": {},
     }
     pictures = []

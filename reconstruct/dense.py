@@ -54,9 +54,10 @@ class DenseConfig:
     pair_gain: bool = False
 
 
-def with_changes(cfg: DenseConfig, text: str) -> DenseConfig:
-    """``cfg`` with the fields of ``text`` ("contrast_sigma=15,pair_gain=true") changed: what the benchmarks'
-    ``--dense`` takes. An unknown field or a value of the wrong kind is a one-line error."""
+def with_changes(cfg, text: str, flag: str = "--dense"):
+    """``cfg`` (a config dataclass: DenseConfig, HullConfig) with the fields of ``text`` ("contrast_sigma=15,
+    pair_gain=true") changed: what the benchmarks' ``--dense`` and ``--hull`` take. An unknown field or a value
+    of the wrong kind is a one-line error naming ``flag``."""
     import dataclasses
 
     from graspkit.errors import UserError
@@ -65,19 +66,19 @@ def with_changes(cfg: DenseConfig, text: str) -> DenseConfig:
     for item in filter(None, text.split(",")):
         key, _, value = item.partition("=")
         if key not in {f.name for f in dataclasses.fields(cfg)} or not value:
-            raise UserError(f"--dense {item!r}: give FIELD=VALUE with a DenseConfig field")
+            raise UserError(f"{flag} {item!r}: give FIELD=VALUE with a {type(cfg).__name__} field")
         kind = type(getattr(cfg, key))
         if kind is bool:
             if value.lower() not in ("true", "false", "1", "0"):
-                raise UserError(f"--dense {item!r}: {key} is true or false")
+                raise UserError(f"{flag} {item!r}: {key} is true or false")
             changes[key] = value.lower() in ("true", "1")
         elif kind in (int, float):
             try:
                 changes[key] = kind(value)
             except ValueError:
-                raise UserError(f"--dense {item!r}: {key} is a number ({kind.__name__})") from None
+                raise UserError(f"{flag} {item!r}: {key} is a number ({kind.__name__})") from None
         else:
-            raise UserError(f"--dense {item!r}: {key} cannot be set from the command line")
+            raise UserError(f"{flag} {item!r}: {key} cannot be set from the command line")
     return dataclasses.replace(cfg, **changes)
 
 

@@ -106,6 +106,14 @@ class HullConfig:
     # handset F@2 0.969 -> 0.972, 11.4 -> 7.6 deg.
     taubin: int = 10
     max_voxels: int = 20_000_000
+    # Free space stops ``free_margin`` in front of the stereo surface, so where stereo carved the object its hull
+    # stands up to that far proud (boxes of the benchmark: the stereo a median 0.4-0.5 mm inside their meshes,
+    # volume +5.5-10%). Each vertex with ``snap_points`` or more confirmed stereo points within ``snap_radius``
+    # moves along its normal by their median offset (at most free_margin + voxel); the offsets are then averaged
+    # over ``snap_spread`` rings of neighbours so that the mesh does not step where support ends. 0: off.
+    snap_radius: float = 0.003
+    snap_points: int = 6
+    snap_spread: int = 3
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -624,3 +632,41 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
         trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=cfg.taubin)
         mesh.vertices[cap, 2] = 0.0
     return mesh, used
+
+
+def snap_to_stereo(mesh: trimesh.Trimesh, points: np.ndarray, cfg: HullConfig) -> tuple[trimesh.Trimesh, dict]:
+    """``mesh`` (the carved hull, metres) with the vertices that confirmed stereo ``points`` (N, 3) support moved
+    onto them along their normals (see ``HullConfig.snap_radius``), and what moved. The cap on the board plane
+    stays on it."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    facts = {"vertices": len(mesh.vertices), "supported": 0, "median_offset_mm": None}
+    if cfg.snap_radius <= 0 or len(points) < cfg.snap_points:
+        return mesh, facts
+    v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    near = cKDTree(points).query_ball_point(v, cfg.snap_radius)
+    offset, ok = np.zeros(len(v)), np.zeros(len(v), bool)
+    for i, idx in enumerate(near):
+        if len(idx) >= cfg.snap_points:
+            offset[i] = np.median((points[idx] - v[i]) @ n[i])
+            ok[i] = True
+    bound = cfg.free_margin + cfg.voxel
+    offset = np.clip(offset, -bound, bound)
+    # Spread: each ring averages a vertex's offset with its neighbours' (unsupported ones count as 0).
+    from scipy import sparse
+
+    e = np.asarray(mesh.edges_unique)
+    ring = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (len(v),) * 2)
+    ring = (ring + sparse.identity(len(v))).tocsr()
+    ring = sparse.diags(1.0 / np.asarray(ring.sum(axis=1)).ravel()) @ ring
+    for _ in range(cfg.snap_spread):
+        offset = ring @ offset
+    cap = np.abs(v[:, 2]) < 1e-9
+    moved = v + offset[:, None] * n
+    moved[cap, 2] = 0.0
+    moved[:, 2] = np.maximum(moved[:, 2], 0.0)
+    out = trimesh.Trimesh(moved, np.asarray(mesh.faces), process=False)
+    facts["supported"] = int(ok.sum())
+    facts["median_offset_mm"] = round(1000 * float(np.median(offset[ok])), 3) if ok.any() else None
+    return out, facts

@@ -487,6 +487,7 @@ class _Surface:
     height: object = None  # reconstruct.sides height/turn refinement of the second set, if any
     agreement: dict | None = None  # the solid against the stereo surfaces (reconstruct.evaluate.stereo_agreement)
     board_hull: list | None = None  # per set: the print hull's core, the stereo's cover of it, whether it was used
+    snap: dict | None = None  # the hull's vertices moved onto the confirmed stereo (reconstruct.hull.snap_to_stereo)
 
 
 def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
@@ -522,7 +523,15 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     from reconstruct.clean import finish, object_part
     from reconstruct.dense import agreeing, fuse
     from reconstruct.evaluate import stereo_agreement
-    from reconstruct.hull import PhotoSet, board_hull, carve_sets, seeds_from_others, set_silhouettes, stereo_cover
+    from reconstruct.hull import (
+        PhotoSet,
+        board_hull,
+        carve_sets,
+        seeds_from_others,
+        set_silhouettes,
+        snap_to_stereo,
+        stereo_cover,
+    )
 
     photo_sets, prints, board_facts = [], [], []
     for ph, depths in zip(sets, stereo, strict=True):
@@ -574,15 +583,17 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
             for k, ps in enumerate(photo_sets)
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
+    confirmed_points = np.concatenate([ps.world_points(confirmed=True) for ps in photo_sets])
+    hull, snap = snap_to_stereo(hull, confirmed_points, cfg.hull)
     solid = finish(hull, cfg.clean)
     # Off the surface: what the views confirm. Support: any depth (the confirmed ones alone left 63% of the
     # two-set cola's good mesh "unsupported", over the 60% bound).
     agreement = stereo_agreement(
-        np.concatenate([ps.world_points(confirmed=True) for ps in photo_sets]),
+        confirmed_points,
         solid,
         support=np.concatenate([ps.world_points() for ps in photo_sets]),
     )
-    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts)
+    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap)
 
 
 def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
@@ -695,6 +706,7 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
             "texture_seen_fraction": round(textured.seen_fraction, 4),
             "surface_check": surface.agreement,
             "board_hull": surface.board_hull,
+            "stereo_snap": surface.snap,
         },
         "reconstruct_config": to_jsonable(cfg),  # the resolved ReconstructConfig the run used
     }

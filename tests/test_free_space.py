@@ -80,3 +80,34 @@ def test_a_false_match_behind_a_held_surface_does_not_carve_it():
     # Without the stop the two agreeing false maps dig a pocket into the front face; with it, they cannot.
     assert carved < right - 0.03 * 0.06**3
     assert kept == pytest.approx(right, rel=0.01)
+
+
+def test_the_hull_moves_onto_the_stereo_that_supports_it_and_nowhere_else():
+    """A hull 0.8 mm proud of a box (where free space stopped short), stereo points on two of its walls: those
+    walls move onto them, the unsupported ones stay, the cap stays on the board; no points, no change."""
+    from reconstruct.hull import snap_to_stereo
+
+    box = trimesh.creation.box((0.06, 0.04, 0.08))
+    box.apply_translation([0, 0, 0.04])
+    hull = trimesh.creation.box((0.0616, 0.0416, 0.0808)).subdivide_to_size(0.002)
+    hull.apply_translation([0, 0, 0.0404])
+    hull.vertices[np.abs(hull.vertices[:, 2]) < 1e-6, 2] = 0.0
+    rng = np.random.default_rng(0)
+    walls = np.c_[rng.uniform(-0.03, 0.03, 4000), rng.uniform(-0.02, 0.02, 4000), rng.uniform(0.005, 0.075, 4000)]
+    walls[:2000, 1], walls[2000:, 0] = 0.02, 0.03  # the +y and +x walls
+    walls += rng.normal(0, 0.0002, walls.shape)  # stereo's noise
+    cfg = HullConfig()
+    moved, facts = snap_to_stereo(hull, walls, cfg)
+    assert facts["supported"] > 0
+    assert facts["median_offset_mm"] < -0.3, facts
+    v = moved.vertices
+    middle = (np.abs(v[:, 2] - 0.04) < 0.02) & (np.abs(v[:, 0]) < 0.02)  # of the +y wall, away from its edges
+    assert np.abs(v[middle & (v[:, 1] > 0.01), 1] - 0.02).max() < 3e-4
+    middle = (np.abs(v[:, 2] - 0.04) < 0.02) & (np.abs(v[:, 1]) < 0.01)  # of the +x wall
+    assert np.abs(v[middle & (v[:, 0] > 0.02), 0] - 0.03).max() < 3e-4
+    assert v[:, 1].min() == pytest.approx(-0.0208, abs=1e-6)  # the -y wall had no stereo: it stays
+    assert v[:, 2].min() == 0.0
+    assert moved.is_watertight
+    same, none = snap_to_stereo(hull, walls[:5], cfg)
+    assert none["supported"] == 0
+    assert np.array_equal(same.vertices, hull.vertices)
