@@ -72,7 +72,8 @@ def main() -> None:
                 steal0, cpu0, t0 = _steal_s(), _cpu_s(), time.perf_counter()
                 build_dataset(cfg, Path(tmp) / "ds", workers=workers)
                 wall = time.perf_counter() - t0
-                cpu, steal = _cpu_s() - cpu0, _steal_s() - steal0
+                cpu, steal1 = _cpu_s() - cpu0, _steal_s()
+            steal = None if steal0 is None or steal1 is None else steal1 - steal0
             runs.append(
                 {
                     "workers": workers,
