@@ -135,22 +135,15 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
     run_cfg = ReconstructConfig(name="x")
     if args.agree_maps is not None:
         run_cfg = dataclasses.replace(run_cfg, dense=dataclasses.replace(run_cfg.dense, agree_maps=args.agree_maps))
-    if args.dense:  # e.g. contrast_sigma=15,contrast_floor=4
-        from graspkit.errors import UserError
-        from reconstruct.dense import with_changes
+    from reconstruct.dense import with_changes
 
+    # --dense contrast_sigma=15,contrast_floor=4 / --hull snap_radius=0.003: other fields of those configs
+    for part, text in (("dense", args.dense), ("hull", args.hull)):
         try:
-            run_cfg = dataclasses.replace(run_cfg, dense=with_changes(run_cfg.dense, args.dense))
+            changed = with_changes(getattr(run_cfg, part), text, f"--{part}")
         except UserError as exc:
             ap.error(str(exc))
-    if args.hull:  # e.g. snap_radius=0.002
-        from graspkit.errors import UserError
-        from reconstruct.dense import with_changes
-
-        try:
-            run_cfg = dataclasses.replace(run_cfg, hull=with_changes(run_cfg.hull, args.hull, "--hull"))
-        except UserError as exc:
-            ap.error(str(exc))
+        run_cfg = dataclasses.replace(run_cfg, **{part: changed})
     if args.library is not None:
         if args.objects == "cola,handset":
             args.objects = ",".join(sorted(p.name for p in args.library.iterdir() if (p / "object.json").is_file()))
