@@ -50,6 +50,8 @@ class RunConfig:
 
         if not self.objects:
             raise UserError("--objects needs at least one name")
+        if len(set(self.objects)) != len(self.objects):
+            raise UserError("an object is named twice in --objects; name each once (--trials sets how many a class)")
         assets.check_names(self.objects, "--objects")
         assets.check_names(self.distractors, "--distractors")
         if self.trials < 1:

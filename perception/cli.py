@@ -71,7 +71,13 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval-grasp", help="grasp accuracy (IoU > 0.25, angle < 30 deg) on a split")
     e.add_argument("--data", required=True, type=Path, help="a split folder, e.g. data/v1/test")
     e.add_argument("--weights", type=Path, default=None, help="weights (default: the shipped improved model)")
-    e.add_argument("--depth", default="noisy", choices=("noisy", "perfect"))
+    e.add_argument(
+        "--source",
+        default="generated",
+        choices=("generated", "cornell", "jacquard"),
+        help="a scenegen split (default), or a Cornell / Jacquard folder scored whole",
+    )
+    e.add_argument("--depth", default=None, choices=("noisy", "perfect"), help="scenegen splits: default noisy")
     e.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     return p
@@ -129,13 +135,18 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from perception.grasp_data import check_rectangles, generated_split
+    from perception.grasp_data import check_rectangles, cornell, generated_split, jacquard
     from perception.inference import load_grasp_net
     from perception.train_grasp import evaluate
 
     _check_eval(args)
     weights = weights_or_shipped(args.weights, "grasp", "--weights")
-    files = generated_split(args.data, args.depth)
+    if args.source == "generated":
+        files = generated_split(args.data, args.depth or "noisy")
+    elif args.depth is not None:
+        raise UserError(f"--depth is for scenegen splits; a {args.source.title()} folder has one depth an image")
+    else:
+        files = cornell(args.data) if args.source == "cornell" else jacquard(args.data)
     check_rectangles(files, str(args.data), "score")
     model = load_grasp_net(weights)
     net = (
@@ -143,7 +154,12 @@ def _eval(args: argparse.Namespace) -> int:
         if Path(weights).with_suffix(".json").exists()
         else {}
     )
-    metrics = {"weights": str(weights), "split": str(args.data), **evaluate(model, files, 224, 0.5)}
+    metrics = {
+        "weights": str(weights),
+        "split": str(args.data),
+        "source": args.source,
+        **evaluate(model, files, 224, 0.5),
+    }
     metrics["net"] = net.get("net")
     metrics["provenance"] = provenance({"grasp": weights}, ("torch",))
     return _report(metrics, args.out)
@@ -158,6 +174,11 @@ def _train_detector(args: argparse.Namespace) -> int:
     from perception.solov2 import SOLOv2Config
     from perception.train_detector import TrainDetectorConfig, train_detector
 
+    if not args.paper and (args.width < 8 or args.width % 8 or args.fpn_channels < 32 or args.fpn_channels % 32):
+        raise UserError(
+            f"--width must be a multiple of 8 (the paper: 64) and --fpn-channels a multiple of 32 (GroupNorm; the "
+            f"paper: 256), got {args.width} and {args.fpn_channels}"
+        )
     cfg = TrainDetectorConfig(
         data=str(args.data),
         model=(

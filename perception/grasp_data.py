@@ -109,6 +109,10 @@ def generated_split(split_dir: Path, depth: str = "perfect") -> list[GraspFile]:
     if not files:
         found = ", ".join(str(p) for p in split_folders(split_dir))  # a dataset's root given for a split
         where = f" (here: {found})" if found else ""
+        if not found and next(split_dir.rglob("pcd*cpos.txt"), None) is not None:
+            where = " (this looks like a Cornell folder: pass --source cornell)"
+        elif not found and next(split_dir.rglob("*_grasps.txt"), None) is not None:
+            where = " (this looks like a Jacquard folder: pass --source jacquard)"
         raise UserError(f"{split_dir} has no cornell/NN/pcd*cpos.txt: give a split folder of a scenegen dataset{where}")
     names = {}
     if depth == "noisy":

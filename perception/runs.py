@@ -35,6 +35,26 @@ def resolve_run_bf16(cfg: Any, out: Path) -> Any:
     return dataclasses.replace(cfg, bf16=bf16)
 
 
+def check_training_numbers(cfg: Any) -> None:
+    """The numbers both trainers' configs share (epochs, batch, lr, threads, seed), as the CLI flags name them."""
+    import math
+
+    if cfg.epochs < 1 or cfg.batch < 1:
+        raise UserError(f"--epochs and --batch must be >= 1, got {cfg.epochs} and {cfg.batch}")
+    if not (math.isfinite(cfg.lr) and cfg.lr > 0):
+        raise UserError(f"--lr must be a number > 0, got {cfg.lr}")
+    if cfg.threads < 1:
+        raise UserError(f"--threads must be >= 1 (this machine has {_cpus()} cores), got {cfg.threads}")
+    if not 0 <= cfg.seed < 2**64:  # torch.manual_seed and numpy's seed sequences take 64 bits, >= 0
+        raise UserError(f"--seed must be a whole number from 0 to 2^64 - 1, got {cfg.seed}")
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def split_folders(root: Path) -> list[Path]:
     """The split folders of a dataset folder (those holding a ``coco.json``), in name order; none if it is not one."""
     root = Path(root)
@@ -67,13 +87,26 @@ def check_batches(items: int, batch: int, what: str) -> int:
     return items // batch
 
 
+@contextlib.contextmanager
 def run_lock(out: Path):
-    """The run folder ``out`` (made if new) as this process's while the returned context is held: a second
-    training on the same --out is refused at once (two would overwrite each other's checkpoints)."""
+    """The run folder ``out`` (made if new) as this process's while the context is held: a second training on
+    the same --out is refused at once (two would overwrite each other's checkpoints). A new folder that the run
+    fails in before its first checkpoint is removed (a corrupt image is found only when its batch is read)."""
+    import shutil
+
     from graspkit.files import job_lock
 
-    Path(out).mkdir(parents=True, exist_ok=True)
-    return job_lock(out, "perception training", "rerun the same command to resume")
+    out = Path(out)
+    new, locked = not out.exists(), False
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with job_lock(out, "perception training", "rerun the same command to resume"):
+            locked = True
+            yield
+    except BaseException:
+        if new and locked and not (out / "last.pt").exists():
+            shutil.rmtree(out, ignore_errors=True)
+        raise
 
 
 def open_run(out: Path, cfg: Any) -> Path:

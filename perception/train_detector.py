@@ -32,6 +32,7 @@ from perception.runs import (
     Checkpoint,
     Schedule,
     check_batches,
+    check_training_numbers,
     dataset_split,
     open_run,
     plot_curves,
@@ -74,6 +75,7 @@ class TrainDetectorConfig:
     init: str | None = None  # start from these trained weights (new classes grow the category branch)
 
     def __post_init__(self) -> None:
+        check_training_numbers(self)
         if not 0 < self.zoom[0] <= self.zoom[1] <= 4:
             raise UserError(f"--zoom must be LO,HI with 0 < LO <= HI <= 4, like 0.75,1.33; got {self.zoom}")
 

@@ -33,6 +33,7 @@ from perception.runs import (
     Checkpoint,
     Schedule,
     check_batches,
+    check_training_numbers,
     dataset_split,
     open_run,
     plot_curves,
@@ -74,8 +75,9 @@ class TrainGraspConfig:
             raise UserError(f"--source must be generated, cornell or jacquard, got {self.source!r}")
         if self.depth not in ("noisy", "perfect"):
             raise UserError(f"--depth must be noisy or perfect, got {self.depth!r}")
-        if self.epochs < 1 or self.batch < 1 or self.lr <= 0:
-            raise UserError("--epochs and --batch must be >= 1 and --lr > 0")
+        check_training_numbers(self)
+        if self.net.channels < 1:
+            raise UserError(f"--channels must be >= 1 (GR-ConvNet: 32), got {self.net.channels}")
         if not 0 <= self.decay_epochs <= self.epochs:
             raise UserError(f"--decay-epochs must be from 0 to --epochs ({self.epochs}), got {self.decay_epochs}")
         if self.crop % 4:

@@ -247,6 +247,12 @@ def _no_rects(folder: Path) -> Path:
     return folder
 
 
+def _truncated_rgb(folder: Path) -> Path:
+    """``folder`` (a dataset) with its first training RGB cut short."""
+    truncate(sorted(folder.glob("train/cornell/*/pcd*r.png"))[0])
+    return folder
+
+
 def _no_val(e: Env) -> Path:
     d = _dataset_copy(e)
     shutil.rmtree(d / "val")
@@ -334,6 +340,17 @@ CASES = [
     ("train-det-zoom", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--zoom", "2"], 2, "--zoom must be two numbers", False),
     ("train-det-init-text", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--init", str(e.file("w.safetensors", "x"))], 2, "--init", False),
     ("train-det-init-grasp-net", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--init", str(W / "grasp_improved.safetensors")], 2, "does not hold SOLOv2", False),
+    ("train-grasp-lr-nan", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--lr", "nan"], 2, "--lr must be a number > 0, got nan", False),
+    ("train-grasp-threads-0", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--threads", "0"], 2, "--threads must be >= 1", False),
+    ("train-grasp-channels-0", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--channels", "0"], 2, "--channels must be >= 1", False),
+    ("train-grasp-seed-negative", "perception", lambda e: ["train-grasp", "--data", str(e.data), "--out", str(e.tmp / "run"), "--seed", "-3"], 2, "--seed must be a whole number from 0 to 2^64 - 1", False),
+    ("train-det-seed-2^64", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--seed", str(2**64)], 2, "--seed must be a whole number from 0 to 2^64 - 1", False),
+    ("train-det-epochs-0", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--epochs", "0"], 2, "--epochs and --batch must be >= 1", False),
+    ("train-det-width", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.tmp / "run"), "--width", "0"], 2, "--width must be a multiple of 8", False),
+    # A corrupt image is read only with its batch: the new run folder must not stay behind.
+    ("train-grasp-rgb-truncated", "perception", lambda e: ["train-grasp", "--data", str(_truncated_rgb(_dataset_copy(e))), "--out", str(e.tmp / "run"), "--batch", "1"], 2, "not a readable image", False),
+    ("grasp-cornell-folder", "perception", lambda e: ["eval-grasp", "--data", str(shutil.copytree(e.data / "cornell", e.tmp / "c"))], 2, "this looks like a Cornell folder: pass --source cornell", False),
+    ("grasp-depth-with-cornell", "perception", lambda e: ["eval-grasp", "--data", str(shutil.copytree(e.data / "cornell", e.tmp / "c")), "--source", "cornell", "--depth", "noisy"], 2, "--depth is for scenegen splits", False),
     ("train-det-out-readonly", "perception", lambda e: ["train-detector", "--data", str(e.data), "--out", str(e.readonly() / "run")], 1, "read-only file system", True),
     # scenegen build
     ("build-unknown-object", "scenegen", lambda e: ["build", "--objects", "cola,fork", "--out", str(e.tmp / "s")], 2, "unknown object fork", False),
@@ -374,6 +391,7 @@ CASES = [
     # grasp-eval run
     ("eval-planner-unknown", "grasp-eval", lambda e: ["run", "--planner", "magic", "--out", str(e.tmp / "r")], 2, "unknown planner 'magic'", False),
     ("eval-planner-twice", "grasp-eval", lambda e: ["run", "--planner", "oracle,oracle", "--out", str(e.tmp / "r")], 2, "named twice", False),
+    ("eval-objects-twice", "grasp-eval", lambda e: ["run", "--objects", "cola,cola", "--out", str(e.tmp / "r")], 2, "an object is named twice in --objects", False),
     ("eval-objects-unknown", "grasp-eval", lambda e: ["run", "--objects", "cola,fork", "--out", str(e.tmp / "r")], 2, "unknown object fork in --objects", False),
     ("eval-distractor-unknown", "grasp-eval", lambda e: ["run", "--distractors", "cola,spoon", "--out", str(e.tmp / "r")], 2, "unknown object spoon in --distractors", False),
     ("eval-clutter-high", "grasp-eval", lambda e: ["run", "--clutter", "3,100", "--out", str(e.tmp / "r")], 2, "--clutter must be levels from 0 to 12 like 0,3,6, got 3,100", False),

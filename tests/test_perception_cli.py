@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 
 import pytest
 
@@ -48,6 +49,25 @@ def test_eval_grasp_with_the_shipped_weights_writes_its_metrics(data, tmp_path, 
     assert metrics["provenance"]["commit"] == source()["commit"]
     assert "accuracy" in capsys.readouterr().out
     assert perception(["eval-grasp", "--data", str(data / "test"), "--out", str(out)]) == 2  # no --overwrite
+
+
+def test_eval_grasp_scores_a_cornell_and_a_jacquard_folder(data, tmp_path):
+    """A split's own Cornell and Jacquard exports, copied out as a user's Cornell / Jacquard folder and scored
+    with --source: the Cornell folder gives the split's figure (the same images and rectangles)."""
+    import shutil
+
+    def score(folder: Path, *extra: str) -> dict:
+        out = tmp_path / f"{folder.name}.json"
+        assert perception(["eval-grasp", "--data", str(folder), *extra, "--out", str(out)]) == 0
+        return json.loads(out.read_text())
+
+    split = score(data / "test", "--depth", "perfect")
+    cornell = score(Path(shutil.copytree(data / "test" / "cornell", tmp_path / "c")), "--source", "cornell")
+    jacquard = score(Path(shutil.copytree(data / "test" / "jacquard", tmp_path / "j")), "--source", "jacquard")
+    assert (split["source"], cornell["source"], jacquard["source"]) == ("generated", "cornell", "jacquard")
+    assert cornell["images"] == jacquard["images"] == split["images"] == 1
+    assert cornell["accuracy"] == split["accuracy"]
+    assert 0.0 <= jacquard["accuracy"] <= 1.0
 
 
 def test_eval_detector_with_the_shipped_weights_scores_the_split(data, tmp_path):
