@@ -32,10 +32,24 @@ class BoardConfig:
     def __post_init__(self) -> None:
         if self.squares_x < 3 or self.squares_y < 3:
             raise UserError("a ChArUco board needs at least 3 x 3 squares")
+        if not 0.005 <= self.square_length <= 0.2:  # what `reconstruct board` prints: 5-200 mm squares
+            raise UserError(
+                f"square_length must be 0.005-0.2 metres (0.03 for 30 mm squares), got {self.square_length}: the "
+                "board's lengths are in metres"
+            )
         if not 0 < self.marker_length < self.square_length:
             raise UserError("marker_length must be positive and smaller than square_length")
         if not hasattr(cv2.aruco, self.dictionary):
             raise UserError(f"unknown ArUco dictionary {self.dictionary}; use e.g. DICT_5X5_100")
+        markers = self.squares_x * self.squares_y // 2
+        known = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)).bytesList.shape[0]
+        if markers > known:
+            raise UserError(
+                f"a {self.squares_x}x{self.squares_y} board has {markers} markers but {self.dictionary} only {known}; "
+                "use fewer squares or a larger dictionary (e.g. DICT_5X5_1000)"
+            )
+        if not 2000 <= self.pixels_per_metre <= 40000:
+            raise UserError(f"pixels_per_metre must be 2000-40000 (default 8000), got {self.pixels_per_metre}")
 
     @property
     def size(self) -> tuple[float, float]:

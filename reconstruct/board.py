@@ -75,8 +75,16 @@ class PrintConfig:
             squares_y=self.squares[1],
             square_length=side / 1000.0,
             marker_length=round(side * MARKER_RATIO, 1) / 1000.0,
-            dictionary=self.dictionary,
+            dictionary=self._dictionary(),
         )
+
+    def _dictionary(self) -> str:
+        """``dictionary``, or for the default one a larger 5x5 dictionary where the board has more markers than
+        its 100 (a 15 x 15 board has 112)."""
+        markers = self.squares[0] * self.squares[1] // 2
+        if self.dictionary != "DICT_5X5_100" or markers <= 100:
+            return self.dictionary
+        return "DICT_5X5_250" if markers <= 250 else "DICT_5X5_1000"
 
 
 def write_board_pdf(cfg: PrintConfig, out: Path, overwrite: bool = False) -> tuple[Path, Path]:

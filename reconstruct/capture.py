@@ -93,6 +93,18 @@ class CaptureConfig:
             raise UserError("ring elevations must lie strictly between 0 and 90 degrees")
         if not 0.05 < self.distance[0] <= self.distance[1]:
             raise UserError("distance must be a range (low, high) of metres with 0.05 < low <= high")
+        if not 0 <= self.seed < 2**64:
+            raise UserError(f"--seed must be a whole number from 0 to 2^64 - 1, got {self.seed}")
+        if min(self.width, self.height) < 64 or max(self.width, self.height) > 8192:
+            raise UserError(f"--width and --height must be 64-8192 pixels, got {self.width} x {self.height}")
+        if not np.isfinite(self.yaw_deg):
+            raise UserError(f"--yaw must be a number of degrees, got {self.yaw_deg}")
+        half = np.array(self.board.size) / 2
+        if not (np.all(np.isfinite(self.offset)) and np.all(np.abs(self.offset) < half)):
+            raise UserError(
+                f"--offset {self.offset[0]:g},{self.offset[1]:g} m lies off the board ({2 * half[0]:g} x "
+                f"{2 * half[1]:g} m, centred on 0,0): the object must stand on it"
+            )
 
     def world_from_object(self, vertices: np.ndarray) -> np.ndarray:
         """(4, 4) pose of the mesh (vertices (V, 3) in its own frame) on the board: turned over and about

@@ -214,6 +214,16 @@ def _no_meta_weights(e: Env) -> Path:
     return p
 
 
+BOARD = {"squares_x": 9, "squares_y": 7, "square_length": 0.03, "marker_length": 0.022, "dictionary": "DICT_5X5_100"}
+
+
+def _box_obj(e: Env) -> Path:
+    """A 50 mm cube standing on z = 0, as an OBJ."""
+    v = "".join(f"v {x} {y} {z}\n" for x in (-0.025, 0.025) for y in (-0.025, 0.025) for z in (0, 0.05))
+    f = "f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n"
+    return e.file("m.obj", v + f)
+
+
 def _photos(e: Env, n: int = 3, corrupt: bool = False) -> Path:
     import cv2
 
@@ -436,6 +446,13 @@ CASES = [
     ("rec-run-reference-mm", "reconstruct", lambda e: ["run", str(_photos(e, 12)), "--name", "x", "--reference", str(_mesh(e, "box_mm.stl", 1000)), "--out", str(e.tmp / "a")], 2, "80 units across: the figures are in metres", False),
     ("rec-eval-out-dir", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "asset/meshes/pear_watertight.obj"), "--out", str(e.tmp)], 2, "is a folder", False),
     ("rec-capture-mesh-missing", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--out", str(e.tmp / "p")], 2, "not found", False),
+    ("rec-capture-yaw-nan", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--yaw", "nan", "--out", str(e.tmp / "p")], 2, "--yaw must be a number of degrees, got nan", False),
+    ("rec-capture-offset-off-board", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--offset", "1,2", "--out", str(e.tmp / "p")], 2, "lies off the board", False),
+    ("rec-capture-width-10", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--width", "10", "--out", str(e.tmp / "p")], 2, "--width and --height must be 64-8192 pixels", False),
+    ("rec-capture-seed-negative", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--seed", "-1", "--out", str(e.tmp / "p")], 2, "--seed must be a whole number from 0", False),
+    ("rec-board-in-millimetres", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", json.dumps({**BOARD, "square_length": 30, "marker_length": 22}))), "--out", str(e.tmp / "a")], 2, "the board's lengths are in metres", False),
+    ("rec-board-markers-over-dictionary", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", json.dumps({**BOARD, "squares_x": 30, "squares_y": 30}))), "--out", str(e.tmp / "a")], 2, "has 450 markers but DICT_5X5_100 only 100", False),
+    ("rec-board-pixels-0", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "x", "--board", str(e.file("b.json", json.dumps({**BOARD, "pixels_per_metre": 0}))), "--out", str(e.tmp / "a")], 2, "pixels_per_metre must be 2000-40000", False),
     ("rec-capture-offset", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--offset", "1", "--out", str(e.tmp / "p")], 2, "--offset must be X,Y", False),
     ("rec-capture-three-vertices", "reconstruct", lambda e: ["capture", "--mesh", str(e.file("t.obj", "v 0 0 0\nv .05 0 0\nv 0 .05 0\nf 1 2 3\n")), "--out", str(e.tmp / "p")], 2, "MuJoCo cannot photograph the mesh t.obj: it has fewer than 4 vertices", False),
     ("rec-capture-flat", "reconstruct", lambda e: ["capture", "--mesh", str(e.file("f.obj", "v 0 0 0\nv .05 0 0\nv .05 .05 0\nv 0 .05 0\nf 1 2 3\nf 1 3 4\n")), "--out", str(e.tmp / "p")], 2, "all its vertices lie in one plane", False),
