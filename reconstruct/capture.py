@@ -89,6 +89,8 @@ class CaptureConfig:
             raise UserError("clutter must be 0-20 things around the board")
         if self.views_per_ring < 1 or not self.elevations_deg:
             raise UserError("a capture needs at least one ring with one view")
+        if self.views_per_ring > 360:  # one a degree; 100,000 rendered for minutes before anything was said
+            raise UserError(f"--views-per-ring must be 1-360 (default 24), got {self.views_per_ring}")
         if not all(0 < e < 90 for e in self.elevations_deg):
             raise UserError("ring elevations must lie strictly between 0 and 90 degrees")
         if not 0.05 < self.distance[0] <= self.distance[1]:

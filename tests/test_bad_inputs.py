@@ -447,6 +447,7 @@ CASES = [
     ("rec-eval-out-dir", "reconstruct", lambda e: ["evaluate", str(_asset(e)), "--reference", str(e.tmp / "asset/meshes/pear_watertight.obj"), "--out", str(e.tmp)], 2, "is a folder", False),
     ("rec-capture-mesh-missing", "reconstruct", lambda e: ["capture", "--mesh", str(e.tmp / "m.obj"), "--out", str(e.tmp / "p")], 2, "not found", False),
     ("rec-capture-yaw-nan", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--yaw", "nan", "--out", str(e.tmp / "p")], 2, "--yaw must be a number of degrees, got nan", False),
+    ("rec-capture-views-100000", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--views-per-ring", "100000", "--out", str(e.tmp / "p")], 2, "--views-per-ring must be 1-360", False),
     ("rec-capture-offset-off-board", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--offset", "1,2", "--out", str(e.tmp / "p")], 2, "lies off the board", False),
     ("rec-capture-width-10", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--width", "10", "--out", str(e.tmp / "p")], 2, "--width and --height must be 64-8192 pixels", False),
     ("rec-capture-seed-negative", "reconstruct", lambda e: ["capture", "--mesh", str(_box_obj(e)), "--seed", "-1", "--out", str(e.tmp / "p")], 2, "--seed must be a whole number from 0", False),
