@@ -288,9 +288,12 @@ def choose_scale(largest: float, scale: str, suffix: str = ".obj") -> tuple[floa
         return 1.0, "metres (glTF's unit)"
     if lo <= largest <= hi:
         return 1.0, "metres"
-    for factor, unit in ((0.001, "millimetres"), (0.01, "centimetres")):
-        if lo <= largest * factor <= hi:
-            return factor, unit
+    readings = [(f, u) for f, u in ((0.001, "millimetres"), (0.01, "centimetres")) if lo <= largest * f <= hi]
+    # Both readings possible (5-150 units): millimetres, CAD's usual unit, unless only centimetres give a size
+    # things a hand grasps have (20-400 mm): 10 units are a 10 cm box far more often than a 1 cm one.
+    graspable = [(f, u) for f, u in readings if 0.02 <= largest * f <= 0.4]
+    if graspable or readings:
+        return (graspable or readings)[0]
     raise UserError(
         f"the mesh is {largest:.4g} units across: not a household object in metres, centimetres or millimetres; "
         "pass --scale FACTOR (to metres) if it is right"
@@ -478,7 +481,14 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
             f"{lo * 1000:g} mm to {hi:g} m across; check --scale"
         )
     if unit in ("millimetres", "centimetres"):
-        msg = f"the mesh's extents ({largest:.4g} units) make sense only in {unit}: scaled by {factor:g} to metres"
+        other = 0.01 if factor == 0.001 else 0.001
+        if lo <= largest * other <= hi:  # the other reading is possible too: say which --scale gives it
+            msg = (
+                f"the mesh's extents ({largest:.4g} units) read best as {unit}: scaled by {factor:g} to metres, "
+                f"{largest * factor * 1000:.4g} mm across (if it is {largest * other * 1000:.4g} mm, pass --scale {other:g})"
+            )
+        else:
+            msg = f"the mesh's extents ({largest:.4g} units) make sense only in {unit}: scaled by {factor:g} to metres"
         notes.append(msg)
         if verbose:
             print(f"assets import: notice: {msg} (pass --scale 1 if it really is in metres)", file=sys.stderr)

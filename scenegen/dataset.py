@@ -84,7 +84,7 @@ class DatasetConfig:
             raise UserError(f"--scenes must be >= 1, got {self.scenes}")
         if self.seed < 0:
             raise UserError(f"--seed must be >= 0, got {self.seed}")
-        if len(self.split) != 3 or min(self.split) < 0 or abs(sum(self.split) - 1.0) > 1e-6:
+        if len(self.split) != 3 or not all(f >= 0 for f in self.split) or not abs(sum(self.split) - 1.0) <= 1e-6:
             raise UserError(f"--split needs three fractions >= 0 that add up to 1 (train,val,test), got {self.split}")
         lo, hi = self.clutter
         if not 0 <= lo <= hi <= 12:

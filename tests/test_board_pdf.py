@@ -25,7 +25,9 @@ def _render(pdf_path) -> np.ndarray:
     return np.ascontiguousarray(img if img.ndim == 2 else img[..., 0])
 
 
-@pytest.mark.parametrize(("paper", "squares", "square_mm"), [("a4", (9, 7), None), ("letter", (7, 5), 30.0), ("a3", (15, 15), None)])
+@pytest.mark.parametrize(
+    ("paper", "squares", "square_mm"), [("a4", (9, 7), None), ("letter", (7, 5), 30.0), ("a3", (15, 15), None)]
+)
 def test_rendered_board_is_found_and_its_squares_measure_what_the_json_says(tmp_path, paper, squares, square_mm):
     pdf, record = write_board_pdf(PrintConfig(squares=squares, square_mm=square_mm, paper=paper), tmp_path / "b.pdf")
     board = BoardConfig.load(record)

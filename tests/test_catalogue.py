@@ -57,10 +57,20 @@ def test_imported_asset_passes_the_asset_tests(library, name):
     assert (folder / "LICENSE").read_text().strip() == "CC0-1.0"
 
 
+def test_auto_scale_takes_the_unit_that_gives_a_size_a_hand_grasps():
+    from assets.importer import choose_scale
+
+    assert choose_scale(0.08, "auto") == (1.0, "metres")
+    assert choose_scale(80, "auto") == (0.001, "millimetres")  # not 800 mm
+    assert choose_scale(10, "auto") == (0.01, "centimetres")  # a 10 cm box, not a 10 mm one (was millimetres)
+    assert choose_scale(3, "auto") == (0.01, "centimetres")  # 3 mm is too small to be an object at all
+    assert choose_scale(1000, "auto") == (0.001, "millimetres")  # 1 m; 10 m in centimetres is out of range
+
+
 def test_units_up_axis_texture_and_footprint(library):
     soap = assets.read_info(library / "soap")  # made in millimetres: scaled, with a notice in its README
     assert sorted(round(1000 * e) for e in soap.extents) == [30, 50, 80]
-    assert "make sense only in millimetres" in (library / "soap" / "README.md").read_text()
+    assert "read best as millimetres" in (library / "soap" / "README.md").read_text()  # 800 mm in centimetres
     assert (library / "soap" / "meshes" / "soap.png").is_file()  # the texture the MTL points at, elsewhere
     toy = assets.read_info(library / "toy")  # y up in the file: long axis vertical before the rest pose
     assert max(toy.extents) == pytest.approx(0.11, abs=2e-3)
