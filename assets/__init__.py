@@ -93,6 +93,17 @@ def roots() -> tuple[Path, ...]:
     return tuple(out)
 
 
+def check_not_shipped(out: str | Path, flag: str = "--out") -> None:
+    """A one-line error where ``out`` lies in the shipped catalogue: its objects are what the tests, the golden
+    scenes and the shipped weights were made from (`--overwrite` replaced the shipped cola there)."""
+    p = Path(out).expanduser().resolve()
+    if p == ROOT or ROOT in p.parents:
+        raise UserError(
+            f"{flag} {out} lies in graspkit's own catalogue ({ROOT}); write your asset to a folder of your own "
+            "(e.g. --out my_assets/NAME) and pass --assets my_assets"
+        )
+
+
 def add_roots(folders: Iterable[str | Path]) -> None:
     """Add catalogue roots (``--assets DIR``); they go into ``GRASPKIT_ASSETS`` so that worker processes
     (a process pool, Ray tasks) see the same catalogue. A root that is not a folder is a one-line error."""

@@ -70,6 +70,7 @@ def _import(args: argparse.Namespace) -> int:
     )
     import assets
 
+    assets.check_not_shipped(args.out)
     out = import_mesh(cfg, args.mesh, args.out, overwrite=args.overwrite)
     print(f"assets import: wrote {out}/ ({cfg.name}.xml, meshes/, asset.json, README.md)")
     name = cfg.name

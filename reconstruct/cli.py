@@ -168,8 +168,10 @@ def _run(args: argparse.Namespace) -> int:
         hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
         board_weight=args.board_weight,
     )
+    from assets import check_not_shipped
     from graspkit.files import check_input_dir, check_input_file
 
+    check_not_shipped(args.out)
     if args.board:
         check_input_file(args.board, "--board", "board description")
     if args.turned_over is not None:

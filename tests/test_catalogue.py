@@ -106,6 +106,23 @@ def test_a_texture_whose_name_has_spaces_is_found(tmp_path):
     assert np.array_equal(written, img)
 
 
+def test_import_into_the_shipped_catalogue_is_refused(tmp_path, capsys):
+    """`--overwrite` replaced the shipped cola (what the golden scenes and the shipped weights were made from)."""
+    import hashlib
+
+    import assets
+
+    box = makers.bad_meshes(tmp_path / "src")["50m"]  # any mesh: refused before it is read
+    before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted((assets.ROOT / "cola").rglob("*.*"))}
+    for out in (assets.ROOT / "cola", assets.ROOT):
+        rc = assets_main(["import", str(box), "--name", "cola", "--out", str(out), "--overwrite"])
+        assert rc == 2
+        assert "lies in graspkit's own catalogue" in capsys.readouterr().err
+    assert before == {
+        p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted((assets.ROOT / "cola").rglob("*.*"))
+    }
+
+
 @pytest.mark.parametrize(
     ("case", "extra", "message"),
     [
