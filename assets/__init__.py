@@ -244,6 +244,8 @@ def check_new_name(name: str) -> str:
 
     if not re.fullmatch(r"[a-z][a-z0-9_]{0,39}", name):
         raise UserError(f"--name must be lower-case letters, digits and _ (a letter first), got {name!r}")
+    if name == "world":  # MuJoCo's own body: the asset's model would not load ("repeated name 'world'")
+        raise UserError("--name world is the name of MuJoCo's world body; choose another name")
     return name
 
 

@@ -384,6 +384,7 @@ CASES = [
     ("build-out-readonly", "scenegen", lambda e: ["build", "--objects", "cola", "--out", str(e.readonly() / "s")], 1, "read-only file system", True),
     ("build-full-disk", "scenegen", lambda e: ["build", "--objects", "cola", "--grasp-trials", "0", "--turned-trials", "0", "--out", str(e.full() / "s")], 1, "", True),
     # scenegen dataset
+    ("rec-run-name-world", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "world", "--out", str(e.tmp / "a")], 2, "--name world is the name of MuJoCo's world body", False),
     ("rec-run-into-shipped-catalogue", "reconstruct", lambda e: ["run", str(_photos(e)), "--name", "cola", "--out", str(ROOT / "assets" / "cola"), "--overwrite"], 2, "lies in graspkit's own catalogue", False),
     ("dataset-split-nan", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--split", "nan,0,0", "--out", str(e.tmp / "d")], 2, "--split needs three fractions >= 0 that add up to 1", False),
     ("dataset-out-file", "scenegen", lambda e: ["dataset", "--objects", "cola", "--scenes", "2", "--out", str(e.file("mine.txt", "x"))], 2, "is a file, not a folder", False),
