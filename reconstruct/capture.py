@@ -101,12 +101,8 @@ class CaptureConfig:
             raise UserError(f"--width and --height must be 64-8192 pixels, got {self.width} x {self.height}")
         if not np.isfinite(self.yaw_deg):
             raise UserError(f"--yaw must be a number of degrees, got {self.yaw_deg}")
-        half = np.array(self.board.size) / 2
-        if not (np.all(np.isfinite(self.offset)) and np.all(np.abs(self.offset) < half)):
-            raise UserError(
-                f"--offset {self.offset[0]:g},{self.offset[1]:g} m lies off the board ({2 * half[0]:g} x "
-                f"{2 * half[1]:g} m, centred on 0,0): the object must stand on it"
-            )
+        if not np.all(np.isfinite(self.offset)):
+            raise UserError(f"--offset must be X,Y in metres, got {self.offset}")
 
     def world_from_object(self, vertices: np.ndarray) -> np.ndarray:
         """(4, 4) pose of the mesh (vertices (V, 3) in its own frame) on the board: turned over and about

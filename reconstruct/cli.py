@@ -102,6 +102,9 @@ def _main(args: argparse.Namespace) -> int:
 
 
 def _capture(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from graspkit.errors import UserError
     from reconstruct.capture import CaptureConfig, capture
     from reconstruct.pipeline import MIN_VIEWS
 
@@ -121,6 +124,12 @@ def _capture(args: argparse.Namespace) -> int:
         yaw_deg=args.yaw,
         offset=offset,
     )
+    half = np.array(cfg.board.size) / 2  # off the board is for tests (photos of the bare board), not for a set
+    if np.any(np.abs(cfg.offset) >= half):
+        raise UserError(
+            f"--offset {cfg.offset[0]:g},{cfg.offset[1]:g} m lies off the board ({2 * half[0]:g} x {2 * half[1]:g} m, "
+            "centred on 0,0): the object must stand on it"
+        )
     if cfg.n_views < MIN_VIEWS:  # the set is made, as asked, but `run` will not take it
         print(
             f"reconstruct capture: notice: {cfg.n_views} photos ({args.views_per_ring} a ring) are fewer than the "
