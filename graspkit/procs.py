@@ -80,3 +80,8 @@ def side_by_side(*calls: Callable[[], T]) -> list[T]:
         if "error" in b:
             raise b["error"]
     return [b["result"] for b in boxes]
+
+
+def usable_cpus() -> int:
+    """The cores this process may run on (its affinity mask; a container's limit shows there), at least 1."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -39,20 +39,16 @@ def check_training_numbers(cfg: Any) -> None:
     """The numbers both trainers' configs share (epochs, batch, lr, threads, seed), as the CLI flags name them."""
     import math
 
+    from graspkit.procs import usable_cpus
+
     if cfg.epochs < 1 or cfg.batch < 1:
         raise UserError(f"--epochs and --batch must be >= 1, got {cfg.epochs} and {cfg.batch}")
     if not (math.isfinite(cfg.lr) and cfg.lr > 0):
         raise UserError(f"--lr must be a number > 0, got {cfg.lr}")
     if cfg.threads < 1:
-        raise UserError(f"--threads must be >= 1 (this machine has {_cpus()} cores), got {cfg.threads}")
+        raise UserError(f"--threads must be >= 1 (this machine has {usable_cpus()} cores), got {cfg.threads}")
     if not 0 <= cfg.seed < 2**64:  # torch.manual_seed and numpy's seed sequences take 64 bits, >= 0
         raise UserError(f"--seed must be a whole number from 0 to 2^64 - 1, got {cfg.seed}")
-
-
-def _cpus() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def split_folders(root: Path) -> list[Path]:

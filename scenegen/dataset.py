@@ -515,12 +515,20 @@ class _BarProgress:
         self.bar.update(n)
 
 
-def _worker_init(parent_pid: int, q) -> None:
-    """A pool worker: dies with the job's process, leaves Ctrl-C to it, reports progress on ``q``."""
+def _worker_init(parent_pid: int, q, threads: int = 0) -> None:
+    """A pool worker: dies with the job's process, leaves Ctrl-C to it, reports progress on ``q``. ``threads``
+    (> 0): the thread pools of the libraries it draws and encodes with (Mesa's llvmpipe, OpenMP, OpenCV), so
+    that N workers on N cores do not run N threads each; a variable the user set is left alone."""
     from graspkit.procs import die_with_parent
 
     die_with_parent(parent_pid)
     _WORKER["progress"] = q
+    if threads > 0:
+        for var in ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
+            os.environ.setdefault(var, str(threads))  # read when the GL context / pool is first made
+        import cv2
+
+        cv2.setNumThreads(int(os.environ["OPENCV_FOR_THREADS_NUM"]))
 
 
 _WORKER: dict = {}  # a pool worker's progress queue
@@ -536,11 +544,14 @@ def _run_pool(cfg, out, todo, workers, bar) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from graspkit.procs import stop_processes
+    from graspkit.procs import stop_processes, usable_cpus
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no OpenGL or thread state inherited by fork
     q = ctx.SimpleQueue()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(), q))
+    threads = max(1, usable_cpus() // workers)
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(), q, threads)
+    )
     try:
         pending = {pool.submit(_pool_shard, cfg, j, out) for j in todo}
         while pending:
