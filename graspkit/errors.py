@@ -17,6 +17,12 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that the clean-up of Ctrl-C runs for it too."""
 
 
+def check_seed(seed: int, flag: str = "--seed") -> None:
+    """A one-line error for a seed that torch and numpy's seed sequences cannot both take (0 to 2^64 - 1)."""
+    if not 0 <= seed < 2**64:
+        raise UserError(f"{flag} must be a whole number from 0 to 2^64 - 1, got {seed}")
+
+
 GL_HELP = "use MUJOCO_GL=egl with Debian's libegl1 libegl-mesa0 libgl1-mesa-dri, or MUJOCO_GL=osmesa with libosmesa6"
 
 

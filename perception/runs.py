@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from graspkit.errors import UserError
+from graspkit.errors import UserError, check_seed
 from graspkit.provenance import provenance, write_json
 
 if TYPE_CHECKING:
@@ -47,8 +47,7 @@ def check_training_numbers(cfg: Any) -> None:
         raise UserError(f"--lr must be a number > 0, got {cfg.lr}")
     if cfg.threads < 1:
         raise UserError(f"--threads must be >= 1 (this machine has {usable_cpus()} cores), got {cfg.threads}")
-    if not 0 <= cfg.seed < 2**64:  # torch.manual_seed and numpy's seed sequences take 64 bits, >= 0
-        raise UserError(f"--seed must be a whole number from 0 to 2^64 - 1, got {cfg.seed}")
+    check_seed(cfg.seed)
 
 
 def split_folders(root: Path) -> list[Path]:

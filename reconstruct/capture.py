@@ -34,7 +34,7 @@ import numpy as np
 
 from graspkit.camera import Camera
 from graspkit.charuco import BoardConfig, write_board_mesh
-from graspkit.errors import UserError
+from graspkit.errors import UserError, check_seed
 from graspkit.files import imwrite
 from graspkit.meshes import load_mesh
 from graspkit.provenance import atomic_output_dir, provenance, write_json
@@ -95,8 +95,7 @@ class CaptureConfig:
             raise UserError("ring elevations must lie strictly between 0 and 90 degrees")
         if not 0.05 < self.distance[0] <= self.distance[1]:
             raise UserError("distance must be a range (low, high) of metres with 0.05 < low <= high")
-        if not 0 <= self.seed < 2**64:
-            raise UserError(f"--seed must be a whole number from 0 to 2^64 - 1, got {self.seed}")
+        check_seed(self.seed)
         if min(self.width, self.height) < 64 or max(self.width, self.height) > 8192:
             raise UserError(f"--width and --height must be 64-8192 pixels, got {self.width} x {self.height}")
         if not np.isfinite(self.yaw_deg):
