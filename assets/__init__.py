@@ -93,6 +93,13 @@ def roots() -> tuple[Path, ...]:
     return tuple(out)
 
 
+def _missing_env_roots() -> str:
+    """A clause naming the ``GRASPKIT_ASSETS`` entries that are not folders ('' when none): an unknown object is
+    often one whose catalogue the variable names with a typo (the search skips such entries, as PATH does)."""
+    bad = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip() and not Path(p).expanduser().is_dir()]
+    return f"; {ENV} names {', '.join(bad)}, which {'is' if len(bad) == 1 else 'are'} not a folder" if bad else ""
+
+
 def check_not_shipped(out: str | Path, flag: str = "--out") -> None:
     """A one-line error where ``out`` lies in the shipped catalogue: its objects are what the tests, the golden
     scenes and the shipped weights were made from (`--overwrite` replaced the shipped cola there)."""
@@ -228,6 +235,7 @@ def entry(name: str) -> Entry:
         known = ", ".join(all_names())
         raise UserError(
             f"unknown object {name!r}; known objects: {known} (add your own with --assets DIR or `assets import`)"
+            + _missing_env_roots()
         )
     if len(found) > 1:
         where = " and ".join(str(e.folder) for e in found)
@@ -255,7 +263,7 @@ def check_names(names_: tuple[str, ...], flag: str = "--objects") -> tuple[str, 
     if bad:
         raise UserError(
             f"unknown object{'s' if len(bad) > 1 else ''} {', '.join(bad)} in {flag}; known objects: "
-            f"{', '.join(all_names())} (add your own with --assets DIR)"
+            f"{', '.join(all_names())} (add your own with --assets DIR)" + _missing_env_roots()
         )
     for n in names_:
         check_folder(entry(n).folder)  # entry(): a name in two roots is the error that names both folders

@@ -248,6 +248,20 @@ def test_an_asset_folder_named_otherwise_than_its_model_is_found(tmp_path, monke
     assert meta["instances"][0]["name"] == "thing"
 
 
+def test_an_unknown_object_names_the_missing_graspkit_assets_entry(library, tmp_path, monkeypatch, capsys):
+    """A typo in GRASPKIT_ASSETS is skipped (as PATH skips one), so its objects were just "unknown"."""
+    monkeypatch.setenv(assets.ENV, f"{tmp_path / 'libary'}:{library}")
+    assert scenegen_main(["build", "--objects", "spoon", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown object spoon" in err
+    assert f"GRASPKIT_ASSETS names {tmp_path / 'libary'}, which is not a folder" in err
+    with pytest.raises(assets.UserError, match="which is not a folder"):
+        assets.entry("spoon")
+    monkeypatch.setenv(assets.ENV, str(library))  # every entry a folder: no such clause
+    assert scenegen_main(["build", "--objects", "spoon", "--out", str(tmp_path / "s")]) == 2
+    assert "not a folder" not in capsys.readouterr().err
+
+
 def test_assets_list_shows_every_root(library, capsys):
     assert assets_main(["list", "--assets", str(library), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
