@@ -134,7 +134,9 @@ def stereo_agreement(
     (stereo saw surface where the solid has none: a part lost, or a wall carved too deep);
     ``surface_unsupported``: the fraction of the solid's surface (``samples`` points, seeded) with no
     stereo point within ``tol`` (that surface comes from the silhouettes alone: concavities are filled,
-    plain walls are where the silhouettes put them); median distances each way in mm;
+    plain walls are where the silhouettes put them); ``top_unsupported``: the same of the surface that faces up
+    (normal within 45 degrees of +z; None if none does): a plain top, which photos from above see from no side, is
+    where a visual hull rises to a roof; median distances each way in mm;
     ``median_stereo_depth_inside_mm``: the median depth of the stereo points under the solid's surface
     (negative: outside it), and ``stereo_inside_1mm`` the fraction more than 1 mm inside (a solid too
     large all round has its stereo inside it, which the unsigned figures do not tell). ``support`` (M, 3):
@@ -148,14 +150,16 @@ def stereo_agreement(
         return {"stereo_points": 0, "tolerance_mm": 1000 * tol, "stereo_off_surface": None, "surface_unsupported": 1.0}
     signed = _distances(solid, points, signed=True)
     d_ps = np.abs(signed)
-    s, _ = trimesh.sample.sample_surface(solid, samples, seed=seed)
+    s, faces = trimesh.sample.sample_surface(solid, samples, seed=seed)
     held = points if support is None or not len(support) else np.asarray(support, float)
     d_sp = cKDTree(held).query(s, workers=1)[0]
+    up = solid.face_normals[faces][:, 2] > 0.7  # facing up within 45 degrees: a top, or a visual hull's roof over it
     return {
         "stereo_points": len(points),
         "tolerance_mm": 1000 * tol,
         "stereo_off_surface": round(float(np.mean(d_ps > tol)), 4),
         "surface_unsupported": round(float(np.mean(d_sp > tol)), 4),
+        "top_unsupported": round(float(np.mean(d_sp[up] > tol)), 4) if up.any() else None,
         "median_stereo_to_surface_mm": round(1000 * float(np.median(d_ps)), 3),
         "median_surface_to_stereo_mm": round(1000 * float(np.median(d_sp)), 3),
         "median_stereo_depth_inside_mm": round(-1000 * float(np.median(signed)), 3),

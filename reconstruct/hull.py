@@ -117,6 +117,14 @@ class HullConfig:
     snap_radius: float = 0.0
     snap_points: int = 6
     snap_spread: int = 3
+    # One offset for the whole surface instead of one a vertex: where the finished solid agrees with its confirmed
+    # stereo (the run's own check, ReconstructConfig.max_stereo_off_surface) and that stereo lies a median depth
+    # inside it, every vertex moves inward along its normal by that median (at most free_margin + voxel: the bias
+    # free space leaves). A median of thousands of points, not of the few near a vertex. On the benchmark
+    # (2026-12-23, docs/results-reconstruct.md) it moved the eight objects whose stereo agrees by 0.01-0.53 mm:
+    # cereal box F@2mm 0.924 -> 0.965, volume error 6.5% -> 2.1%; held out, the striped box 0.825 -> 0.868, the
+    # carton's volume 6.0% -> 1.8%; the seven whose stereo disagrees (the worst among them) are not touched.
+    inset_to_stereo: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -635,6 +643,19 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
         trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=cfg.taubin)
         mesh.vertices[cap, 2] = 0.0
     return mesh, used
+
+
+def inset(mesh: trimesh.Trimesh, depth: float) -> trimesh.Trimesh:
+    """``mesh`` with every vertex moved ``depth`` metres inward along its normal; the cap on the board plane stays
+    on it."""
+    import trimesh
+
+    v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    cap = np.abs(v[:, 2]) < 1e-9
+    moved = v - depth * n
+    moved[cap, 2] = 0.0
+    moved[:, 2] = np.maximum(moved[:, 2], 0.0)
+    return trimesh.Trimesh(moved, np.asarray(mesh.faces), process=False)
 
 
 def snap_to_stereo(mesh: trimesh.Trimesh, points: np.ndarray, cfg: HullConfig) -> tuple[trimesh.Trimesh, dict]:

@@ -522,7 +522,6 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     """The visual hull of every photo's silhouette, carved by the stereo free space, closed on the board."""
     from reconstruct.clean import finish, object_part
     from reconstruct.dense import agreeing, fuse
-    from reconstruct.evaluate import stereo_agreement
     from reconstruct.hull import (
         PhotoSet,
         board_hull,
@@ -588,12 +587,28 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     solid = finish(hull, cfg.clean)
     # Off the surface: what the views confirm. Support: any depth (the confirmed ones alone left 63% of the
     # two-set cola's good mesh "unsupported", over the 60% bound).
-    agreement = stereo_agreement(
-        confirmed_points,
-        solid,
-        support=np.concatenate([ps.world_points() for ps in photo_sets]),
+    solid, agreement = settle_on_stereo(
+        solid, confirmed_points, np.concatenate([ps.world_points() for ps in photo_sets]), cfg
     )
     return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap)
+
+
+def settle_on_stereo(solid, confirmed: np.ndarray, support: np.ndarray, cfg: ReconstructConfig) -> tuple[object, dict]:
+    """(the solid, its agreement with the stereo: :func:`reconstruct.evaluate.stereo_agreement` of ``confirmed``
+    (N, 3), with ``support`` (M, 3) any depth). With ``HullConfig.inset_to_stereo``, a solid that agrees with its
+    stereo (``max_stereo_off_surface``) and has it a median depth inside comes back moved inward by that depth
+    (at most ``free_margin`` + ``voxel``), checked again; ``inset_mm`` in the agreement says by how much."""
+    from reconstruct.clean import finish
+    from reconstruct.evaluate import stereo_agreement
+    from reconstruct.hull import inset
+
+    agreement = stereo_agreement(confirmed, solid, support=support)
+    off, inside = agreement.get("stereo_off_surface"), agreement.get("median_stereo_depth_inside_mm")
+    if not cfg.hull.inset_to_stereo or off is None or off > cfg.max_stereo_off_surface or not (inside or 0) > 0:
+        return solid, agreement
+    depth = min(inside / 1000, cfg.hull.free_margin + cfg.hull.voxel)
+    solid = finish(inset(solid, depth), cfg.clean)
+    return solid, {**stereo_agreement(confirmed, solid, support=support), "inset_mm": round(1000 * depth, 3)}
 
 
 def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
@@ -655,6 +670,14 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
             f"{cfg.max_stereo_depth_inside_mm:g} mm): the mesh is likely too large all round, its silhouettes "
             "wider than the object (a background much like the object, or photos at different exposures: lock "
             "the exposure); compare its size with the object's"
+        )
+    top = agreement.get("top_unsupported")
+    if bare <= cfg.max_surface_unsupported and top is not None and top > cfg.max_surface_unsupported:
+        out.append(
+            f"{100 * top:.0f}% of the mesh's upward-facing surface has no stereo point within {tol:g} mm (bound "
+            f"{100 * cfg.max_surface_unsupported:.0f}%): a plain top comes from the silhouettes alone, and photos from "
+            "above make it rise to a roof; photograph it with some texture on its top (stickers, tape) or add a ring "
+            "of photos from lower angles"
         )
     if bare > cfg.max_surface_unsupported:
         head = (

@@ -146,6 +146,31 @@ def test_the_surface_check_flags_a_mesh_that_disagrees_with_its_stereo():
     assert surface_warnings(both, cfg) == []
 
 
+def test_a_plain_top_without_stereo_is_warned_about_though_the_walls_have_it():
+    """A box printed on its walls only (held out: horizontal stripes, a plain top) had stereo on 46% of its mesh,
+    within the 60% bound, and its plain top rose to an 8 mm roof without a word. The upward-facing surface is
+    now checked on its own."""
+    import trimesh
+
+    from reconstruct.evaluate import stereo_agreement
+    from reconstruct.pipeline import ReconstructConfig, surface_warnings
+
+    cfg = ReconstructConfig(name="box")
+    box = trimesh.creation.box((0.07, 0.055, 0.09))
+    box.apply_translation([0, 0, 0.045])
+    seen, faces = trimesh.sample.sample_surface(box, 30_000, seed=1)
+    walls = seen[np.abs(box.face_normals[faces][:, 2]) < 0.5]
+    plain_top = stereo_agreement(walls, box)
+    assert plain_top["surface_unsupported"] < cfg.max_surface_unsupported
+    assert plain_top["top_unsupported"] > 0.75  # the top within 3 mm of a wall counts as held
+    (warning,) = surface_warnings(plain_top, cfg)
+    assert "upward-facing surface has no stereo point" in warning
+    assert "roof" in warning
+    printed = stereo_agreement(seen[box.face_normals[faces][:, 2] > -0.5], box)  # walls and top: no warning
+    assert printed["top_unsupported"] < 0.05
+    assert surface_warnings(printed, cfg) == []
+
+
 def test_a_reference_anywhere_is_measured_in_the_assets_frame_and_a_turned_one_is_warned_about(tmp_path, capsys):
     """A reference file centred at the origin (as a mesh file often is, and an asset is not) measured the offset:
     a perfect capsule reconstruction gave 12 mm Chamfer and F@2mm 0.07 against its own file, and no warning. Now

@@ -111,3 +111,44 @@ def test_the_hull_moves_onto_the_stereo_that_supports_it_and_nowhere_else():
     same, none = snap_to_stereo(hull, walls[:5], cfg)
     assert none["supported"] == 0
     assert np.array_equal(same.vertices, hull.vertices)
+
+
+def _proud_box(proud: float) -> tuple[trimesh.Trimesh, trimesh.Trimesh]:
+    """(the true 60 x 40 x 80 mm box on the board, a hull ``proud`` metres larger on every face but the bottom)."""
+    box = trimesh.creation.box((0.06, 0.04, 0.08))
+    box.apply_translation([0, 0, 0.04])
+    hull = trimesh.creation.box((0.06 + 2 * proud, 0.04 + 2 * proud, 0.08 + proud)).subdivide_to_size(0.002)
+    hull.apply_translation([0, 0, (0.08 + proud) / 2])
+    hull.vertices[np.abs(hull.vertices[:, 2]) < 1e-6, 2] = 0.0
+    return box, hull
+
+
+def test_a_solid_that_agrees_with_its_stereo_settles_onto_it_by_one_offset():
+    """A hull 0.6 mm proud of a box (free space stops short of the stereo) with stereo on its walls and top: one
+    inward offset of the median depth brings it onto the box (volume within 1%, the cap on the board). Stereo that
+    disagrees with it (30% of the points 10 mm off: a striped can's false matches), or the option off: no move."""
+    from reconstruct.pipeline import ReconstructConfig, settle_on_stereo
+
+    box, hull = _proud_box(0.0006)
+    rng = np.random.default_rng(1)
+    stereo, faces = trimesh.sample.sample_surface(box, 6000, seed=2)
+    stereo = stereo[box.face_normals[faces][:, 2] > -0.5]  # no stereo under the object
+    stereo += rng.normal(0, 0.0002, stereo.shape)
+    cfg = ReconstructConfig(name="box")  # on by default
+    settled, agreement = settle_on_stereo(hull, stereo, stereo, cfg)
+    assert agreement["inset_mm"] == pytest.approx(0.6, abs=0.1), agreement
+    assert abs(agreement["median_stereo_depth_inside_mm"]) < 0.1
+    assert settled.is_watertight
+    assert settled.volume == pytest.approx(box.volume, rel=0.01)
+    assert hull.volume > 1.03 * box.volume  # the proud hull was 3.6% too large
+    assert settled.vertices[:, 2].min() == 0.0
+    assert np.ptp(settled.vertices[np.abs(settled.vertices[:, 2]) < 1e-9, 2]) == 0.0  # the cap stays on z = 0
+
+    wrong = stereo.copy()
+    wrong[: len(wrong) * 3 // 10] *= 1.25  # 30% of the points 10 mm or more off the surface
+    same, agreement = settle_on_stereo(hull, wrong, wrong, cfg)
+    assert agreement["stereo_off_surface"] > cfg.max_stereo_off_surface
+    assert "inset_mm" not in agreement
+    assert same is hull
+    off = dataclasses.replace(cfg, hull=HullConfig(inset_to_stereo=False))
+    assert settle_on_stereo(hull, stereo, stereo, off)[0] is hull
