@@ -119,8 +119,9 @@ class HullConfig:
     snap_spread: int = 3
     # One offset for the whole surface instead of one a vertex: where the finished solid agrees with its confirmed
     # stereo (the run's own check, ReconstructConfig.max_stereo_off_surface) and that stereo lies a median depth
-    # inside it, every vertex moves inward along its normal by that median (at most free_margin + voxel: the bias
-    # free space leaves). A median of thousands of points, not of the few near a vertex. On the benchmark
+    # inside it, every vertex moves inward along its normal by that median, where it is no deeper than the bias
+    # free space leaves (ReconstructConfig.max_stereo_depth_inside_mm; deeper, the run warns of a mesh too large
+    # all round). A median of thousands of points, not of the few near a vertex. On the benchmark
     # (2026-12-23, docs/results-reconstruct.md) it moved the eight objects whose stereo agrees by 0.01-0.53 mm:
     # cereal box F@2mm 0.924 -> 0.965, volume error 6.5% -> 2.1%; held out, the striped box 0.825 -> 0.868, the
     # carton's volume 6.0% -> 1.8%; the seven whose stereo disagrees (the worst among them) are not touched.

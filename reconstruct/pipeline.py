@@ -96,6 +96,7 @@ class ReconstructConfig:
     max_surface_unsupported: float = 0.60
     # Where the stereo otherwise agrees: its median depth under the surface. Realistic captures of a fine box and
     # a cereal box, 8% too large, gave 0.76 / 0.72 mm; the library's default captures -0.16 to 0.49 (2026-12-21).
+    # Up to it the solid settles onto its stereo (HullConfig.inset_to_stereo); beyond it, it warns.
     max_stereo_depth_inside_mm: float = 0.6
 
     def __post_init__(self) -> None:
@@ -596,17 +597,20 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
 def settle_on_stereo(solid, confirmed: np.ndarray, support: np.ndarray, cfg: ReconstructConfig) -> tuple[object, dict]:
     """(the solid, its agreement with the stereo: :func:`reconstruct.evaluate.stereo_agreement` of ``confirmed``
     (N, 3), with ``support`` (M, 3) any depth). With ``HullConfig.inset_to_stereo``, a solid that agrees with its
-    stereo (``max_stereo_off_surface``) and has it a median depth inside comes back moved inward by that depth
-    (at most ``free_margin`` + ``voxel``), checked again; ``inset_mm`` in the agreement says by how much."""
+    stereo (``max_stereo_off_surface``) and has it a median depth inside, up to ``max_stereo_depth_inside_mm``,
+    comes back moved inward by that depth, checked again; ``inset_mm`` in the agreement says by how much. A deeper
+    median is more than the carving leaves (a free-space margin): the silhouettes are too wide (a realistic
+    capture's fine box, 3 mm a side, had 0.76 mm), and the solid stays as it is, with its warning."""
     from reconstruct.clean import finish
     from reconstruct.evaluate import stereo_agreement
     from reconstruct.hull import inset
 
     agreement = stereo_agreement(confirmed, solid, support=support)
     off, inside = agreement.get("stereo_off_surface"), agreement.get("median_stereo_depth_inside_mm")
-    if not cfg.hull.inset_to_stereo or off is None or off > cfg.max_stereo_off_surface or not (inside or 0) > 0:
+    agreed = off is not None and off <= cfg.max_stereo_off_surface
+    if not cfg.hull.inset_to_stereo or not agreed or not 0 < (inside or 0) <= cfg.max_stereo_depth_inside_mm:
         return solid, agreement
-    depth = min(inside / 1000, cfg.hull.free_margin + cfg.hull.voxel)
+    depth = inside / 1000
     solid = finish(inset(solid, depth), cfg.clean)
     return solid, {**stereo_agreement(confirmed, solid, support=support), "inset_mm": round(1000 * depth, 3)}
 

@@ -124,23 +124,24 @@ def _proud_box(proud: float) -> tuple[trimesh.Trimesh, trimesh.Trimesh]:
 
 
 def test_a_solid_that_agrees_with_its_stereo_settles_onto_it_by_one_offset():
-    """A hull 0.6 mm proud of a box (free space stops short of the stereo) with stereo on its walls and top: one
+    """A hull 0.5 mm proud of a box (free space stops short of the stereo) with stereo on its walls and top: one
     inward offset of the median depth brings it onto the box (volume within 1%, the cap on the board). Stereo that
-    disagrees with it (30% of the points 10 mm off: a striped can's false matches), or the option off: no move."""
-    from reconstruct.pipeline import ReconstructConfig, settle_on_stereo
+    disagrees with it (30% of the points 10 mm off: a striped can's false matches), a hull far too large, or the
+    option off: no move."""
+    from reconstruct.pipeline import ReconstructConfig, settle_on_stereo, surface_warnings
 
-    box, hull = _proud_box(0.0006)
+    box, hull = _proud_box(0.0005)
     rng = np.random.default_rng(1)
     stereo, faces = trimesh.sample.sample_surface(box, 6000, seed=2)
     stereo = stereo[box.face_normals[faces][:, 2] > -0.5]  # no stereo under the object
     stereo += rng.normal(0, 0.0002, stereo.shape)
     cfg = ReconstructConfig(name="box")  # on by default
     settled, agreement = settle_on_stereo(hull, stereo, stereo, cfg)
-    assert agreement["inset_mm"] == pytest.approx(0.6, abs=0.1), agreement
+    assert agreement["inset_mm"] == pytest.approx(0.5, abs=0.1), agreement
     assert abs(agreement["median_stereo_depth_inside_mm"]) < 0.1
     assert settled.is_watertight
     assert settled.volume == pytest.approx(box.volume, rel=0.01)
-    assert hull.volume > 1.03 * box.volume  # the proud hull was 3.6% too large
+    assert hull.volume > 1.025 * box.volume  # the proud hull was 3% too large
     assert settled.vertices[:, 2].min() == 0.0
     assert np.ptp(settled.vertices[np.abs(settled.vertices[:, 2]) < 1e-9, 2]) == 0.0  # the cap stays on z = 0
 
@@ -152,3 +153,9 @@ def test_a_solid_that_agrees_with_its_stereo_settles_onto_it_by_one_offset():
     assert same is hull
     off = dataclasses.replace(cfg, hull=HullConfig(inset_to_stereo=False))
     assert settle_on_stereo(hull, stereo, stereo, off)[0] is hull
+    # 2.5 mm proud: more than free space leaves, so the silhouettes are too wide; the solid stays, and warns.
+    _, wide = _proud_box(0.0025)
+    same, agreement = settle_on_stereo(wide, stereo, stereo, cfg)
+    assert same is wide
+    assert agreement["median_stereo_depth_inside_mm"] > cfg.max_stereo_depth_inside_mm
+    assert any("too large all round" in w for w in surface_warnings(agreement, cfg))
