@@ -588,8 +588,15 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     solid = finish(hull, cfg.clean)
     # Off the surface: what the views confirm. Support: any depth (the confirmed ones alone left 63% of the
     # two-set cola's good mesh "unsupported", over the 60% bound).
+    # One photo set only: with two, the second set's stereo is placed by an estimated registration, and the
+    # offset took the two-set handset of tests/test_reconstruct_run.py to a 5.2% volume error (its bound: 4%).
     solid, agreement = settle_on_stereo(
-        solid, confirmed_points, np.concatenate([ps.world_points() for ps in photo_sets]), cfg
+        solid,
+        confirmed_points,
+        np.concatenate([ps.world_points() for ps in photo_sets]),
+        cfg
+        if len(photo_sets) == 1
+        else dataclasses.replace(cfg, hull=dataclasses.replace(cfg.hull, inset_to_stereo=False)),
     )
     return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap)
 
