@@ -9,7 +9,8 @@ at the origin, or standing where a capture put it, measures the shape and not th
   asset), millimetres;
 * ``fscore_2mm`` / ``fscore_5mm``: harmonic mean of precision (asset points within the threshold of
   the reference) and recall (reference points within it of the asset);
-* ``volume_error``: |V_asset - V_ref| / V_ref (watertight meshes only, else null).
+* ``volume_error``: |V_asset - V_ref| / V_ref (watertight meshes only, else null); ``volume_change`` the same
+  signed (V_asset - V_ref) / V_ref: positive too large, negative too small.
 """
 
 from __future__ import annotations
@@ -116,6 +117,7 @@ def compare_meshes(asset: trimesh.Trimesh, reference: trimesh.Trimesh, cfg: Eval
     out["watertight"] = bool(asset.is_watertight)
     va, vr = _closed_volume(asset), _closed_volume(reference)
     out["volume_error"] = abs(va - vr) / vr if va is not None and vr else None
+    out["volume_change"] = (va - vr) / vr if va is not None and vr else None
     return {k: float(v) if isinstance(v, np.floating) else v for k, v in out.items()}
 
 
@@ -256,5 +258,5 @@ def evaluate(asset_dir: Path, reference: Path, out: Path | None = None, cfg: Eva
 
 def format_metrics(metrics: dict) -> str:
     """The headline metrics as one line of JSON."""
-    keys = ("chamfer_mm", "fscore_2mm", "fscore_5mm", "volume_error", "watertight")
+    keys = ("chamfer_mm", "fscore_2mm", "fscore_5mm", "volume_error", "volume_change", "watertight")
     return json.dumps({k: metrics.get(k) for k in keys})

@@ -35,6 +35,13 @@ def test_a_shifted_sphere_has_the_expected_errors():
     scaled = ref.copy()
     scaled.apply_scale(1.01)
     assert compare_meshes(scaled, ref, CFG)["volume_error"] == pytest.approx(1.01**3 - 1, rel=1e-3)
+    # The unsigned error cannot tell a can carved 7% too small from a box 7% too large; the signed change can.
+    smaller = ref.copy()
+    smaller.apply_scale(0.99)
+    m = compare_meshes(smaller, ref, CFG)
+    assert m["volume_change"] == pytest.approx(0.99**3 - 1, rel=1e-3)
+    assert m["volume_error"] == pytest.approx(-m["volume_change"])
+    assert compare_meshes(scaled, ref, CFG)["volume_change"] > 0
 
 
 def test_cli_writes_json(tmp_path):
