@@ -82,11 +82,15 @@ class Entry:
         return self.model or self.folder.name
 
 
+def _env_paths() -> list[str]:
+    """The entries of ``GRASPKIT_ASSETS``, blanks dropped."""
+    return [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
+
+
 def roots() -> tuple[Path, ...]:
     """The catalogue roots, in search order: shipped, ``GRASPKIT_ASSETS``, then :func:`add_roots`'."""
-    extra = [Path(p) for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
     out = [ROOT]
-    for p in extra:
+    for p in map(Path, _env_paths()):
         folder = p.expanduser().resolve()
         if folder not in out:
             out.append(folder)
@@ -96,7 +100,7 @@ def roots() -> tuple[Path, ...]:
 def _missing_env_roots() -> str:
     """A clause naming the ``GRASPKIT_ASSETS`` entries that are not folders ('' when none): an unknown object is
     often one whose catalogue the variable names with a typo (the search skips such entries, as PATH does)."""
-    bad = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip() and not Path(p).expanduser().is_dir()]
+    bad = [p for p in _env_paths() if not Path(p).expanduser().is_dir()]
     return f"; {ENV} names {', '.join(bad)}, which {'is' if len(bad) == 1 else 'are'} not a folder" if bad else ""
 
 
@@ -130,7 +134,7 @@ def add_roots(folders: Iterable[str | Path]) -> None:
                 "asset.json, as `assets import` writes); only the other roots' objects are known",
                 file=sys.stderr,
             )
-    paths = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p.strip()]
+    paths = _env_paths()
     paths += [str(f.resolve()) for f in folders if str(f.resolve()) not in paths]
     os.environ[ENV] = os.pathsep.join(paths)
 

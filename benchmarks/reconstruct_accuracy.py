@@ -229,7 +229,7 @@ def main() -> None:  # noqa: PLR0912, PLR0915 (a benchmark script: capture, run 
                 "fscore_2mm": q["fscore_2mm"],
                 "fscore_5mm": q["fscore_5mm"],
                 "volume_error": q["volume_error"],
-                "volume_change": q.get("volume_change"),  # signed: + too large, - too small
+                "volume_change": q["volume_change"],  # signed: + too large, - too small
                 "watertight": q["watertight"],
                 "metric_scale_error": round(float(sim.scale) - 1.0, 5),
                 "camera_centre_rms_mm": round(1000 * float(residual), 2),

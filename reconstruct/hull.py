@@ -124,7 +124,7 @@ class HullConfig:
     # all round). A median of thousands of points, not of the few near a vertex. On the benchmark
     # (2026-12-23, docs/results-reconstruct.md) it moved the eight objects whose stereo agrees by 0.01-0.53 mm:
     # cereal box F@2mm 0.924 -> 0.965, volume error 6.5% -> 2.1%; held out, the striped box 0.825 -> 0.868, the
-    # carton's volume 6.0% -> 1.8%; the seven whose stereo disagrees (the worst among them) are not touched.
+    # carton's volume 6.0% -> 1.8%; the seven it leaves (stereo that disagrees, or lies outside) are not touched.
     inset_to_stereo: bool = True
 
     def __post_init__(self) -> None:
@@ -646,24 +646,29 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     return mesh, used
 
 
-def inset(mesh: trimesh.Trimesh, depth: float) -> trimesh.Trimesh:
-    """``mesh`` with every vertex moved ``depth`` metres inward along its normal; the cap on the board plane stays
-    on it."""
+def _along_normals(mesh: trimesh.Trimesh, offset) -> trimesh.Trimesh:
+    """``mesh`` with each vertex moved ``offset`` metres (a number, or one a vertex) along its normal; the cap on
+    the board plane stays on it, and nothing goes below it."""
     import trimesh
 
     v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
     cap = np.abs(v[:, 2]) < 1e-9
-    moved = v - depth * n
+    moved = v + np.reshape(offset, (-1, 1)) * n
     moved[cap, 2] = 0.0
     moved[:, 2] = np.maximum(moved[:, 2], 0.0)
     return trimesh.Trimesh(moved, np.asarray(mesh.faces), process=False)
+
+
+def inset(mesh: trimesh.Trimesh, depth: float) -> trimesh.Trimesh:
+    """``mesh`` with every vertex moved ``depth`` metres inward along its normal; the cap on the board plane stays
+    on it."""
+    return _along_normals(mesh, -depth)
 
 
 def snap_to_stereo(mesh: trimesh.Trimesh, points: np.ndarray, cfg: HullConfig) -> tuple[trimesh.Trimesh, dict]:
     """``mesh`` (the carved hull, metres) with the vertices that confirmed stereo ``points`` (N, 3) support moved
     onto them along their normals (see ``HullConfig.snap_radius``), and what moved. The cap on the board plane
     stays on it."""
-    import trimesh
     from scipy.spatial import cKDTree
 
     facts = {"vertices": len(mesh.vertices), "supported": 0, "median_offset_mm": None}
@@ -687,11 +692,7 @@ def snap_to_stereo(mesh: trimesh.Trimesh, points: np.ndarray, cfg: HullConfig) -
     ring = sparse.diags(1.0 / np.asarray(ring.sum(axis=1)).ravel()) @ ring
     for _ in range(cfg.snap_spread):
         offset = ring @ offset
-    cap = np.abs(v[:, 2]) < 1e-9
-    moved = v + offset[:, None] * n
-    moved[cap, 2] = 0.0
-    moved[:, 2] = np.maximum(moved[:, 2], 0.0)
-    out = trimesh.Trimesh(moved, np.asarray(mesh.faces), process=False)
+    out = _along_normals(mesh, offset)
     facts["supported"] = int(ok.sum())
     facts["median_offset_mm"] = round(1000 * float(np.median(offset[ok])), 3) if ok.any() else None
     return out, facts

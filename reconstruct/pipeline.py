@@ -588,34 +588,38 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     solid = finish(hull, cfg.clean)
     # Off the surface: what the views confirm. Support: any depth (the confirmed ones alone left 63% of the
     # two-set cola's good mesh "unsupported", over the 60% bound).
-    # One photo set only: with two, the second set's stereo is placed by an estimated registration, and the
-    # offset took the two-set handset of tests/test_reconstruct_run.py to a 5.2% volume error (its bound: 4%).
     solid, agreement = settle_on_stereo(
-        solid,
-        confirmed_points,
-        np.concatenate([ps.world_points() for ps in photo_sets]),
-        cfg
-        if len(photo_sets) == 1
-        else dataclasses.replace(cfg, hull=dataclasses.replace(cfg.hull, inset_to_stereo=False)),
+        solid, confirmed_points, np.concatenate([ps.world_points() for ps in photo_sets]), cfg, len(photo_sets)
     )
     return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap)
 
 
-def settle_on_stereo(solid, confirmed: np.ndarray, support: np.ndarray, cfg: ReconstructConfig) -> tuple[object, dict]:
+def _stereo_agrees(agreement: dict, cfg: ReconstructConfig) -> bool:
+    """Whether the solid's stereo lies on it (at most ``max_stereo_off_surface`` of the points off it)."""
+    off = agreement.get("stereo_off_surface")
+    return off is not None and off <= cfg.max_stereo_off_surface
+
+
+def settle_on_stereo(
+    solid, confirmed: np.ndarray, support: np.ndarray, cfg: ReconstructConfig, sets: int = 1
+) -> tuple[object, dict]:
     """(the solid, its agreement with the stereo: :func:`reconstruct.evaluate.stereo_agreement` of ``confirmed``
     (N, 3), with ``support`` (M, 3) any depth). With ``HullConfig.inset_to_stereo``, a solid that agrees with its
     stereo (``max_stereo_off_surface``) and has it a median depth inside, up to ``max_stereo_depth_inside_mm``,
     comes back moved inward by that depth, checked again; ``inset_mm`` in the agreement says by how much. A deeper
     median is more than the carving leaves (a free-space margin): the silhouettes are too wide (a realistic
-    capture's fine box, 3 mm a side, had 0.76 mm), and the solid stays as it is, with its warning."""
+    capture's fine box, 3 mm a side, had 0.76 mm), and the solid stays as it is, with its warning. One photo set
+    only (``sets``): with two, the second set's stereo is placed by an estimated registration, and the offset took
+    the two-set handset of tests/test_reconstruct_run.py to a 5.2% volume error (its bound: 4%)."""
     from reconstruct.clean import finish
     from reconstruct.evaluate import stereo_agreement
     from reconstruct.hull import inset
 
     agreement = stereo_agreement(confirmed, solid, support=support)
-    off, inside = agreement.get("stereo_off_surface"), agreement.get("median_stereo_depth_inside_mm")
-    agreed = off is not None and off <= cfg.max_stereo_off_surface
-    if not cfg.hull.inset_to_stereo or not agreed or not 0 < (inside or 0) <= cfg.max_stereo_depth_inside_mm:
+    inside = agreement.get("median_stereo_depth_inside_mm")
+    if not cfg.hull.inset_to_stereo or sets != 1 or not _stereo_agrees(agreement, cfg):
+        return solid, agreement
+    if not 0 < (inside or 0) <= cfg.max_stereo_depth_inside_mm:
         return solid, agreement
     depth = inside / 1000
     solid = finish(inset(solid, depth), cfg.clean)
@@ -666,7 +670,7 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
         return []
     out = []
     off, bare, tol = agreement["stereo_off_surface"], agreement["surface_unsupported"], agreement["tolerance_mm"]
-    if off is None or off > cfg.max_stereo_off_surface:
+    if not _stereo_agrees(agreement, cfg):
         share = "no" if off is None else f"{100 * off:.0f}% of the"
         out.append(
             f"{share} stereo surface points lie more than {tol:g} mm from the mesh (bound "
@@ -674,8 +678,7 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
             "may be missing or carved too deep (or gloss misled the stereo); compare the mesh with the photos"
         )
     inside = agreement.get("median_stereo_depth_inside_mm")
-    agreed = off is not None and off <= cfg.max_stereo_off_surface
-    if agreed and inside is not None and inside > cfg.max_stereo_depth_inside_mm:
+    if _stereo_agrees(agreement, cfg) and inside is not None and inside > cfg.max_stereo_depth_inside_mm:
         out.append(
             f"the stereo surface lies a median {inside:.2f} mm inside the mesh (bound "
             f"{cfg.max_stereo_depth_inside_mm:g} mm): the mesh is likely too large all round, its silhouettes "
