@@ -3,10 +3,13 @@ that do not hold off Ctrl-C and SIGTERM."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
 import signal
+import subprocess
+import sys
 import threading
 from typing import TYPE_CHECKING, TypeVar
 
@@ -15,6 +18,8 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
 
 T = TypeVar("T")
+
+_CHILDREN: set[subprocess.Popen] = set()  # call_in_child's processes now running
 
 _PR_SET_PDEATHSIG = 1
 
@@ -73,13 +78,73 @@ def side_by_side(*calls: Callable[[], T]) -> list[T]:
     ]
     for w in workers:
         w.start()
-    for w in workers:
-        while w.is_alive():
-            w.join(0.2)  # a signal's handler runs here, and its exception leaves the wait
+    try:
+        for w in workers:
+            while w.is_alive():
+                w.join(0.2)  # a signal's handler runs here, and its exception leaves the wait
+    except BaseException:
+        for proc in list(_CHILDREN):  # the calls' children stop now, not at the exit
+            _kill(proc)
+        raise
     for b in boxes:
         if "error" in b:
             raise b["error"]
     return [b["result"] for b in boxes]
+
+
+def call_in_child(what: str, target: str, *args, **kwargs):
+    """``module:function(*args, **kwargs)`` in a fresh Python process; its arguments and its result are JSON,
+    and its UserError is raised here as the same class; ``what`` names it in the errors ("COLMAP's SfM"). For C code that must stop at once: pycolmap, given
+    SIGTERM in the middle of a step run in a thread, now and then ended the process with ``std::terminate``
+    from its own threads (a C stack trace after the CLI's message, 3 of 48 tries; once exit -6). A child is
+    killed (SIGKILL) the moment its call is given up (Ctrl-C, SIGTERM), in its own process group (a terminal's
+    Ctrl-C reaches only the parent, which stops it), and dies with its parent."""
+    import json
+    import tempfile
+
+    from graspkit import errors
+
+    package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
+    with tempfile.TemporaryDirectory(prefix="graspkit-child-") as tmp:
+        result = os.path.join(tmp, "result.json")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "graspkit.child", str(os.getpid()), result],
+            stdin=subprocess.PIPE,
+            env=env,
+            start_new_session=True,
+        )
+        _CHILDREN.add(proc)
+        try:
+            # The wait returns early with the exception of a signal's handler (Ctrl-C, SIGTERM).
+            proc.communicate(json.dumps({"target": target, "args": args, "kwargs": kwargs}).encode())
+        except BaseException:
+            _kill(proc)
+            raise
+        finally:
+            _CHILDREN.discard(proc)
+        if not os.path.exists(result):
+            if proc.returncode == -signal.SIGKILL:
+                raise errors.EnvironmentFaultError(
+                    f"{what} was killed (SIGKILL), most often by the kernel when memory runs out; "
+                    "close other programs or give it fewer or smaller inputs"
+                )
+            raise RuntimeError(f"{what} ({target}) died in its child process (exit {proc.returncode})")
+        with open(result) as f:
+            out = json.load(f)
+    if "error" not in out:
+        return out["result"]
+    if out["error"] == "internal":
+        raise RuntimeError(f"{what} ({target}) in its child process: {out['message']}")
+    raise getattr(errors, out["error"], errors.UserError)(out["message"])
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        proc.kill()
+    with contextlib.suppress(Exception):
+        proc.wait(5.0)
 
 
 def usable_cpus() -> int:

@@ -28,13 +28,11 @@ import numpy as np
 
 from graspkit.charuco import BoardConfig, corners_in_world, detect, pose_from_corners
 from graspkit.errors import UserError
-from graspkit.procs import interruptible
+from graspkit.procs import call_in_child
 from reconstruct.photos import read_photo
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator
-
-_MATCHING = threading.Lock()  # one feature matching at a time in the process (see _sfm)
 
 
 def _pycolmap():
@@ -92,12 +90,30 @@ def run_sfm(images: Path, work: Path, num_threads: int = 2, focal_px: float | No
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "SIMPLE_RADIAL"
+    params = ""
     if focal_px is not None:
         h, w = read_photo(Path(images) / names[0], cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION).shape[:2]
-        reader.camera_params = f"{focal_px:.3f},{w / 2:.3f},{h / 2:.3f},0"
-    return _sfm(images, work, names, reader, num_threads)
+        params = f"{focal_px:.3f},{w / 2:.3f},{h / 2:.3f},0"
+    # COLMAP's steps take minutes and must stop at once on Ctrl-C and SIGTERM: in a child process, killed then
+    # (pycolmap's own threads, stopped in a step, now and then aborted the whole process).
+    models = call_in_child(
+        "COLMAP's structure from motion",
+        "reconstruct.colmap_steps:sfm",
+        images=str(images),
+        work=str(work),
+        names=names,
+        camera_params=params,
+        num_threads=num_threads,
+        minloglevel=int(pycolmap.logging.minloglevel),
+    )
+    if not models:
+        raise UserError(
+            f"structure from motion registered no images in {images}: the object and background need texture and "
+            "the photos need overlap (rings of views around the object)"
+        )
+    index = max(models, key=lambda m: m[1])[0]  # the largest model (the first of equals)
+    recon = pycolmap.Reconstruction(str(work / "sparse" / str(index)))
+    return _result(recon, len(names))
 
 
 @contextlib.contextmanager
@@ -111,68 +127,12 @@ def colmap_log(verbose: bool) -> Iterator[None]:
     pycolmap.logging.minloglevel = level if verbose else max(level, 3)
     try:
         yield
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: a COLMAP step runs on in its thread until the exit, quietly
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the COLMAP child is killed, quietly
         raise
     except BaseException:
         pycolmap.logging.minloglevel = level
         raise
     pycolmap.logging.minloglevel = level
-
-
-def _sfm(images: Path, work: Path, names: list[str], reader, num_threads: int) -> SfmResult:
-    pycolmap = _pycolmap()
-
-    database = work / "database.db"
-    # The images enter the database first, in name order, so their ids are fixed before the features are
-    # extracted on several threads: extracting straight into an empty database, images got their ids in the
-    # order the threads finished, and the model differed from run to run (the scale of two runs by 0.05%).
-    pycolmap.Database.open(database).close()  # import_images needs the file
-    pycolmap.import_images(database, images, camera_mode=pycolmap.CameraMode.SINGLE, image_names=names, options=reader)
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = num_threads
-    interruptible(  # COLMAP's steps take minutes: Ctrl-C and SIGTERM must not wait for them
-        pycolmap.extract_features,
-        database,
-        images,
-        image_names=names,
-        camera_mode=pycolmap.CameraMode.SINGLE,
-        reader_options=reader,
-        extraction_options=extraction,
-        device=pycolmap.Device.cpu,
-    )
-    # Seeded and, for the mapping, single-threaded: the same photos give the same model (with two mapping
-    # threads two runs on one capture gave different poses, and one of them no closed surface).
-    pycolmap.set_random_seed(0)
-    matching = pycolmap.FeatureMatchingOptions()
-    # One matching thread, and one SfM matching at a time in the process (the two photo sets run side by side):
-    # in one of four runs on two threads, one pair of the same features got 0 matches instead of 16 (exact
-    # matching: 24), so the model could differ. The threads share COLMAP's descriptor-index cache and the
-    # OpenBLAS inside FAISS. 1, 2 and 4 threads give the same matches otherwise; one thread costs ~15% of the
-    # matching (48 vs 43 s on 48 photos).
-    matching.num_threads = 1
-    # RANSAC of the two-view verification: COLMAP seeds it from the clock unless told (random_seed -1),
-    # and that alone moved the metric scale of two runs on the same photos by 1.1%.
-    verification = pycolmap.TwoViewGeometryOptions()
-    verification.ransac.random_seed = 0
-    with _MATCHING:
-        interruptible(
-            pycolmap.match_exhaustive,
-            database,
-            matching_options=matching,
-            verification_options=verification,
-            device=pycolmap.Device.cpu,
-        )
-    mapping = pycolmap.IncrementalPipelineOptions()
-    mapping.random_seed = 0
-    mapping.num_threads = 1
-    models = interruptible(pycolmap.incremental_mapping, database, images, work / "sparse", options=mapping)
-    if not models:
-        raise UserError(
-            f"structure from motion registered no images in {images}: the object and background need texture and "
-            "the photos need overlap (rings of views around the object)"
-        )
-    recon = max(models.values(), key=lambda r: r.num_reg_images())
-    return _result(recon, len(names))
 
 
 def _result(recon, n_images: int) -> SfmResult:
