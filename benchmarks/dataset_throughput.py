@@ -8,6 +8,9 @@ With ``--repeats R`` the 1- and 2-worker runs alternate R times and the speed-up
 adjacent pairs, so that a slow spell of the machine falls on both. Each run also records the CPU seconds a
 scene took (this process and its workers) and the CPU time the hypervisor took away (``steal``, from
 /proc/stat): 2-worker scaling is (1-worker CPU per scene / 2-worker CPU per scene) x (2-worker busy share).
+Before each pair, ``machine_pairs``: what the machine itself gives two processes then, the speed-up of a pure-Python
+loop run in 2 processes over 1 (no memory traffic, nothing shared); on a VM whose cores are shared with others
+that ceiling moves from minute to minute, and ``speedup_2_over_1`` reads against it.
 """
 
 from __future__ import annotations
@@ -40,6 +43,27 @@ def _steal_s() -> float | None:
         return None
 
 
+def _loop(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i % 7
+    return s
+
+
+def _machine_speedup(n: int = 20_000_000) -> float:
+    """Jobs a second of a pure-Python loop in 2 processes over 1 (each runs two jobs of ``n`` steps a process)."""
+    import multiprocessing as mp
+
+    rates = []
+    for procs in (1, 2):
+        with mp.get_context("spawn").Pool(procs) as pool:
+            pool.map(_loop, [1000] * procs)  # started
+            t0 = time.perf_counter()
+            pool.map(_loop, [n] * (2 * procs), chunksize=1)
+            rates.append(2 * procs / (time.perf_counter() - t0))
+    return rates[1] / rates[0]
+
+
 def main() -> None:
     from scenegen.dataset import DatasetConfig, build_dataset
 
@@ -65,8 +89,9 @@ def main() -> None:
         "turned_trials": cfg.grasp_turned_trials,
         "cpu_count": os.cpu_count(),
     }
-    runs = []
+    runs, machine = [], []
     for _ in range(args.repeats):
+        machine.append(round(_machine_speedup(), 3))
         for workers in (1, 2):
             with tempfile.TemporaryDirectory() as tmp:
                 steal0, cpu0, t0 = _steal_s(), _cpu_s(), time.perf_counter()
@@ -91,6 +116,8 @@ def main() -> None:
     result["scenes_per_s_2_workers"] = float(statistics.median(two))
     result["speedup_pairs"] = [round(b / a, 3) for a, b in zip(one, two, strict=True)]
     result["speedup_2_over_1"] = float(statistics.median(result["speedup_pairs"]))
+    result["machine_pairs"] = machine
+    result["machine_speedup_2_over_1"] = float(statistics.median(machine))
     result["provenance"] = started  # the commit and tool versions this ran on
     print(json.dumps(result, indent=2))
 
