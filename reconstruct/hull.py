@@ -126,6 +126,15 @@ class HullConfig:
     # cereal box F@2mm 0.924 -> 0.965, volume error 6.5% -> 2.1%; held out, the striped box 0.825 -> 0.868, the
     # carton's volume 6.0% -> 1.8%; the seven it leaves (stereo that disagrees, or lies outside) are not touched.
     inset_to_stereo: bool = True
+    # GrabCut's object colours shared between the photos of a set: a plain light top (the benchmark's grey block)
+    # stands against the board in the high views and is kept there, but against the light table in the low ones,
+    # where GrabCut had seen only the sides' colours and gave it to the background. With this, a second pass
+    # seeds each photo's object model with the colours every photo shows for certain (inside its first-pass
+    # silhouette, eroded, where the board lies behind and its print is not seen). Off until the whole benchmark
+    # has been run with it: the block F@2mm 0.778 -> 0.871 (volume 18.8% -> 9.7%), the remote 0.634 -> 0.665 but
+    # its volume 17.6% -> 20.0% (2026-12-23; docs/results-reconstruct.md, last section).
+    shared_colours: bool = False
+    shared_colours_max: int = 2560
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -347,9 +356,12 @@ def silhouette(
     box: tuple[np.ndarray, np.ndarray],
     cfg: HullConfig = HullConfig(),
     board_print: np.ndarray | None = None,
+    colours: np.ndarray | None = None,
 ) -> np.ndarray:
     """(H, W) bool object mask of one photo (H, W, 3 uint8) by GrabCut, seeded as the module says;
-    ``board_print``: :func:`board_print_mask` of the photo (background, and never in the mask)."""
+    ``board_print``: :func:`board_print_mask` of the photo (background, and never in the mask); ``colours``
+    (M, 3) uint8: more colours of the object (other photos'), given to GrabCut's object model as rows of
+    certain object below the photo."""
     h, w = image.shape[:2]
     lo, hi = box
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -371,9 +383,14 @@ def silhouette(
         mask[board_print] = cv2.GC_BGD
     mask[cv2.erode(seen, np.ones((7, 7), np.uint8)) > 0] = cv2.GC_FGD
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    if colours is not None and len(colours):
+        rows = -(-len(colours) // w)
+        patch = np.resize(colours.astype(np.uint8), (rows * w, 3)).reshape(rows, w, 3)
+        image = np.concatenate([image, patch])
+        mask = np.concatenate([mask, np.full((rows, w), cv2.GC_FGD, np.uint8)])
     cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: same photo, same silhouette
     cv2.grabCut(np.ascontiguousarray(image), mask, None, bgd, fgd, cfg.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
-    sil = np.isin(mask, (cv2.GC_FGD, cv2.GC_PR_FGD))
+    sil = np.isin(mask[:h], (cv2.GC_FGD, cv2.GC_PR_FGD))
     return sil if board_print is None else sil & ~board_print
 
 
@@ -502,20 +519,73 @@ def set_silhouettes(
     board_seen = {s.name: s.world_points() for s in ps.stereo}
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
 
-    def one(name: str) -> np.ndarray:
+    shown: dict[str, np.ndarray | None] = dict(prints or {})
+
+    def one(name: str, colours: np.ndarray | None = None) -> np.ndarray:
         image = read_photo(Path(ps.images) / name)
         pose = ps.poses[name]
-        shows = None if prints is None else prints.get(name)
-        if shows is None and ps.board is not None:
-            shows = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
-        return silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shows)
+        if shown.get(name) is None and ps.board is not None:
+            shown[name] = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
+        return silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shown.get(name), colours)
 
     names = sorted(ps.poses)
     with ThreadPoolExecutor(max(1, threads)) as pool:
-        sils = tqdm(
-            pool.map(one, names), total=len(names), desc="silhouettes", unit="photo", disable=not progress, leave=False
+        sils = dict(
+            zip(
+                names,
+                tqdm(
+                    pool.map(one, names),
+                    total=len(names),
+                    desc="silhouettes",
+                    unit="photo",
+                    disable=not progress,
+                    leave=False,
+                ),
+                strict=True,
+            )
         )
-        return {name: sil for name, sil in zip(names, sils, strict=True) if sil.any()}
+        if cfg.shared_colours and ps.board is not None:
+            colours = _certain_colours(ps, sils, shown, cfg)
+            if len(colours):
+                sils = dict(zip(names, pool.map(lambda n: one(n, colours), names), strict=True))
+    return {name: sil for name, sil in sils.items() if sil.any()}
+
+
+def _certain_colours(
+    ps: PhotoSet, sils: dict[str, np.ndarray], prints: dict[str, np.ndarray | None], cfg: HullConfig
+) -> np.ndarray:
+    """(M, 3) uint8 colours of the object for certain, from every photo of the set: inside its silhouette eroded
+    by 3 pixels, where the board lies behind (inside the board's image, 5 mm in from its edge) and its print is
+    not seen; at most ``cfg.shared_colours_max``, evenly spaced, in name order."""
+    dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+    bw, bh = ps.board.size
+    edge = 0.005
+    corners = np.array([[x, y, 0.0] for x, y in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) * [
+        bw / 2 - edge,
+        bh / 2 - edge,
+        0,
+    ]
+    out = []
+    for name in sorted(sils):
+        sil = sils[name]
+        if not sil.any():
+            continue
+        uv = project_points(corners, ps.K, dist, ps.poses[name])
+        if not np.isfinite(uv).all():
+            continue
+        over = np.zeros(sil.shape, np.uint8)
+        cv2.fillConvexPoly(over, np.round(uv).astype(np.int32), 1)
+        sure = (cv2.erode(sil.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0) & (over > 0)
+        if prints.get(name) is not None:
+            sure &= ~prints[name]
+        if sure.any():
+            out.append(read_photo(Path(ps.images) / name)[sure])
+    if not out:
+        return np.zeros((0, 3), np.uint8)
+    colours = np.concatenate(out)
+    if len(colours) > cfg.shared_colours_max:
+        colours = colours[np.linspace(0, len(colours) - 1, cfg.shared_colours_max).round().astype(int)]
+    return colours
 
 
 def seeds_from_others(sets: list[PhotoSet], k: int) -> np.ndarray:

@@ -110,3 +110,40 @@ def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(
     q = compare_meshes(solid, ref, EvalConfig(samples=20_000))
     assert abs(q["volume_error"]) < 0.3
     assert q["fscore_5mm"] > 0.7
+
+
+def test_shared_colours_keep_a_plain_top_that_the_low_photos_lose(tmp_path):
+    """The benchmark's plain grey block (a 60 mm cube, albedo 0.5) lost its top: against the board in the high photos
+    GrabCut kept the light top face, against the light table in the low ones it gave it away (it had seen only the
+    darker sides there), and the hull came out 18.8% too small. Shared colours give each photo's GrabCut the
+    colours the others show for certain."""
+    from graspkit.charuco import BoardConfig
+    from reconstruct.dense import project_points
+    from reconstruct.hull import HullConfig, PhotoSet, board_hull, set_silhouettes
+
+    mesh = trimesh.creation.box((0.06, 0.06, 0.06))
+    mesh.apply_translation([0, 0, 0.03])
+    mesh.export(tmp_path / "block.obj")
+    (tmp_path / "block.mtl").write_text("newmtl grey\nKd 0.5 0.5 0.5\nKs 0.05 0.05 0.05\nNs 20\n")
+    (tmp_path / "block.obj").write_text("mtllib block.mtl\nusemtl grey\n" + (tmp_path / "block.obj").read_text())
+    photos = capture(CaptureConfig(views_per_ring=12, seed=2), tmp_path / "block.obj", tmp_path / "photos")
+    data = json.loads((photos / "cameras.json").read_text())
+    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
+    K = np.array(data["views"][0]["K"])
+    mesh.apply_transform(np.array(data["world_from_object"]))
+    board = BoardConfig.load(photos / "board.json")
+    found = board_hull(PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board))
+    ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board, board_core=found.core)
+    lo, hi = mesh.bounds
+    g = np.linspace(0.003, 0.057, 15)  # the top face, 3 mm in from its edges
+    top = np.array([[lo[0] + x, lo[1] + y, hi[2]] for x in g for y in g])
+    lost = {}
+    for shared in (False, True):
+        sils = set_silhouettes(ps, HullConfig(shared_colours=shared), prints=found.prints)
+        kept = []
+        for name in sorted(poses)[:12]:  # the 25-degree ring
+            uv = np.round(project_points(top, K, np.zeros(5), poses[name])).astype(int)
+            kept.append(sils[name][uv[:, 1], uv[:, 0]].mean())
+        lost[shared] = sum(k < 0.5 for k in kept)
+    assert lost[False] >= 5  # 7 of the 12 low photos gave the top away
+    assert lost[True] <= 1  # 1
