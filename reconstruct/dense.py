@@ -44,6 +44,9 @@ class DenseConfig:
     # 0: keep every depth.
     agree_maps: int = 0
     agree_tol: float = 0.01
+    # With agree_maps: a depth no other map can check is kept (True) or dropped (False: every depth must be
+    # confirmed by agree_maps others, as in COLMAP's fusion).
+    keep_unchecked: bool = True
     # Local contrast normalisation of both rectified images before SGBM (Gaussian window sigma, px; 0: off):
     # (g - local mean) / (local std + ``contrast_floor``), which is blind to a gain or offset between the two
     # photos (a phone's exposure and white balance change from photo to photo).
@@ -279,7 +282,7 @@ def agreeing(stereo: list[StereoDepth], cfg: DenseConfig) -> list[StereoDepth]:
     """``stereo`` with each object pixel's depth (see :func:`_mask_object`) dropped where other maps refute
     it: its point, projected into another map's rectified camera, lands on a depth there, and fewer than
     ``cfg.agree_maps`` maps hold a depth within ``cfg.agree_tol`` of its own. A depth that no other map
-    can check, and the board's pixels, are kept."""
+    can check is kept unless ``cfg.keep_unchecked`` is off; the board's pixels are kept."""
     cams = [(np.linalg.inv(s.world_from_cam).astype(np.float32), s.K.astype(np.float32)) for s in stereo]
     out = []
     for i, s in enumerate(stereo):
@@ -305,7 +308,7 @@ def agreeing(stereo: list[StereoDepth], cfg: DenseConfig) -> list[StereoDepth]:
             votes += (d > 0) & (np.abs(d - z) <= cfg.agree_tol * z)
             checked |= d > 0
         depth = s.depth.copy()
-        drop = checked & (votes < cfg.agree_maps)
+        drop = (checked | (not cfg.keep_unchecked)) & (votes < cfg.agree_maps)
         depth[v[drop], u[drop]] = 0
         out.append(StereoDepth(s.name, depth, s.colour, s.K, s.world_from_cam))
     return out

@@ -221,6 +221,36 @@ def test_multi_view_agreement_drops_a_map_matched_off_and_keeps_what_the_others_
     assert off[1] < 0.5 * off[0], off
 
 
+def test_a_depth_no_other_map_can_check_is_kept_or_dropped_as_asked(cola_stereo):
+    """``keep_unchecked``: a map whose object no other map saw keeps its object depths by default, and drops
+    them when every depth must be confirmed; its board depths stay either way."""
+    import dataclasses
+
+    from reconstruct.dense import DenseConfig, agreeing, object_region
+
+    _photos, _K, _poses, stereo, _mesh = cola_stereo
+    first = stereo[0]
+    blind = []  # the other maps with no object depth: nothing can check the first map's object
+    for s in stereo[1:4]:
+        depth = s.depth.copy()
+        v, u = np.nonzero(depth > 0)
+        on = object_region(s.world_points(), DenseConfig())
+        depth[v[on], u[on]] = 0
+        blind.append(dataclasses.replace(s, depth=depth))
+    v, u = np.nonzero(first.depth > 0)
+    on = object_region(first.world_points(), DenseConfig())
+    assert on.sum() > 1000
+    assert (~on).sum() > 1000
+    kept = {}
+    for keep in (True, False):
+        out = agreeing([first, *blind], DenseConfig(agree_maps=1, keep_unchecked=keep))[0]
+        kept[keep] = (out.depth[v[on], u[on]] > 0).mean()
+        assert np.array_equal(out.depth[v[~on], u[~on]], first.depth[v[~on], u[~on]])  # the board's
+    # (Either way, a few at the object's foot land on a board depth of another map: dropped, or kept as agreeing.)
+    assert kept[True] > 0.9, kept
+    assert kept[False] < 0.01, kept
+
+
 def test_local_contrast_is_blind_to_a_gain_and_offset_between_two_photos_of_a_texture():
     """DenseConfig.contrast_sigma (an option, off by default): the same texture at another exposure gives the
     same SGBM input, where the raw grey levels differ by a third."""
