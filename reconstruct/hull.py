@@ -130,10 +130,11 @@ class HullConfig:
     # stands against the board in the high views and is kept there, but against the light table in the low ones,
     # where GrabCut had seen only the sides' colours and gave it to the background. With this, a second pass
     # seeds each photo's object model with the colours every photo shows for certain (inside its first-pass
-    # silhouette, eroded, where the board lies behind and its print is not seen). Off until the whole benchmark
-    # has been run with it: the block F@2mm 0.778 -> 0.871 (volume 18.8% -> 9.7%), the remote 0.634 -> 0.665 but
-    # its volume 17.6% -> 20.0% (2026-12-23; docs/results-reconstruct.md, last section).
-    shared_colours: bool = False
+    # silhouette, eroded, where the board lies behind and its print is not seen). The whole benchmark
+    # (2026-12-24, docs/results-reconstruct.md): the block F@2mm 0.778 -> 0.871 (volume 18.8% -> 9.7%), the worst
+    # object (the remote) 0.634 -> 0.665 but its volume 17.5% -> 20.0%, five others 0.0001-0.0012 lower; held out,
+    # the worst (the striped box) 0.867 -> 0.871.
+    shared_colours: bool = True
     shared_colours_max: int = 2560
 
     def __post_init__(self) -> None:
