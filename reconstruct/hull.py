@@ -136,6 +136,12 @@ class HullConfig:
     # the worst (the striped box) 0.867 -> 0.871.
     shared_colours: bool = True
     shared_colours_max: int = 2560
+    # Free space (and the voxels stereo holds) only from depths that another map confirms, where the multi-view
+    # check runs (DenseConfig.agree_maps): a depth no other map can check is left out of the carve, not only one
+    # that another refutes. SGBM fills a plain red ball with the disparity of its outline, 14-20 mm behind its
+    # front, and those depths carved dents of 4 mm (F@2mm 1.000 from the silhouettes alone, 0.933 with them).
+    # The surface check keeps its own depths (reconstruct.pipeline._carve).
+    free_from_confirmed: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:

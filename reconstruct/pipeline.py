@@ -550,6 +550,9 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
             # a mesh the check made right (a red ball, F@2mm 0.79 -> 0.93) was called 63% off its stereo.
             with contextlib.suppress(UserError):
                 confirmed = np.asarray(object_part(fuse(carving, dense), cfg.clean).vertices)
+            if cfg.hull.free_from_confirmed and dense.keep_unchecked:
+                # Free space and held voxels from the depths other maps confirm; the check above keeps its own.
+                carving = agreeing(depths, dataclasses.replace(dense, keep_unchecked=False))
         ps = PhotoSet(
             ph.images, ph.camera.K, ph.camera.radial, ph.poses, carving, points, ph.board, confirmed_points=confirmed
         )
