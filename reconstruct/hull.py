@@ -138,9 +138,11 @@ class HullConfig:
     shared_colours_max: int = 2560
     # Free space (and the voxels stereo holds) only from depths that another map confirms, where the multi-view
     # check runs (DenseConfig.agree_maps): a depth no other map can check is left out of the carve, not only one
-    # that another refutes. SGBM fills a plain red ball with the disparity of its outline, 14-20 mm behind its
-    # front, and those depths carved dents of 4 mm (F@2mm 1.000 from the silhouettes alone, 0.933 with them).
-    # The surface check keeps its own depths (reconstruct.pipeline._carve).
+    # that another refutes; the surface check keeps its own depths (reconstruct.pipeline._carve). SGBM fills a
+    # plain red ball with the disparity of its outline, 14-20 mm behind its front, and those depths dig dents of
+    # 4 mm (F@2mm 1.000 from the silhouettes alone, 0.933 carved). Off: on the benchmark (2026-12-24) the ball
+    # 0.934 -> 0.959 and the library median 0.947 -> 0.960, but the worst object (the remote) 0.6646 -> 0.6633 and
+    # every held-out object lower (the textured checker jar 0.929 -> 0.920; docs/results-reconstruct.md).
     free_from_confirmed: bool = False
 
     def __post_init__(self) -> None:
