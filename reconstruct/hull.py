@@ -133,7 +133,8 @@ class HullConfig:
     # silhouette, eroded, where the board lies behind and its print is not seen). The whole benchmark
     # (2026-12-24, docs/results-reconstruct.md): the block F@2mm 0.778 -> 0.871 (volume 18.8% -> 9.7%), the worst
     # object (the remote) 0.634 -> 0.665 but its volume 17.5% -> 20.0%, five others 0.0001-0.0012 lower; held out,
-    # the worst (the striped box) 0.867 -> 0.871.
+    # the worst (the striped box) 0.867 -> 0.871. Realistic captures: the library's worst 0.571 -> 0.670 (the block's
+    # volume 43.7% -> 4.6%), held out the worst 0.8596 -> 0.8579.
     shared_colours: bool = True
     shared_colours_max: int = 2560
     # Free space (and the voxels stereo holds) only from depths that another map confirms, where the multi-view
