@@ -151,6 +151,9 @@ class HullConfig:
             raise UserError(f"--hull-voxel-mm must be 0.2-10, got {self.voxel * 1000:.2f}")
 
 
+BOARD_EDGE = 0.005  # metres inside the board's edge: nearer it, the print is not compared and colours not taken
+
+
 def _splat(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(H, W) uint8: 1 where a pixel holds one of the projected points."""
     h, w = shape
@@ -281,10 +284,9 @@ def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig(), threads: int = 2) -
         return None
     bw, bh = ps.board.size
     step = cfg.board_hull_voxel
-    edge = 0.005  # metres inside the board's edge: beyond it the print is not compared
     axes = [
-        np.arange(-bw / 2 + edge, bw / 2 - edge, step) + step / 2,
-        np.arange(-bh / 2 + edge, bh / 2 - edge, step) + step / 2,
+        np.arange(-bw / 2 + BOARD_EDGE, bw / 2 - BOARD_EDGE, step) + step / 2,
+        np.arange(-bh / 2 + BOARD_EDGE, bh / 2 - BOARD_EDGE, step) + step / 2,
         np.arange(0.0, cfg.board_hull_height, step) + step / 2,
     ]
     shape = tuple(len(a) for a in axes)
@@ -315,7 +317,7 @@ def board_hull(ps: PhotoSet, cfg: HullConfig = HullConfig(), threads: int = 2) -
         with np.errstate(divide="ignore", invalid="ignore"):
             t = c[2] / (c[2] - at[:, 2])  # the ray from the camera through the voxel meets z = 0 at t
         hit = c[:2] + t[:, None] * (at[:, :2] - c[:2])
-        on_board = (t > 0) & (np.abs(hit[:, 0]) < bw / 2 - edge) & (np.abs(hit[:, 1]) < bh / 2 - edge)
+        on_board = (t > 0) & (np.abs(hit[:, 0]) < bw / 2 - BOARD_EDGE) & (np.abs(hit[:, 1]) < bh / 2 - BOARD_EDGE)
         over[alive] += inside & on_board
         beside[alive] |= inside & ~on_board
         seen = np.zeros(len(alive), bool)
@@ -530,13 +532,18 @@ def set_silhouettes(
     board_seen = {n: p[np.abs(p[:, 2]) < cfg.board_tol] for n, p in board_seen.items()}
 
     shown: dict[str, np.ndarray | None] = dict(prints or {})
+    share = cfg.shared_colours and ps.board is not None
+    certain: dict[str, np.ndarray] = {}  # each photo's colours of the object for certain, from its first pass
 
     def one(name: str, colours: np.ndarray | None = None) -> np.ndarray:
         image = read_photo(Path(ps.images) / name)
         pose = ps.poses[name]
         if shown.get(name) is None and ps.board is not None:
             shown[name] = board_print_mask(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), ps.K, dist, pose, ps.board, cfg)
-        return silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shown.get(name), colours)
+        sil = silhouette(image, ps.K, dist, pose, own, board_seen.get(name), box, cfg, shown.get(name), colours)
+        if share and colours is None:
+            certain[name] = _certain_colours(ps, name, image, sil, shown.get(name))
+        return sil
 
     names = sorted(ps.poses)
     with ThreadPoolExecutor(max(1, threads)) as pool:
@@ -554,48 +561,36 @@ def set_silhouettes(
                 strict=True,
             )
         )
-        if cfg.shared_colours and ps.board is not None:
-            colours = _certain_colours(ps, sils, shown, cfg)
+        if share:
+            colours = np.concatenate([np.zeros((0, 3), np.uint8), *(certain[n] for n in names)])
+            if len(colours) > cfg.shared_colours_max:  # evenly spaced, in name order
+                colours = colours[np.linspace(0, len(colours) - 1, cfg.shared_colours_max).round().astype(int)]
             if len(colours):
                 sils = dict(zip(names, pool.map(lambda n: one(n, colours), names), strict=True))
     return {name: sil for name, sil in sils.items() if sil.any()}
 
 
 def _certain_colours(
-    ps: PhotoSet, sils: dict[str, np.ndarray], prints: dict[str, np.ndarray | None], cfg: HullConfig
+    ps: PhotoSet, name: str, image: np.ndarray, sil: np.ndarray, board_print: np.ndarray | None
 ) -> np.ndarray:
-    """(M, 3) uint8 colours of the object for certain, from every photo of the set: inside its silhouette eroded
-    by 3 pixels, where the board lies behind (inside the board's image, 5 mm in from its edge) and its print is
-    not seen; at most ``cfg.shared_colours_max``, evenly spaced, in name order."""
-    dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+    """(M, 3) uint8 colours of the object for certain in one photo (``image``, its first-pass silhouette ``sil``):
+    inside the silhouette eroded by 3 pixels, where the board lies behind (inside the board's image,
+    BOARD_EDGE in from its edge) and its print (``board_print``) is not seen."""
     bw, bh = ps.board.size
-    edge = 0.005
     corners = np.array([[x, y, 0.0] for x, y in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) * [
-        bw / 2 - edge,
-        bh / 2 - edge,
+        bw / 2 - BOARD_EDGE,
+        bh / 2 - BOARD_EDGE,
         0,
     ]
-    out = []
-    for name in sorted(sils):
-        sil = sils[name]
-        if not sil.any():
-            continue
-        uv = project_points(corners, ps.K, dist, ps.poses[name])
-        if not np.isfinite(uv).all():
-            continue
-        over = np.zeros(sil.shape, np.uint8)
-        cv2.fillConvexPoly(over, np.round(uv).astype(np.int32), 1)
-        sure = (cv2.erode(sil.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0) & (over > 0)
-        if prints.get(name) is not None:
-            sure &= ~prints[name]
-        if sure.any():
-            out.append(read_photo(Path(ps.images) / name)[sure])
-    if not out:
+    uv = project_points(corners, ps.K, np.array([ps.radial, 0.0, 0.0, 0.0, 0.0]), ps.poses[name])
+    if not sil.any() or not np.isfinite(uv).all():
         return np.zeros((0, 3), np.uint8)
-    colours = np.concatenate(out)
-    if len(colours) > cfg.shared_colours_max:
-        colours = colours[np.linspace(0, len(colours) - 1, cfg.shared_colours_max).round().astype(int)]
-    return colours
+    over = np.zeros(sil.shape, np.uint8)
+    cv2.fillConvexPoly(over, np.round(uv).astype(np.int32), 1)
+    sure = (cv2.erode(sil.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0) & (over > 0)
+    if board_print is not None:
+        sure &= ~board_print
+    return image[sure]
 
 
 def seeds_from_others(sets: list[PhotoSet], k: int) -> np.ndarray:
