@@ -145,6 +145,13 @@ class HullConfig:
     # 0.934 -> 0.959 and the library median 0.947 -> 0.960, but the worst object (the remote) 0.6646 -> 0.6633 and
     # every held-out object lower (the textured checker jar 0.929 -> 0.920; docs/results-reconstruct.md).
     free_from_confirmed: bool = False
+    # Tops that nothing holds lowered to the smoothest surface the silhouettes allow (:func:`_lower_plain_tops`):
+    # the box filter's half-width (voxels), its steps at most, and the coarse pixel (pixels a side) in which a
+    # silhouette must still see a voxel.
+    lower_tops: bool = False
+    top_radius: int = 4
+    top_iterations: int = 600
+    top_pixel: int = 2
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -658,6 +665,7 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 z, d = _depth_at(s, in_set[near])
                 behind += (d > 0) & (z >= d) & (z < d + cfg.stereo_keep)
         protected[near[behind >= cfg.free_votes]] = True
+    stereo_held = protected.copy()  # the core below is a hull too (of the print), so it cannot hold a top
     for ps in sets:  # the board's certain core: no silhouette carves it either
         if ps.board_core is not None and len(ps.board_core):
             from scipy.spatial import cKDTree
@@ -667,9 +675,8 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
                 distance_upper_bound=0.87 * cfg.board_hull_voxel,  # half the cell diagonal
             )
             protected |= np.isfinite(gap)
-    for ps, in_set, sils in zip(
-        sets, centres, silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets], strict=True
-    ):
+    silhouettes = silhouettes or [set_silhouettes(ps, cfg, progress) for ps in sets]
+    for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
         for name, sil in sils.items():
             used += 1
@@ -704,6 +711,8 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     occupied[alive] = True  # what neither the silhouettes nor the free space carved
     if not occupied.any():
         raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
+    if cfg.lower_tops:
+        occupied = _lowered(occupied, stereo_held, shape, sets, centres, silhouettes, cfg)
     field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")
     if field_.max() < 0.5:  # a few stray voxels, smoothed away: marching cubes would find no surface
         raise UserError("the silhouettes and the stereo depth left almost nothing of the object; take more photos")
@@ -719,6 +728,102 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
         trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=cfg.taubin)
         mesh.vertices[cap, 2] = 0.0
     return mesh, used
+
+
+def _lowered(
+    occupied: np.ndarray,
+    held: np.ndarray,
+    shape: np.ndarray,
+    sets: list[PhotoSet],
+    centres: list[np.ndarray],
+    silhouettes: list[dict[str, np.ndarray]],
+    cfg: HullConfig,
+) -> np.ndarray:
+    """``occupied`` (flat) after :func:`_lower_plain_tops`, with every photo's silhouette as its constraint."""
+    ids = np.flatnonzero(occupied)
+    s = cfg.top_pixel
+    views = []
+    for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
+        dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+        for name, sil in sils.items():
+            h, w = sil.shape
+            p, ok = _pixels(in_set[ids], ps.K, dist, ps.poses[name], (h, w))
+            ok[ok] = sil[p[ok, 1], p[ok, 0]]
+            wc = (w + s - 1) // s
+            views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
+    lowered, _info = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
+    return lowered.reshape(-1)
+
+
+def _lower_plain_tops(
+    occupied: np.ndarray,
+    held: np.ndarray,
+    views: list[tuple[np.ndarray, np.ndarray]],
+    cfg: HullConfig,
+) -> tuple[np.ndarray, dict]:
+    """Lower the tops that nothing holds to the smoothest surface the silhouettes still allow.
+
+    Silhouettes seen from above the board (25-50 degrees) cannot see a plain flat top: they bound it by the
+    rays that graze its far edges, which meet over the middle in a roof (a 45 mm wide remote: 10.5 mm high). The
+    top of every column of ``occupied`` (nx, ny, nz) above its highest ``held`` voxel (stereo's) moves down
+    towards the mean of its neighbours, step by step, while the voxels it drops leave no silhouette pixel
+    without a voxel in more than ``max_misses`` photos (the carve's own tolerance): a roof flows down to the plane
+    its edges hold, and a top that the photos do constrain stays.
+    ``views``: per photo, the (N,) coarse pixel index of each occupied voxel (-1: outside its silhouette) and
+    the number of coarse pixels. Returns the new occupancy and figures for the log."""
+    from scipy import ndimage
+
+    nz = occupied.shape[2]
+    ids = np.full(occupied.shape, -1, np.int64)
+    ids[occupied] = np.arange(int(occupied.sum()))
+    has = occupied.any(axis=2)
+    k = np.arange(nz)
+    top = np.where(has, nz - 1 - np.argmax(occupied[:, :, ::-1], axis=2), -1)
+    kept = held & occupied
+    floor = np.where(kept.any(axis=2), nz - 1 - np.argmax(kept[:, :, ::-1], axis=2), -1)
+    free_col = has & (top > floor)
+    counts = [np.bincount(p[p >= 0], minlength=n) for p, n in views]
+    height = top.astype(float)
+    size = 2 * cfg.top_radius + 1
+    weight = ndimage.uniform_filter(has.astype(float), size, mode="constant")
+    cur = top.copy()
+    removed_total = 0
+    for _ in range(cfg.top_iterations):
+        mean = ndimage.uniform_filter(np.where(has, height, 0.0), size, mode="constant") / np.maximum(weight, 1e-9)
+        target = np.where(free_col, np.maximum(np.minimum(height, mean), floor), height)
+        new = np.round(target).astype(int)
+        drop = (k[None, None, :] > new[:, :, None]) & (k[None, None, :] <= cur[:, :, None]) & occupied
+        if not drop.any():
+            if np.allclose(target, height, atol=1e-3):
+                break
+            height = target
+            continue
+        gone = ids[drop]
+        votes = np.zeros(gone.shape, np.int16)  # photos in which a dropped voxel leaves a pixel bare
+        for (p, n), c in zip(views, counts, strict=True):
+            pg = p[gone]
+            ok = pg >= 0
+            dec = np.bincount(pg[ok], minlength=n)
+            bare = (c > 0) & (c - dec <= 0)
+            votes[ok] += bare[pg[ok]]
+        need = votes > cfg.max_misses  # as in the carve, one photo may disagree
+        # A needed voxel keeps its column up to it.
+        di, dj, dk = np.nonzero(drop)
+        hold = np.full(has.shape, -1)
+        np.maximum.at(hold, (di[need], dj[need]), dk[need])
+        new = np.maximum(new, hold)
+        stopped = hold >= 0
+        drop &= k[None, None, :] > new[:, :, None]
+        gone = ids[drop]
+        for (p, n), c in zip(views, counts, strict=True):
+            pg = p[gone]
+            np.subtract(c, np.bincount(pg[pg >= 0], minlength=n), out=c)
+        occupied = occupied & ~drop
+        removed_total += len(gone)
+        height = np.where(stopped, new.astype(float), target)
+        free_col &= ~stopped
+        cur = new
+    return occupied, {"top_voxels_removed": int(removed_total)}
 
 
 def _along_normals(mesh: trimesh.Trimesh, offset) -> trimesh.Trimesh:
