@@ -151,7 +151,10 @@ class HullConfig:
     lower_tops: bool = False
     top_radius: int = 4
     top_iterations: int = 600
-    top_pixel: int = 2
+    top_pixel: int = 1
+    top_erode: int = 0  # pixels off each silhouette's edge before it holds a top (a silhouette a little too large)
+    top_misses: int = 1  # photos in which a dropped voxel may leave a (coarse) silhouette pixel bare
+    top_rim_chord: float = 0.0  # metres: voxels at a silhouette's edge on a ray this short through the hull hold
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -743,16 +746,47 @@ def _lowered(
     ids = np.flatnonzero(occupied)
     s = cfg.top_pixel
     views = []
+    rim = np.zeros(len(ids), bool)
     for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
         for name, sil in sils.items():
             h, w = sil.shape
             p, ok = _pixels(in_set[ids], ps.K, dist, ps.poses[name], (h, w))
-            ok[ok] = sil[p[ok, 1], p[ok, 0]]
+            if cfg.top_rim_chord > 0:
+                rim |= _rim_voxels(sil, p, ok, in_set[ids], ps.poses[name], cfg.top_rim_chord)
+            inner = sil
+            if cfg.top_erode > 0:
+                inner = cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=cfg.top_erode) > 0
+            ok[ok] = inner[p[ok, 1], p[ok, 0]]
             wc = (w + s - 1) // s
             views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
+    held = held.copy()
+    held[ids[rim]] = True
     lowered, _info = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
     return lowered.reshape(-1)
+
+
+def _rim_voxels(
+    sil: np.ndarray, p: np.ndarray, inside: np.ndarray, points: np.ndarray, pose: np.ndarray, chord: float
+) -> np.ndarray:
+    """(N,) bool: the voxels (``points``, their pixels ``p`` where ``inside``) seen at the edge of ``sil`` along a
+    ray that crosses the hull for at most ``chord`` metres. Such a ray grazes the object where the hull hugs it
+    (a round body's outline); one that runs a long way through the hull at the edge runs along a roof."""
+    h, w = sil.shape
+    edge = sil & ~(cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+    on = np.flatnonzero(inside)
+    on = on[edge[p[on, 1], p[on, 0]]]
+    if not len(on):
+        return np.zeros(len(points), bool)
+    pix = p[on, 1] * w + p[on, 0]
+    depth = (points[on] - pose[:3, 3]) @ pose[:3, 2]  # along the camera's axis
+    near = np.full(h * w, np.inf)
+    far = np.full(h * w, -np.inf)
+    np.minimum.at(near, pix, depth)
+    np.maximum.at(far, pix, depth)
+    out = np.zeros(len(points), bool)
+    out[on] = (far[pix] - near[pix]) <= chord
+    return out
 
 
 def _lower_plain_tops(
@@ -806,7 +840,7 @@ def _lower_plain_tops(
             dec = np.bincount(pg[ok], minlength=n)
             bare = (c > 0) & (c - dec <= 0)
             votes[ok] += bare[pg[ok]]
-        need = votes > cfg.max_misses  # as in the carve, one photo may disagree
+        need = votes > cfg.top_misses
         # A needed voxel keeps its column up to it.
         di, dj, dk = np.nonzero(drop)
         hold = np.full(has.shape, -1)
