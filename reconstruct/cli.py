@@ -60,6 +60,13 @@ def _parser() -> argparse.ArgumentParser:
         help="hull: silhouettes carved by the stereo free space (default); poisson: the stereo surface alone",
     )
     r.add_argument("--hull-voxel-mm", type=float, default=1.0, help="voxel of the hull grid, mm (default 1)")
+    r.add_argument(
+        "--plain-tops",
+        choices=("flat", "roof"),
+        default=None,
+        help="a top no stereo holds: flat lowers it to the flattest surface the silhouettes allow (right for a box, "
+        "too low for a plain ball), roof keeps the silhouettes' bound (a roof over a flat top); default: flat",
+    )
     r.add_argument("--verbose", action="store_true", help="show COLMAP's own log (hundreds of lines) on stderr")
     r.add_argument(
         "--board-weight",
@@ -174,7 +181,10 @@ def _run(args: argparse.Namespace) -> int:
         name=args.name,
         density=args.density,
         surface=args.surface,
-        hull=HullConfig(voxel=args.hull_voxel_mm / 1000),
+        hull=HullConfig(
+            voxel=args.hull_voxel_mm / 1000,
+            lower_tops=HullConfig.lower_tops if args.plain_tops is None else args.plain_tops == "flat",
+        ),
         board_weight=args.board_weight,
     )
     from assets import check_not_shipped

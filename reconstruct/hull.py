@@ -145,16 +145,23 @@ class HullConfig:
     # 0.934 -> 0.959 and the library median 0.947 -> 0.960, but the worst object (the remote) 0.6646 -> 0.6633 and
     # every held-out object lower (the textured checker jar 0.929 -> 0.920; docs/results-reconstruct.md).
     free_from_confirmed: bool = False
-    # Tops that nothing holds lowered to the smoothest surface the silhouettes allow (:func:`_lower_plain_tops`):
-    # the box filter's half-width (voxels), its steps at most, and the coarse pixel (pixels a side) in which a
-    # silhouette must still see a voxel.
-    lower_tops: bool = False
+    # Tops that no stereo holds lowered to the smoothest surface the silhouettes allow (:func:`_lower_plain_tops`):
+    # photos from 25-50 degrees up bound a plain flat top by a roof (the benchmark's remote: 31 mm over a 20 mm top,
+    # 20 + 22.5 mm * tan 25 deg). The box filter's half-width (voxels), its steps at most, the pixel (pixels a side)
+    # in which a silhouette must still see a voxel, the pixels taken off each silhouette's edge first, and the
+    # photos in which a dropped voxel may leave such a pixel bare. Silhouettes hold a round top only to about a
+    # pixel, so it comes down too (the plain red ball's upper half). The benchmark (2026-12-24,
+    # docs/results-reconstruct.md), off -> on: remote F@2mm 0.665 -> 0.867 (volume +20.0% -> +1.8%), block 0.871 ->
+    # 0.971, the worst (the mug) 0.664 -> 0.670, median 0.947 -> 0.970, the red ball 0.934 -> 0.887; with 1
+    # photo the ball keeps 0.925 and the remote gets 0.751, with 2-pixel cells and 1 photo 0.797 and 0.867. Held
+    # out: the worst (the striped box) 0.871 -> 0.946, all five within every target. The run's warning says when
+    # it lowered a top, and `reconstruct run --plain-tops roof` keeps the silhouettes' bound.
+    lower_tops: bool = True
     top_radius: int = 4
     top_iterations: int = 600
     top_pixel: int = 1
     top_erode: int = 0  # pixels off each silhouette's edge before it holds a top (a silhouette a little too large)
-    top_misses: int = 1  # photos in which a dropped voxel may leave a (coarse) silhouette pixel bare
-    top_rim_chord: float = 0.0  # metres: voxels at a silhouette's edge on a ray this short through the hull hold
+    top_misses: int = 2  # photos in which a dropped voxel may leave a (coarse) silhouette pixel bare
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -714,8 +721,9 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
     occupied[alive] = True  # what neither the silhouettes nor the free space carved
     if not occupied.any():
         raise UserError("the silhouettes and the stereo depth left nothing of the object; check the photos' focus")
+    lowered_facts = None
     if cfg.lower_tops:
-        occupied = _lowered(occupied, stereo_held, shape, sets, centres, silhouettes, cfg)
+        occupied, lowered_facts = _lowered(occupied, stereo_held, shape, sets, centres, silhouettes, cfg)
     field_ = ndimage.gaussian_filter(occupied.reshape(shape).astype(np.float32), cfg.smooth, mode="nearest")
     if field_.max() < 0.5:  # a few stray voxels, smoothed away: marching cubes would find no surface
         raise UserError("the silhouettes and the stereo depth left almost nothing of the object; take more photos")
@@ -730,6 +738,8 @@ def carve_sets(  # noqa: PLR0912, PLR0915 (one carve over all photo sets; splitt
         cap = np.abs(mesh.vertices[:, 2]) < 1e-9
         trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=-0.53, iterations=cfg.taubin)
         mesh.vertices[cap, 2] = 0.0
+    if lowered_facts is not None:
+        mesh.metadata["top_lowered"] = lowered_facts
     return mesh, used
 
 
@@ -741,52 +751,25 @@ def _lowered(
     centres: list[np.ndarray],
     silhouettes: list[dict[str, np.ndarray]],
     cfg: HullConfig,
-) -> np.ndarray:
-    """``occupied`` (flat) after :func:`_lower_plain_tops`, with every photo's silhouette as its constraint."""
+) -> tuple[np.ndarray, dict]:
+    """``occupied`` (flat) after :func:`_lower_plain_tops`, with every photo's silhouette as its constraint, and
+    that function's figures."""
     ids = np.flatnonzero(occupied)
     s = cfg.top_pixel
     views = []
-    rim = np.zeros(len(ids), bool)
     for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
         for name, sil in sils.items():
             h, w = sil.shape
             p, ok = _pixels(in_set[ids], ps.K, dist, ps.poses[name], (h, w))
-            if cfg.top_rim_chord > 0:
-                rim |= _rim_voxels(sil, p, ok, in_set[ids], ps.poses[name], cfg.top_rim_chord)
             inner = sil
             if cfg.top_erode > 0:
                 inner = cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=cfg.top_erode) > 0
             ok[ok] = inner[p[ok, 1], p[ok, 0]]
             wc = (w + s - 1) // s
             views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
-    held = held.copy()
-    held[ids[rim]] = True
-    lowered, _info = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
-    return lowered.reshape(-1)
-
-
-def _rim_voxels(
-    sil: np.ndarray, p: np.ndarray, inside: np.ndarray, points: np.ndarray, pose: np.ndarray, chord: float
-) -> np.ndarray:
-    """(N,) bool: the voxels (``points``, their pixels ``p`` where ``inside``) seen at the edge of ``sil`` along a
-    ray that crosses the hull for at most ``chord`` metres. Such a ray grazes the object where the hull hugs it
-    (a round body's outline); one that runs a long way through the hull at the edge runs along a roof."""
-    h, w = sil.shape
-    edge = sil & ~(cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
-    on = np.flatnonzero(inside)
-    on = on[edge[p[on, 1], p[on, 0]]]
-    if not len(on):
-        return np.zeros(len(points), bool)
-    pix = p[on, 1] * w + p[on, 0]
-    depth = (points[on] - pose[:3, 3]) @ pose[:3, 2]  # along the camera's axis
-    near = np.full(h * w, np.inf)
-    far = np.full(h * w, -np.inf)
-    np.minimum.at(near, pix, depth)
-    np.maximum.at(far, pix, depth)
-    out = np.zeros(len(points), bool)
-    out[on] = (far[pix] - near[pix]) <= chord
-    return out
+    lowered, facts = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
+    return lowered.reshape(-1), facts
 
 
 def _lower_plain_tops(
@@ -804,7 +787,7 @@ def _lower_plain_tops(
     without a voxel in more than ``max_misses`` photos (the carve's own tolerance): a roof flows down to the plane
     its edges hold, and a top that the photos do constrain stays.
     ``views``: per photo, the (N,) coarse pixel index of each occupied voxel (-1: outside its silhouette) and
-    the number of coarse pixels. Returns the new occupancy and figures for the log."""
+    the number of coarse pixels. Returns the new occupancy and how far the tops came down."""
     from scipy import ndimage
 
     nz = occupied.shape[2]
@@ -857,7 +840,12 @@ def _lower_plain_tops(
         height = np.where(stopped, new.astype(float), target)
         free_col &= ~stopped
         cur = new
-    return occupied, {"top_voxels_removed": int(removed_total)}
+    drop_mm = np.where(has, top - cur, 0) * cfg.voxel * 1000
+    return occupied, {
+        "max_mm": round(float(drop_mm.max()), 1),  # the most a column's top came down
+        "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
+        "voxels": int(removed_total),
+    }
 
 
 def _along_normals(mesh: trimesh.Trimesh, offset) -> trimesh.Trimesh:

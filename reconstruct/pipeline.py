@@ -489,6 +489,7 @@ class _Surface:
     agreement: dict | None = None  # the solid against the stereo surfaces (reconstruct.evaluate.stereo_agreement)
     board_hull: list | None = None  # per set: the print hull's core, the stereo's cover of it, whether it was used
     snap: dict | None = None  # the hull's vertices moved onto the confirmed stereo (reconstruct.hull.snap_to_stereo)
+    top_lowered: dict | None = None  # how far the tops no stereo holds came down (HullConfig.lower_tops)
 
 
 def _surface(cfg: ReconstructConfig, sets: list[_Photos]) -> _Surface:
@@ -586,6 +587,7 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
             for k, ps in enumerate(photo_sets)
         ]
     hull, silhouettes = carve_sets(photo_sets, cfg.hull, silhouettes=masks)
+    lowered = hull.metadata.get("top_lowered")
     confirmed_points = np.concatenate([ps.world_points(confirmed=True) for ps in photo_sets])
     hull, snap = snap_to_stereo(hull, confirmed_points, cfg.hull)
     solid = finish(hull, cfg.clean)
@@ -594,7 +596,9 @@ def _carve(cfg: ReconstructConfig, sets: list[_Photos], stereo: list, dense: Den
     solid, agreement = settle_on_stereo(
         solid, confirmed_points, np.concatenate([ps.world_points() for ps in photo_sets]), cfg, len(photo_sets)
     )
-    return _Surface(solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap)
+    return _Surface(
+        solid, dense, len(stereo[0]), silhouettes, registration, height, agreement, board_facts, snap, lowered
+    )
 
 
 def _stereo_agrees(agreement: dict, cfg: ReconstructConfig) -> bool:
@@ -636,7 +640,8 @@ def _register_second_set(cfg: ReconstructConfig, photo_sets: list):
     from reconstruct.sides import refine_height, register_second_set, surface_points
 
     # Each set's own hull, from every other photo's silhouette (enough to register them), ...
-    single, quick = [], dataclasses.replace(cfg.hull, stereo_keep=0.0)
+    # Their tops as the silhouettes bound them (no lower_tops): the registration was measured on those hulls.
+    single, quick = [], dataclasses.replace(cfg.hull, stereo_keep=0.0, lower_tops=False)
     for ps in photo_sets:
         half = dataclasses.replace(ps, poses={n: ps.poses[n] for n in sorted(ps.poses)[::2]})
         single.append(carve_sets([half], quick, silhouettes=[set_silhouettes(half, quick)])[0])
@@ -665,7 +670,9 @@ def _texture(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface):
     )
 
 
-def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core: bool = False) -> list[str]:
+def surface_warnings(
+    agreement: dict | None, cfg: ReconstructConfig, board_core: bool = False, lowered: dict | None = None
+) -> list[str]:
     """What the surface's agreement with its stereo (:func:`reconstruct.evaluate.stereo_agreement`) says is
     likely wrong, one sentence each; none when it is within ``cfg``'s bounds. ``board_core``: the board's
     print held part of the shape (where stereo saw little), which the unsupported surface then comes from."""
@@ -688,13 +695,22 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
             "wider than the object (a background much like the object, or photos at different exposures: lock "
             "the exposure); compare its size with the object's"
         )
+    # Photos from above bound a plain top by a roof; HullConfig.lower_tops takes it down to the flattest surface
+    # the silhouettes allow, which is right for a flat top and too low for a round one.
+    down = lowered is not None and lowered.get("max_mm", 0) > 2 * tol / 3
+    roof = (
+        f"the top, which no stereo held, was lowered by up to {lowered['max_mm']:.0f} mm to the flattest surface the "
+        "silhouettes allow (right for a flat top such as a box's; a plain round top, a ball's or a fruit's, comes "
+        "out flattened: rerun with --plain-tops roof to keep the silhouettes' bound)"
+        if down
+        else "photos from above make a plain top rise to a roof"
+    )
     top = agreement.get("top_unsupported")
     if bare <= cfg.max_surface_unsupported and top is not None and top > cfg.max_surface_unsupported:
         out.append(
             f"{100 * top:.0f}% of the mesh's upward-facing surface has no stereo point within {tol:g} mm (bound "
-            f"{100 * cfg.max_surface_unsupported:.0f}%): a plain top comes from the silhouettes alone, and photos from "
-            "above make it rise to a roof; photograph it with some texture on its top (stickers, tape) or add a ring "
-            "of photos from lower angles"
+            f"{100 * cfg.max_surface_unsupported:.0f}%): a plain top comes from the silhouettes alone, and {roof}; "
+            "photograph it with some texture on its top (stickers, tape) or add a ring of photos from lower angles"
         )
     if bare > cfg.max_surface_unsupported:
         head = (
@@ -703,14 +719,15 @@ def surface_warnings(agreement: dict | None, cfg: ReconstructConfig, board_core:
         )
         if board_core:
             out.append(
-                head + "that surface comes from the board's print and the silhouettes alone, so a plain top may "
-                "rise to a roof and concavities are filled; photograph it with some texture on it (stickers, "
-                "tape) or add a ring of photos from lower angles"
+                head
+                + "that surface comes from the board's print and the silhouettes alone, so concavities are "
+                + ("filled, and " + roof if down else "filled and a plain top may rise to a roof")
+                + "; photograph it with some texture on it (stickers, tape) or add a ring of photos from lower angles"
             )
         else:
             out.append(
                 head + "that surface comes from the silhouettes alone, so concavities are filled and plain walls "
-                "may be off; photograph it with more texture or light"
+                "may be off" + (", and " + roof if down else "") + "; photograph it with more texture or light"
             )
     return out
 
@@ -747,13 +764,14 @@ def _facts(cfg: ReconstructConfig, sets: list[_Photos], surface: _Surface, textu
             "surface_check": surface.agreement,
             "board_hull": surface.board_hull,
             "stereo_snap": surface.snap,
+            "top_lowered": surface.top_lowered,
         },
         "reconstruct_config": to_jsonable(cfg),  # the resolved ReconstructConfig the run used
     }
     # The board's print warns through the final surface check only: a set's own stereo cover (its board core's
     # shell) said "stereo saw only 5%" of the two-set cola, whose mesh both sets' stereo support (F@2mm 0.98).
     core = any(b and b["core_used"] for b in surface.board_hull or [])
-    warnings = surface_warnings(surface.agreement, cfg, board_core=core)
+    warnings = surface_warnings(surface.agreement, cfg, board_core=core, lowered=surface.top_lowered)
     if warnings:
         facts["warnings"] = warnings
     if surface.registration is not None:

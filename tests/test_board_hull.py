@@ -147,3 +147,53 @@ def test_shared_colours_keep_a_plain_top_that_the_low_photos_lose(tmp_path):
         lost[shared] = sum(k < 0.5 for k in kept)
     assert lost[False] >= 5  # 7 of the 12 low photos gave the top away
     assert lost[True] <= 1  # 1
+
+
+def test_lower_tops_takes_a_plain_flat_top_down_from_its_roof(tmp_path):
+    """Photos from 25 degrees up or more bound a plain flat top only by the rays that graze its far edges, and
+    those meet over the middle in a roof (the benchmark's black remote: 31 mm high against 20). With
+    ``lower_tops`` the top flows down to what its edges hold while every silhouette keeps its voxels; the sides
+    stay where the silhouettes put them."""
+    from graspkit.charuco import BoardConfig
+    from reconstruct.evaluate import EvalConfig, compare_meshes
+    from reconstruct.hull import HullConfig, PhotoSet, board_hull, carve_sets, set_silhouettes
+
+    mesh = trimesh.creation.box((0.04, 0.12, 0.018))
+    mesh.apply_translation([0, 0, 0.009])
+    mesh.export(tmp_path / "slab.obj")
+    (tmp_path / "slab.mtl").write_text("newmtl dark\nKd 0.08 0.08 0.09\nKs 0.05 0.05 0.05\nNs 20\n")
+    (tmp_path / "slab.obj").write_text("mtllib slab.mtl\nusemtl dark\n" + (tmp_path / "slab.obj").read_text())
+    photos = capture(CaptureConfig(views_per_ring=12, seed=5), tmp_path / "slab.obj", tmp_path / "photos")
+    data = json.loads((photos / "cameras.json").read_text())
+    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
+    K = np.array(data["views"][0]["K"])
+    mesh.apply_transform(np.array(data["world_from_object"]))
+    board = BoardConfig.load(photos / "board.json")
+    found = board_hull(PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board))
+    ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board, board_core=found.core)
+    sils = set_silhouettes(ps, HullConfig(), prints=found.prints)
+    lo, hi = mesh.bounds
+    g = np.stack(
+        np.meshgrid(np.linspace(lo[0] + 0.005, hi[0] - 0.005, 7), np.linspace(lo[1] + 0.005, hi[1] - 0.005, 21))
+    )
+    down = np.column_stack([g[0].ravel(), g[1].ravel(), np.full(g[0].size, 0.2)])  # rays down onto the top
+    got = {}
+    for lower in (False, True):
+        solid, _ = carve_sets([ps], HullConfig(lower_tops=lower), silhouettes=[sils])
+        q = compare_meshes(solid, mesh, EvalConfig(samples=20_000))
+        at, ray, _ = solid.ray.intersects_location(down, np.tile([0.0, 0.0, -1.0], (len(down), 1)))
+        tops = np.full(len(down), -np.inf)
+        np.maximum.at(tops, ray, at[:, 2])
+        got[lower] = (
+            float(np.median(tops)) - hi[2],
+            q["fscore_2mm"],
+            q["volume_error"],
+            solid.metadata.get("top_lowered"),
+        )
+    # The top's median height over the slab, from above: off 5.7 mm too high (a roof), lowered 1.0 mm too low.
+    assert got[False][0] > 0.004
+    assert abs(got[True][0]) < 0.0025
+    assert got[True][1] > got[False][1] + 0.1  # F@2mm 0.725 -> 0.933
+    assert abs(got[True][2]) < abs(got[False][2]) / 2  # volume +31% -> +4.7%
+    assert got[False][3] is None
+    assert got[True][3]["max_mm"] > 5  # 14 mm, as the run's asset.json and README say

@@ -172,7 +172,15 @@ def test_a_plain_top_without_stereo_is_warned_about_though_the_walls_have_it():
     assert plain_top["top_unsupported"] > 0.75  # the top within 3 mm of a wall counts as held
     (warning,) = surface_warnings(plain_top, cfg)
     assert "upward-facing surface has no stereo point" in warning
-    assert "roof" in warning
+    assert "rise to a roof" in warning
+    # A top lowered to what the silhouettes allow (HullConfig.lower_tops) says by how much, and how to keep the roof.
+    (warning,) = surface_warnings(plain_top, cfg, lowered={"max_mm": 9.6, "share_over_2mm": 0.6, "voxels": 9000})
+    assert "lowered by up to 10 mm" in warning
+    assert "--plain-tops roof" in warning
+    assert "rise to a roof" not in warning
+    # A top the lowering hardly moved (within the check's own tolerance) keeps the roof's wording.
+    (warning,) = surface_warnings(plain_top, cfg, lowered={"max_mm": 1.0, "share_over_2mm": 0.0, "voxels": 20})
+    assert "rise to a roof" in warning
     printed = stereo_agreement(seen[box.face_normals[faces][:, 2] > -0.5], box)  # walls and top: no warning
     assert printed["top_unsupported"] < 0.05
     assert surface_warnings(printed, cfg) == []
