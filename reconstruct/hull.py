@@ -21,7 +21,8 @@ from above, such as the recessed lid of a can):
    depth map frees a ray only up to the first of those voxels (or the board's core) that the silhouettes
    keep too: a depth more than ``free_stop_tolerance`` beyond it sees through a surface other maps hold, so
    it is a false match (``free_stops_at_held``). A striped can's depths one stripe off carved a quarter of
-   it away. With two sets free space is as before.
+   it away. With two sets free space is as before. Then a top that no stereo holds comes down to the
+   flattest surface the silhouettes allow (``lower_tops``): photos from above bound a plain flat top by a roof.
 3. **Surface**: the occupancy smoothed by a Gaussian (``smooth`` voxels) and its 0.5 level by marching
    cubes (scikit-image), closed on the board plane z = 0: watertight by construction; then ``taubin``
    iterations of Taubin smoothing (trimesh), which keep the volume.
