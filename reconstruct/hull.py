@@ -785,7 +785,7 @@ def _lower_plain_tops(
     rays that graze its far edges, which meet over the middle in a roof (a 45 mm wide remote: 10.5 mm high). The
     top of every column of ``occupied`` (nx, ny, nz) above its highest ``held`` voxel (stereo's) moves down
     towards the mean of its neighbours, step by step, while the voxels it drops leave no silhouette pixel
-    without a voxel in more than ``max_misses`` photos (the carve's own tolerance): a roof flows down to the plane
+    without a voxel in more than ``top_misses`` photos: a roof flows down to the plane
     its edges hold, and a top that the photos do constrain stays.
     ``views``: per photo, the (N,) coarse pixel index of each occupied voxel (-1: outside its silhouette) and
     the number of coarse pixels. Returns the new occupancy and how far the tops came down."""
@@ -800,7 +800,7 @@ def _lower_plain_tops(
     kept = held & occupied
     floor = np.where(kept.any(axis=2), nz - 1 - np.argmax(kept[:, :, ::-1], axis=2), -1)
     free_col = has & (top > floor)
-    counts = [np.bincount(p[p >= 0], minlength=n) for p, n in views]
+    counts = _pixel_counts(views, np.arange(int(occupied.sum())))
     height = top.astype(float)
     size = 2 * cfg.top_radius + 1
     weight = ndimage.uniform_filter(has.astype(float), size, mode="constant")
@@ -817,13 +817,12 @@ def _lower_plain_tops(
             height = target
             continue
         gone = ids[drop]
+        decs = _pixel_counts(views, gone)
         votes = np.zeros(gone.shape, np.int16)  # photos in which a dropped voxel leaves a pixel bare
-        for (p, n), c in zip(views, counts, strict=True):
+        for (p, _n), c, dec in zip(views, counts, decs, strict=True):
             pg = p[gone]
             ok = pg >= 0
-            dec = np.bincount(pg[ok], minlength=n)
-            bare = (c > 0) & (c - dec <= 0)
-            votes[ok] += bare[pg[ok]]
+            votes[ok] += ((c > 0) & (c - dec <= 0))[pg[ok]]
         need = votes > cfg.top_misses
         # A needed voxel keeps its column up to it.
         di, dj, dk = np.nonzero(drop)
@@ -831,11 +830,12 @@ def _lower_plain_tops(
         np.maximum.at(hold, (di[need], dj[need]), dk[need])
         new = np.maximum(new, hold)
         stopped = hold >= 0
-        drop &= k[None, None, :] > new[:, :, None]
-        gone = ids[drop]
-        for (p, n), c in zip(views, counts, strict=True):
-            pg = p[gone]
-            np.subtract(c, np.bincount(pg[pg >= 0], minlength=n), out=c)
+        if need.any():  # fewer voxels go: count them again
+            drop &= k[None, None, :] > new[:, :, None]
+            gone = ids[drop]
+            decs = _pixel_counts(views, gone)
+        for c, dec in zip(counts, decs, strict=True):
+            np.subtract(c, dec, out=c)
         occupied = occupied & ~drop
         removed_total += len(gone)
         height = np.where(stopped, new.astype(float), target)
@@ -847,6 +847,16 @@ def _lower_plain_tops(
         "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
         "voxels": int(removed_total),
     }
+
+
+def _pixel_counts(views: list[tuple[np.ndarray, np.ndarray]], voxels: np.ndarray) -> list[np.ndarray]:
+    """Per photo of ``views`` (see :func:`_lower_plain_tops`): how many of ``voxels`` (indices) fall in each of its
+    silhouette pixels."""
+    out = []
+    for p, n in views:
+        pv = p[voxels]
+        out.append(np.bincount(pv[pv >= 0], minlength=n))
+    return out
 
 
 def _along_normals(mesh: trimesh.Trimesh, offset) -> trimesh.Trimesh:

@@ -112,21 +112,18 @@ def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(
     assert q["fscore_5mm"] > 0.7
 
 
-def test_shared_colours_keep_a_plain_top_that_the_low_photos_lose(tmp_path):
-    """The benchmark's plain grey block (a 60 mm cube, albedo 0.5) lost its top: against the board in the high photos
-    GrabCut kept the light top face, against the light table in the low ones it gave it away (it had seen only the
-    darker sides there), and the hull came out 18.8% too small. Shared colours give each photo's GrabCut the
-    colours the others show for certain."""
+def _plain_box(folder: Path, size: tuple[float, float, float], kd: str, seed: int):
+    """A box of one colour (``kd``, the MTL's diffuse) photographed with 12 views a ring: (its mesh in the board
+    frame, K, poses, the print hull, the PhotoSet with the print hull's core, known poses, no stereo)."""
     from graspkit.charuco import BoardConfig
-    from reconstruct.dense import project_points
-    from reconstruct.hull import HullConfig, PhotoSet, board_hull, set_silhouettes
+    from reconstruct.hull import PhotoSet, board_hull
 
-    mesh = trimesh.creation.box((0.06, 0.06, 0.06))
-    mesh.apply_translation([0, 0, 0.03])
-    mesh.export(tmp_path / "block.obj")
-    (tmp_path / "block.mtl").write_text("newmtl grey\nKd 0.5 0.5 0.5\nKs 0.05 0.05 0.05\nNs 20\n")
-    (tmp_path / "block.obj").write_text("mtllib block.mtl\nusemtl grey\n" + (tmp_path / "block.obj").read_text())
-    photos = capture(CaptureConfig(views_per_ring=12, seed=2), tmp_path / "block.obj", tmp_path / "photos")
+    mesh = trimesh.creation.box(size)
+    mesh.apply_translation([0, 0, size[2] / 2])
+    mesh.export(folder / "box.obj")
+    (folder / "box.mtl").write_text(f"newmtl plain\nKd {kd}\nKs 0.05 0.05 0.05\nNs 20\n")
+    (folder / "box.obj").write_text("mtllib box.mtl\nusemtl plain\n" + (folder / "box.obj").read_text())
+    photos = capture(CaptureConfig(views_per_ring=12, seed=seed), folder / "box.obj", folder / "photos")
     data = json.loads((photos / "cameras.json").read_text())
     poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
     K = np.array(data["views"][0]["K"])
@@ -134,6 +131,18 @@ def test_shared_colours_keep_a_plain_top_that_the_low_photos_lose(tmp_path):
     board = BoardConfig.load(photos / "board.json")
     found = board_hull(PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board))
     ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board, board_core=found.core)
+    return mesh, K, poses, found, ps
+
+
+def test_shared_colours_keep_a_plain_top_that_the_low_photos_lose(tmp_path):
+    """The benchmark's plain grey block (a 60 mm cube, albedo 0.5) lost its top: against the board in the high photos
+    GrabCut kept the light top face, against the light table in the low ones it gave it away (it had seen only the
+    darker sides there), and the hull came out 18.8% too small. Shared colours give each photo's GrabCut the
+    colours the others show for certain."""
+    from reconstruct.dense import project_points
+    from reconstruct.hull import HullConfig, set_silhouettes
+
+    mesh, K, poses, found, ps = _plain_box(tmp_path, (0.06, 0.06, 0.06), "0.5 0.5 0.5", seed=2)
     lo, hi = mesh.bounds
     g = np.linspace(0.003, 0.057, 15)  # the top face, 3 mm in from its edges
     top = np.array([[lo[0] + x, lo[1] + y, hi[2]] for x in g for y in g])
@@ -154,23 +163,10 @@ def test_lower_tops_takes_a_plain_flat_top_down_from_its_roof(tmp_path):
     those meet over the middle in a roof (the benchmark's black remote: 31 mm high against 20). With
     ``lower_tops`` the top flows down to what its edges hold while every silhouette keeps its voxels; the sides
     stay where the silhouettes put them."""
-    from graspkit.charuco import BoardConfig
     from reconstruct.evaluate import EvalConfig, compare_meshes
-    from reconstruct.hull import HullConfig, PhotoSet, board_hull, carve_sets, set_silhouettes
+    from reconstruct.hull import HullConfig, carve_sets, set_silhouettes
 
-    mesh = trimesh.creation.box((0.04, 0.12, 0.018))
-    mesh.apply_translation([0, 0, 0.009])
-    mesh.export(tmp_path / "slab.obj")
-    (tmp_path / "slab.mtl").write_text("newmtl dark\nKd 0.08 0.08 0.09\nKs 0.05 0.05 0.05\nNs 20\n")
-    (tmp_path / "slab.obj").write_text("mtllib slab.mtl\nusemtl dark\n" + (tmp_path / "slab.obj").read_text())
-    photos = capture(CaptureConfig(views_per_ring=12, seed=5), tmp_path / "slab.obj", tmp_path / "photos")
-    data = json.loads((photos / "cameras.json").read_text())
-    poses = {Path(v["image"]).name: np.array(v["world_from_camera"]) for v in data["views"]}
-    K = np.array(data["views"][0]["K"])
-    mesh.apply_transform(np.array(data["world_from_object"]))
-    board = BoardConfig.load(photos / "board.json")
-    found = board_hull(PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board))
-    ps = PhotoSet(photos / "images", K, 0.0, poses, [], np.zeros((0, 3)), board, board_core=found.core)
+    mesh, _K, _poses, found, ps = _plain_box(tmp_path, (0.04, 0.12, 0.018), "0.08 0.08 0.09", seed=5)
     sils = set_silhouettes(ps, HullConfig(), prints=found.prints)
     lo, hi = mesh.bounds
     g = np.stack(
