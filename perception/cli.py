@@ -1,9 +1,11 @@
-"""``perception``: train and evaluate the detector (SOLOv2) and the grasp network (GR-ConvNet), improved or original."""
+"""``perception``: train and evaluate the detector (SOLOv2) and the grasp network (GR-ConvNet), improved or original;
+run DG-BCM on one RGB-D frame."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -80,7 +82,84 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--depth", default=None, choices=("noisy", "perfect"), help="scenegen splits: default noisy")
     e.add_argument("--out", type=Path, default=None, help="write the metrics here as JSON")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    _grasp_parser(sub)
     return p
+
+
+def _grasp_parser(sub) -> None:
+    """``perception grasp``'s arguments."""
+    g = sub.add_parser("grasp", help="DG-BCM on one RGB-D frame: the grasp of a named class -> grasp.json, overlay.png")
+    g.add_argument("--rgb", required=True, type=Path, help="the colour image (PNG or JPEG)")
+    g.add_argument(
+        "--depth", required=True, type=Path, help="its depth: float TIFF/.npy in metres or 16-bit PNG/TIFF in mm"
+    )
+    g.add_argument("--target", required=True, help="the class to grasp, as the detector names it (e.g. cola)")
+    g.add_argument("--out", required=True, type=Path, help="result folder: grasp.json, overlay.png")
+    g.add_argument("--rule", default="box", choices=("box", "mask"), help="match in the box (the paper's) or the mask")
+    g.add_argument("--detector-weights", default=None, help="SOLOv2 weights (default: the shipped improved model)")
+    g.add_argument("--grasp-weights", default=None, help="grasp-network weights (default: the shipped improved model)")
+    g.add_argument(
+        "--depth-scale",
+        type=float,
+        default=None,
+        help="metres a depth unit (default: 1 for floats, 0.001 for integers)",
+    )
+    g.add_argument("--camera", type=Path, default=None, help="camera JSON (scenegen's camera.json, or fx, fy, cx, cy)")
+    g.add_argument("--intrinsics", default=None, help="FX,FY,CX,CY in pixels, instead of --camera")
+    g.add_argument("--min-score", type=float, default=0.3, help="detections below this score are left out")
+    g.add_argument("--threads", type=int, default=2, help="torch CPU threads (2 or more: the networks side by side)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing --out folder that graspkit wrote")
+
+
+NOT_FOUND = 3  # `perception grasp`'s exit status when the frame has no grasp of the target (2: bad input)
+
+
+def _grasp(args: argparse.Namespace) -> int:
+    """``perception grasp``: exit 0 with a grasp, 3 when the target has none (no detection, or no grasp in it)."""
+    from perception.frame import FrameGraspConfig, grasp_frame, read_intrinsics
+
+    if args.camera is not None and args.intrinsics is not None:
+        raise UserError("give the camera either as --camera FILE or as --intrinsics FX,FY,CX,CY, not both")
+    intrinsics = None
+    if args.intrinsics is not None:
+        intrinsics = tuple(
+            numbers(args.intrinsics, "--intrinsics", "four numbers FX,FY,CX,CY", "615,615,320,240", count=4)
+        )
+    elif args.camera is not None:
+        intrinsics = read_intrinsics(args.camera)
+    cfg = FrameGraspConfig(
+        target=args.target,
+        rule=args.rule,
+        detector_weights=args.detector_weights,
+        grasp_weights=args.grasp_weights,
+        depth_scale=args.depth_scale,
+        intrinsics=intrinsics,
+        min_score=args.min_score,
+        threads=args.threads,
+    )
+    r = grasp_frame(cfg, args.rgb, args.depth, args.out, args.overwrite)
+    seen = ", ".join(f"{d['label']} {d['score']:.2f}" for d in r["detections"]) or "nothing"
+    if not r["found"]:
+        why = (
+            f"no detection of {cfg.target} (detected: {seen})"
+            if r["cause"] == "no detection"
+            else f"{cfg.target} detected, but none of the {r['candidates']} grasp candidates has its centre in its {cfg.rule}"
+        )
+        print(f"perception: {why}; picture in {args.out / 'overlay.png'}")
+        return NOT_FOUND
+    g = r["grasp"]
+    where = ""
+    if g["camera_frame"] is not None:
+        p = g["camera_frame"]["point_m"]
+        where = (
+            f"; camera frame ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, {1000 * g['camera_frame']['width_m']:.0f} mm wide"
+        )
+    print(
+        f"perception: {cfg.target}: grasp at pixel ({g['x']:.1f}, {g['y']:.1f}), {math.degrees(g['angle_rad']):.0f} deg, "
+        f"{g['opening_px']:.0f} px open, quality {g['quality']:.2f}{where}"
+    )
+    print(f"  wrote {args.out / 'grasp.json'} and {args.out / 'overlay.png'}")
+    return 0
 
 
 def _report(metrics: dict, out: Path | None) -> int:
@@ -239,17 +318,21 @@ COMMANDS = {
     "eval-grasp": _eval,
     "train-detector": _train_detector,
     "eval-detector": _eval_detector,
+    "grasp": _grasp,
 }
 
 
 def _interrupted(args: argparse.Namespace) -> str:
+    if args.command == "grasp":
+        return f"nothing written to {args.out}"
     if args.command.startswith("train"):
         return f"the run folder {args.out} keeps its last checkpoint; the same command resumes from it"
     return "no output written"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The ``perception`` command (train-grasp, eval-grasp, train-detector, eval-detector); returns the exit status."""
+    """The ``perception`` command (train-grasp, eval-grasp, train-detector, eval-detector, grasp); returns the exit
+    status."""
     args, debug = parse(_parser(), argv)
     return run("perception", lambda: COMMANDS[args.command](args), debug, lambda: _interrupted(args))
 

@@ -201,7 +201,8 @@ class DGBCM:
     ) -> Match:
         """DG-BCM on one frame: the best grasp whose centre lies in a detection of the class ``target``.
         ``detections``: use these instead of the detector's (the ground truth); ``info``, when given,
-        receives the detections, the number of grasp candidates and each stage's wall seconds;
+        receives the detections, the grasp candidates (``grasp_objects``) and their number, and each stage's wall
+        seconds;
         ``accept``: a check each candidate must pass (:func:`match`)."""
         timed = lambda fn, *a: (time.perf_counter(), fn(*a), time.perf_counter())  # noqa: E731
         beside = None
@@ -217,6 +218,7 @@ class DGBCM:
         if info is not None:
             info["detections"] = [(d.label, round(d.score, 3)) for d in found]
             info["detection_objects"] = found
+            info["grasp_objects"] = grasps
             info["candidates"] = len(grasps)
             info["detect_s"], info["grasp_net_s"] = round(d1 - d0, 4), round(g1 - g0, 4)
         return match(found, grasps, target, self.rule, accept)
