@@ -111,6 +111,13 @@ def _dataset(args: argparse.Namespace) -> int:
         grasp_turned_trials=_turned_trials(args),
         cornell_items=args.cornell_items,
     )
+    if args.workers > cfg.n_shards:  # a shard is one worker's task: the rest would wait, and say nothing
+        each = -(-cfg.scenes // args.workers)
+        print(
+            f"scenegen: notice: {cfg.scenes} scenes make {cfg.n_shards} shard(s) of up to {cfg.shard_size} scenes, so only "
+            f"{cfg.n_shards} of the {args.workers} workers will have work; --shard-size {each} gives each worker a shard",
+            file=sys.stderr,
+        )
     t0 = time.perf_counter()
     summary = build_dataset(cfg, args.out, workers=args.workers, executor=args.executor, ray_address=args.ray_address)
     print(f"scenegen: dataset in {args.out}/ ({time.perf_counter() - t0:.1f} s)")

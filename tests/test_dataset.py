@@ -152,6 +152,17 @@ def test_cli_bad_dataset_args(tmp_path, args, message):
     assert not (tmp_path / "x").exists()
 
 
+def test_more_workers_than_shards_is_said(tmp_path):
+    """Two workers for a dataset of one shard: one of them would sit idle, so the command says so and how to split it."""
+    out = tmp_path / "d"
+    args = ["--scenes", "2", "--workers", "2", "--grasp-trials", "0", "--clutter", "0", "--out", str(out)]
+    cmd = [sys.executable, "-m", "scenegen.cli", "dataset", "--objects", "apple", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert "2 scenes make 1 shard(s) of up to 100 scenes, so only 1 of the 2 workers will have work" in proc.stderr
+    assert "--shard-size 1 gives each worker a shard" in proc.stderr
+
+
 @pytest.mark.slow
 def test_ray_executor_gives_the_same_bytes(dataset, tmp_path):
     pytest.importorskip("ray")
