@@ -33,6 +33,15 @@ def _parser() -> argparse.ArgumentParser:
     im.add_argument("--scale", default="auto", help="auto (metres, or mm / cm where only those make sense) or F")
     im.add_argument("--up", default="z", choices=("z", "y", "x"), help="the mesh's up axis (glTF: y)")
     im.add_argument("--license", default="", help="the source mesh's licence (SPDX id or text), recorded")
+    im.add_argument(
+        "--thickness", type=float, default=0.0, help="an open surface (a bowl as one sheet) gets a wall this thick (mm)"
+    )
+    im.add_argument(
+        "--hull-volume-ratio-max",
+        type=float,
+        default=1.3,
+        help="the most the collision hulls may hold over the solid's volume (default 1.3)",
+    )
     im.add_argument("--max-hulls", type=int, default=16, help="CoACD's most convex hulls (default 16)")
     im.add_argument("--overwrite", action="store_true", help="replace an asset folder graspkit wrote")
     return p
@@ -67,6 +76,8 @@ def _import(args: argparse.Namespace) -> int:
         up=args.up,
         license=args.license,
         coacd_max_hulls=args.max_hulls,
+        thickness_mm=args.thickness,
+        hull_volume_ratio_max=args.hull_volume_ratio_max,
     )
     import assets
 

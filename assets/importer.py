@@ -34,6 +34,8 @@ UP_AXES = ("z", "y", "x")
 # Vertices a collision hull may keep. The volume check and the written hulls are the same hulls: at CoACD's
 # usual 256 a 328k-triangle sphere's one hull held 96.1% of the solid, under the 98% the asset tests ask for.
 HULL_VERTICES = 1024
+#: --thickness (mm): the wall an open surface is given
+THICKNESS_MM = (0.3, 30.0)
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class ImportConfig:
     coacd_max_hulls: int = 16
     hull_volume_ratio_max: float = 1.3
     settle_s: float = 3.0  # simulated seconds of the resting-pose drop
+    thickness_mm: float = 0.0  # an open surface (a bowl modelled as one sheet) gets this wall, inward; 0: refuse it
 
     def __post_init__(self) -> None:
         check_new_name(self.name)
@@ -58,6 +61,12 @@ class ImportConfig:
             raise UserError(f"--density must be 10 to 25000 kg/m^3 (water is 1000), got {self.density:g}")
         if not 1 <= self.coacd_max_hulls <= 256:
             raise UserError(f"--max-hulls must be 1 to 256 convex parts, got {self.coacd_max_hulls}")
+        if self.thickness_mm != 0 and not THICKNESS_MM[0] <= self.thickness_mm <= THICKNESS_MM[1]:
+            raise UserError(
+                f"--thickness must be {THICKNESS_MM[0]:g} to {THICKNESS_MM[1]:g} mm of wall, got {self.thickness_mm:g}"
+            )
+        if not 1.0 <= self.hull_volume_ratio_max <= 10.0:
+            raise UserError(f"--hull-volume-ratio-max must be 1 to 10, got {self.hull_volume_ratio_max:g}")
         if self.up not in UP_AXES:
             raise UserError(f"--up must be z, y or x, got {self.up!r}")
         if self.scale != "auto":
@@ -322,7 +331,8 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
     if not mesh.is_watertight:
         open_edges = int(np.sum(np.bincount(mesh.edges_unique_inverse, minlength=len(mesh.edges_unique)) == 1))
         raise UserError(
-            f"the surface is open ({open_edges} boundary edges after trimesh's hole filling): close it in a mesh "
+            f"the surface is open ({open_edges} boundary edges after trimesh's hole filling): if it is a thin-walled "
+            "object modelled as one sheet (a bowl, a cup), give its wall with --thickness MM; else close it in a mesh "
             "editor (e.g. Blender's 3D-Print toolbox) or export the object as a solid"
         )
     if not mesh.is_winding_consistent:
@@ -345,6 +355,94 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
             "the file holds several objects, import them one by one"
         )
     return mesh
+
+
+def open_edges(parts: list[Part]) -> int:
+    """How many edges of the parts, joined where their vertices coincide, border one face only."""
+    _, faces = _joined(parts)
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int(np.sum(counts == 1))
+
+
+def _joined(parts: list[Part]) -> tuple[np.ndarray, np.ndarray]:
+    """(position id of every vertex of the parts in order, the parts' faces on position ids): vertices at one
+    point (UV seams, the borders between materials) are one."""
+    allv = np.concatenate([p.vertices for p in parts])
+    _, pid = np.unique(np.round(allv, 9), axis=0, return_inverse=True)
+    starts = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    faces = np.concatenate([p.faces + s for p, s in zip(parts, starts, strict=True)])
+    return pid.reshape(-1), pid.reshape(-1)[faces]
+
+
+def solidify(parts: list[Part], thickness: float, notes: list[str]) -> list[Part]:
+    """An open surface (one sheet: a bowl, a cup) made a solid wall ``thickness`` metres thick: each vertex gets a
+    twin moved that far against its normal (the normal of the joined surface, so UV seams stay closed), each face a
+    reversed twin on them, and each border edge a strip of two triangles joining the two. Every part keeps its
+    UVs and texture on both sides. One-line errors where the sheet is not one a wall can be made of."""
+    import trimesh
+
+    pid, faces = _joined(parts)
+    positions = np.zeros((int(pid.max()) + 1, 3))
+    positions[pid] = np.concatenate([p.vertices for p in parts])
+    joined = trimesh.Trimesh(positions, faces, process=False)
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    if np.any(counts > 2):
+        raise UserError(
+            f"--thickness: {int(np.sum(counts > 2))} edges of the surface are shared by three or more faces (not one "
+            "sheet); clean the mesh in a mesh editor first"
+        )
+    if not joined.is_winding_consistent:
+        trimesh.repair.fix_winding(joined)
+        if not joined.is_winding_consistent:
+            raise UserError(
+                "--thickness: the sheet cannot be given one side (a Moebius-like surface, or faces that only touch at "
+                "corners); fix it in a mesh editor"
+            )
+        notes.append("face winding made consistent by trimesh.repair.fix_winding")
+    # the faces fix_winding turned: their order on position ids is no longer a rotation of the original
+    fixed = np.asarray(joined.faces)
+    same = np.zeros(len(faces), bool)
+    for r in range(3):
+        same |= np.all(np.roll(faces, r, axis=1) == fixed, axis=1)
+    normals = np.asarray(joined.vertex_normals)
+    border = (counts == 1)[inverse.reshape(-1, 3)]  # (F, 3): edge k of a face (vertex k -> k+1) borders nothing
+    solid_parts, v0, f0 = [], 0, 0
+    for p in parts:
+        n_v, n_f = len(p.vertices), len(p.faces)
+        kept = same[f0 : f0 + n_f, None]
+        f = np.where(kept, p.faces, p.faces[:, ::-1])
+        b = np.where(kept, border[f0 : f0 + n_f], border[f0 : f0 + n_f][:, [1, 0, 2]])  # edge k of the turned face
+        inner = p.vertices - thickness * normals[pid[v0 : v0 + n_v]]
+        if np.any(np.sum(_face_normals(inner, f) * _face_normals(p.vertices, f), axis=1) <= 0):  # a face turned over
+            raise UserError(
+                f"--thickness {thickness * 1000:g} mm folds the wall into itself: the sheet bends tighter than that "
+                "somewhere; give a thinner wall"
+            )
+        ea, eb = f[b], f[:, [1, 2, 0]][b]  # each border edge a -> b as its face runs
+        strip = np.concatenate([np.stack([eb, ea, ea + n_v], 1), np.stack([eb, ea + n_v, eb + n_v], 1)])
+        solid_parts.append(
+            Part(
+                np.concatenate([p.vertices, inner]),
+                np.concatenate([f, f[:, ::-1] + n_v, strip]).astype(np.int64),
+                None if p.uv is None else np.concatenate([p.uv, p.uv]),
+                p.texture,
+                p.rgba,
+            )
+        )
+        v0, f0 = v0 + n_v, f0 + n_f
+    notes.append(
+        f"the open surface ({int(np.sum(counts == 1))} border edges) was given a {thickness * 1000:g} mm wall "
+        "(--thickness), inward of its faces' normals"
+    )
+    return solid_parts
+
+
+def _face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) un-normalised normals (cross products) of the triangles."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    return np.cross(b - a, c - a)
 
 
 def _merged(mesh: trimesh.Trimesh, notes: list[str]) -> trimesh.Trimesh:
@@ -495,6 +593,11 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
     for p in parts:
         p.vertices = p.vertices * factor
     seen = len(notes)
+    if cfg.thickness_mm:
+        if open_edges(parts) == 0:
+            notes.append(f"--thickness {cfg.thickness_mm:g} left unused: the surface is closed, a solid already")
+        else:
+            parts = solidify(parts, cfg.thickness_mm / 1000.0, notes)
     solid = solid_of(parts, notes)
     if verbose:  # the repairs and the pieces: said on stderr as in the README
         for note in notes[seen:]:

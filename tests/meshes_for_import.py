@@ -82,6 +82,31 @@ def mjcf_object(folder: Path) -> Path:
     return folder / "mallet.xml"
 
 
+def bowl_sheet_stl(folder: Path, radius: float = 0.05) -> Path:
+    """A bowl modelled as one open sheet (a hemisphere, no wall), as many downloaded models are: ``bowl.stl``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    sphere = trimesh.creation.icosphere(4, radius=radius)
+    keep = sphere.triangles_center[:, 2] < 0.0
+    out = folder / "bowl.stl"
+    trimesh.Trimesh(sphere.vertices, sphere.faces[keep]).export(out)
+    return out
+
+
+def sleeve_obj(folder: Path, radius_mm: float = 30.0, height_mm: float = 90.0, n: int = 32) -> Path:
+    """A textured tube open at both ends (a cup sleeve), in millimetres: one sheet whose UVs wrap round it, so the
+    vertices of its seam are stored twice (u = 0 and u = 1)."""
+    u = np.linspace(0.0, 1.0, n + 1)
+    ring = np.c_[radius_mm * np.cos(2 * np.pi * u), radius_mm * np.sin(2 * np.pi * u)]
+    vertices = np.r_[np.c_[ring, np.zeros(n + 1)], np.c_[ring, np.full(n + 1, height_mm)]]
+    uv = np.r_[np.c_[u, np.zeros(n + 1)], np.c_[u, np.ones(n + 1)]]
+    faces = [(k, k + 1, n + 2 + k) for k in range(n)] + [(k, n + 2 + k, n + 1 + k) for k in range(n)]
+    (folder / "sleeve").mkdir(parents=True, exist_ok=True)
+    img = np.zeros((64, 128, 3), np.uint8)
+    img[:, ::16] = (40, 200, 240)
+    cv2.imwrite(str(folder / "sleeve" / "sleeve.png"), img)
+    return write_obj_mtl(folder / "sleeve" / "sleeve.obj", "sleeve", vertices, uv, faces, "sleeve.png")
+
+
 def bad_meshes(folder: Path) -> dict[str, Path]:
     """Meshes ``assets import`` must refuse: name -> file."""
     folder.mkdir(parents=True, exist_ok=True)

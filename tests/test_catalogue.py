@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import meshes_for_import as makers
+import numpy as np
 import pytest
 import test_assets
 
@@ -148,6 +149,73 @@ def test_bad_meshes_are_refused_and_leave_nothing(tmp_path, capsys, case, extra,
     assert err[0].startswith("assets: error: ")
     assert message in err[0]
     assert not (tmp_path / "lib").exists()
+
+
+def test_an_open_sheet_given_a_wall_becomes_a_bowl_of_that_wall(tmp_path, capsys):
+    """A bowl as one sheet is refused, saying --thickness; with it, the solid is the sheet and a 3 mm wall inside
+    it: its mass is the hemispherical shell's, and the bowl stays open (a ray down its middle meets its floor)."""
+    import trimesh
+
+    sheet = makers.bowl_sheet_stl(tmp_path / "src", radius=0.05)
+    lib = tmp_path / "lib"
+    assert assets_main(["import", str(sheet), "--name", "bowl", "--out", str(lib)]) == 2
+    assert "--thickness MM" in capsys.readouterr().err
+    args = ["import", str(sheet), "--name", "bowl", "--out", str(lib), "--thickness", "3", "--density", "1000"]
+    assert assets_main([*args, "--max-hulls", "64", "--hull-volume-ratio-max", "1.6"]) == 0
+    assert "given a 3 mm wall" in capsys.readouterr().err
+    meta = json.loads((lib / "bowl" / "asset.json").read_text())
+    r, t = 0.05, 0.003
+    shell = 2 / 3 * np.pi * (r**3 - (r - t) ** 3)
+    assert abs(meta["mass_kg"] - 1000 * shell) / (1000 * shell) < 0.03
+    solid = trimesh.load(lib / "bowl" / "meshes" / "bowl_watertight.obj", force="mesh")
+    assert solid.is_watertight
+    assert solid.is_winding_consistent
+    assert solid.volume > 0
+    visual = trimesh.load(lib / "bowl" / "meshes" / "bowl.obj", force="mesh")
+    centre = visual.bounds.mean(axis=0)
+    hits, _, _ = visual.ray.intersects_location([[centre[0], centre[1], 1.0]], [[0, 0, -1.0]])
+    depths = sorted(1.0 - hits[:, 2])
+    assert len(depths) == 2  # the inner floor, then the outer bottom: nothing over the opening
+    assert abs(depths[1] - depths[0] - t) < 0.0005
+    assert visual.bounds[1, 2] - max(hits[:, 2]) > 0.04  # the floor lies deep inside
+
+
+def test_a_textured_sheet_with_a_uv_seam_keeps_its_texture_and_closes(tmp_path, capsys):
+    """An open tube whose seam vertices are stored twice (UVs wrap round): the wall must close along the seam,
+    not open a slit there, and the texture stays on both faces of the wall."""
+    import trimesh
+
+    obj = makers.sleeve_obj(tmp_path / "src")
+    out = tmp_path / "lib" / "sleeve"
+    assert assets_main(["import", str(obj), "--name", "sleeve", "--out", str(out), "--thickness", "2"]) == 0
+    assert "given a 2 mm wall" in capsys.readouterr().err
+    solid = trimesh.load(out / "meshes" / "sleeve_watertight.obj", force="mesh")
+    assert solid.is_watertight
+    r_o, r_i, h = 0.030, 0.028, 0.090
+    polygon = 32 / 2 * np.sin(2 * np.pi / 32)  # a 32-gon's area over r^2
+    assert abs(solid.volume - polygon * (r_o**2 - r_i**2) * h) / solid.volume < 0.05
+    assert (out / "meshes" / "sleeve.png").is_file()
+    visual = trimesh.load(out / "meshes" / "sleeve.obj", force="mesh", process=False)
+    assert visual.visual.uv is not None
+    assert len(visual.faces) == 2 * 64 + 2 * 64  # outer, inner, a strip of two on each of the 64 border edges
+
+
+def test_a_wall_thicker_than_the_sheet_bends_is_refused(tmp_path, capsys):
+    """A 5 mm tube given an 8 mm wall would fold the wall through the axis: refused, not a self-crossing solid."""
+    obj = makers.sleeve_obj(tmp_path / "src", radius_mm=5.0, height_mm=40.0)
+    out = tmp_path / "lib" / "straw"
+    assert assets_main(["import", str(obj), "--name", "straw", "--out", str(out), "--thickness", "8"]) == 2
+    assert "folds the wall into itself" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_thickness_leaves_a_closed_mesh_as_it_is(tmp_path, capsys):
+    box = makers.textured_box_obj(tmp_path / "src")
+    out = tmp_path / "lib" / "soap"
+    assert assets_main(["import", str(box), "--name", "soap", "--out", str(out), "--thickness", "2"]) == 0
+    assert "--thickness 2 left unused: the surface is closed" in capsys.readouterr().err
+    meta = json.loads((out / "asset.json").read_text())
+    assert abs(meta["volume_m3"] - 0.08 * 0.05 * 0.03) < 1e-7
 
 
 def test_a_50m_gltf_is_refused_glTF_is_in_metres(tmp_path, capsys):
