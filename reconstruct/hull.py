@@ -801,6 +801,8 @@ def _lower_plain_tops(
     floor = np.where(kept.any(axis=2), nz - 1 - np.argmax(kept[:, :, ::-1], axis=2), -1)
     free_col = has & (top > floor)
     counts = _pixel_counts(views, np.arange(int(occupied.sum())))
+    covered = sum(int(np.count_nonzero(c)) for c in counts)  # silhouette pixels the hull covers, all photos
+    bare = np.zeros(len(views), np.int64)  # pixels each photo's silhouette lost to the lowering
     height = top.astype(float)
     size = 2 * cfg.top_radius + 1
     weight = ndimage.uniform_filter(has.astype(float), size, mode="constant")
@@ -834,8 +836,10 @@ def _lower_plain_tops(
             drop &= k[None, None, :] > new[:, :, None]
             gone = ids[drop]
             decs = _pixel_counts(views, gone)
-        for c, dec in zip(counts, decs, strict=True):
+        for j, ((p, _n), c, dec) in enumerate(zip(views, counts, decs, strict=True)):
             np.subtract(c, dec, out=c)
+            pg = p[gone]
+            bare[j] += int(np.count_nonzero(c[np.unique(pg[pg >= 0])] == 0))
         occupied = occupied & ~drop
         removed_total += len(gone)
         height = np.where(stopped, new.astype(float), target)
@@ -846,6 +850,10 @@ def _lower_plain_tops(
         "max_mm": round(float(drop_mm.max()), 1),  # the most a column's top came down
         "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
         "voxels": int(removed_total),
+        # silhouette pixels left without a voxel: a flat top's roof goes leaving next to none, a round top does not
+        "bare_pixels": int(bare.sum()),
+        "bare_share": round(float(bare.sum()) / max(covered, 1), 6),
+        "bare_photos": int(np.count_nonzero(bare)),
     }
 
 
