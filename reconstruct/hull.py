@@ -820,12 +820,7 @@ def _lower_plain_tops(
             continue
         gone = ids[drop]
         decs = _pixel_counts(views, gone)
-        votes = np.zeros(gone.shape, np.int16)  # photos in which a dropped voxel leaves a pixel bare
-        for (p, _n), c, dec in zip(views, counts, decs, strict=True):
-            pg = p[gone]
-            ok = pg >= 0
-            votes[ok] += ((c > 0) & (c - dec <= 0))[pg[ok]]
-        need = votes > cfg.top_misses
+        need = _bare_votes(views, counts, decs, gone) > cfg.top_misses
         # A needed voxel keeps its column up to it.
         di, dj, dk = np.nonzero(drop)
         hold = np.full(has.shape, -1)
@@ -845,11 +840,26 @@ def _lower_plain_tops(
         height = np.where(stopped, new.astype(float), target)
         free_col &= ~stopped
         cur = new
-    drop_mm = np.where(has, top - cur, 0) * cfg.voxel * 1000
-    return occupied, {
+    return occupied, _lowering_facts(np.where(has, top - cur, 0) * cfg.voxel * 1000, has, removed_total, bare, covered)
+
+
+def _bare_votes(views, counts, decs, gone: np.ndarray) -> np.ndarray:
+    """(len(gone),) in how many photos each of the ``gone`` voxels leaves a silhouette pixel bare, were they all
+    to go (``decs``: their pixel counts, ``counts``: those of every voxel still there)."""
+    votes = np.zeros(gone.shape, np.int16)
+    for (p, _n), c, dec in zip(views, counts, decs, strict=True):
+        pg = p[gone]
+        ok = pg >= 0
+        votes[ok] += ((c > 0) & (c - dec <= 0))[pg[ok]]
+    return votes
+
+
+def _lowering_facts(drop_mm: np.ndarray, has: np.ndarray, voxels: int, bare: np.ndarray, covered: int) -> dict:
+    """How far the tops came down (mm a column), how many voxels went and silhouette pixels went bare."""
+    return {
         "max_mm": round(float(drop_mm.max()), 1),  # the most a column's top came down
         "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
-        "voxels": int(removed_total),
+        "voxels": int(voxels),
         # silhouette pixels left without a voxel: a flat top's roof goes leaving next to none, a round top does not
         "bare_pixels": int(bare.sum()),
         "bare_share": round(float(bare.sum()) / max(covered, 1), 6),
