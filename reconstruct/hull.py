@@ -163,6 +163,11 @@ class HullConfig:
     top_pixel: int = 1
     top_erode: int = 0  # pixels off each silhouette's edge before it holds a top (a silhouette a little too large)
     top_misses: int = 2  # photos in which a dropped voxel may leave a (coarse) silhouette pixel bare
+    # The lowering undone where it left more than this many silhouette pixels bare per voxel it took: a flat top's
+    # roof goes leaving next to none, a round top (a ball's, a ring's) leaves them along every outline. Benchmark
+    # library (2026-12-24, docs/results-reconstruct.md): the flat tops that came down most 0.008-0.026 (the block,
+    # the mug, the remote), the plain red ball 0.136; a top lowered by a few voxels only gives any ratio.
+    top_round_bare: float = 0.07
 
     def __post_init__(self) -> None:
         if not 0.0002 <= self.voxel <= 0.01:
@@ -754,7 +759,8 @@ def _lowered(
     cfg: HullConfig,
 ) -> tuple[np.ndarray, dict]:
     """``occupied`` (flat) after :func:`_lower_plain_tops`, with every photo's silhouette as its constraint, and
-    that function's figures."""
+    that function's figures; ``occupied`` as it was where the lowering left too many silhouette pixels bare for a
+    flat top (``top_round_bare``; ``undone`` in the figures)."""
     ids = np.flatnonzero(occupied)
     s = cfg.top_pixel
     views = []
@@ -770,7 +776,9 @@ def _lowered(
             wc = (w + s - 1) // s
             views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
     lowered, facts = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
-    return lowered.reshape(-1), facts
+    facts["bare_per_voxel"] = round(facts["bare_pixels"] / max(facts["voxels"], 1), 4)
+    facts["undone"] = facts["bare_per_voxel"] > cfg.top_round_bare  # a round top: the roof lies nearer it
+    return (occupied if facts["undone"] else lowered.reshape(-1)), facts
 
 
 def _lower_plain_tops(

@@ -697,12 +697,16 @@ def surface_warnings(
         )
     # Photos from above bound a plain top by a roof; HullConfig.lower_tops takes it down to the flattest surface
     # the silhouettes allow, which is right for a flat top and too low for a round one.
-    down = lowered is not None and lowered.get("max_mm", 0) > 2 * tol / 3
+    down = lowered is not None and not lowered.get("undone") and lowered.get("max_mm", 0) > 2 * tol / 3
+    round_top = lowered is not None and lowered.get("undone") and lowered.get("max_mm", 0) > 2 * tol / 3
     roof = (
         f"the top, which no stereo held, was lowered by up to {lowered['max_mm']:.0f} mm to the flattest surface the "
         "silhouettes allow (right for a flat top such as a box's; a plain round top, a ball's or a fruit's, comes "
         "out flattened: rerun with --plain-tops roof to keep the silhouettes' bound)"
         if down
+        else "the top, which no stereo held, keeps the silhouettes' bound: lowering it bared the silhouettes as a "
+        "round top does (a flat plain top may stand a little high)"
+        if round_top
         else "photos from above make a plain top rise to a roof"
     )
     top = agreement.get("top_unsupported")
@@ -721,13 +725,15 @@ def surface_warnings(
             out.append(
                 head
                 + "that surface comes from the board's print and the silhouettes alone, so concavities are "
-                + ("filled, and " + roof if down else "filled and a plain top may rise to a roof")
+                + ("filled, and " + roof if down or round_top else "filled and a plain top may rise to a roof")
                 + "; photograph it with some texture on it (stickers, tape) or add a ring of photos from lower angles"
             )
         else:
             out.append(
                 head + "that surface comes from the silhouettes alone, so concavities are filled and plain walls "
-                "may be off" + (", and " + roof if down else "") + "; photograph it with more texture or light"
+                "may be off"
+                + (", and " + roof if down or round_top else "")
+                + "; photograph it with more texture or light"
             )
     return out
 
