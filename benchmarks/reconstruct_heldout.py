@@ -5,8 +5,9 @@ them. Measure a change on them only once it is chosen, and report them beside th
     python benchmarks/reconstruct_accuracy.py --library data/heldout
 
 A jar with a checker print (a repeating pattern in two directions), a box with horizontal stripes (along the
-stereo pairs' epipolar lines), a speckled ball, and since 2026-12-23 a tin with horizontal bands and a carton
-printed in rows with plain margins. Deterministic: the same command gives the same files.
+stereo pairs' epipolar lines), a speckled ball, since 2026-12-23 a tin with horizontal bands and a carton
+printed in rows with plain margins, and since 2026-12-24 a plain ring, a donut with sprinkles (both with a hole
+through them) and a lying capsule with a banded label. Deterministic: the same command gives the same files.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import trimesh
 
@@ -96,7 +98,65 @@ def objects(rng: np.random.Generator) -> dict:
         300,
         "rows of print, plain margins",
     )
+    # Added 2026-12-24, drawn after the carton's print: a hole through the middle, round plain tops.
+    ring = _on_board(
+        trimesh.creation.torus(major_radius=0.045, minor_radius=0.018, major_sections=96, minor_sections=48)
+    )
+    out["ring_plain"] = (
+        ring,
+        _torus_uv(ring.vertices, 0.045, 0.018),
+        _plain((30, 140, 150)),
+        white,
+        ks,
+        ns,
+        1100,
+        "plain ring",
+    )
+    donut = _on_board(
+        trimesh.creation.torus(major_radius=0.04, minor_radius=0.02, major_sections=96, minor_sections=48)
+    )
+    out["donut_sprinkles"] = (
+        donut, _torus_uv(donut.vertices, 0.04, 0.02), _sprinkles(rng), white, ks, ns, 400, "sprinkles, a hole"
+    )  # fmt: skip
+    torch_ = trimesh.creation.capsule(height=0.114, radius=0.018, count=[48, 48])
+    torch_ = _on_board(torch_.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0])))
+    v = torch_.vertices
+    torch_uv = np.column_stack([v[:, 0] / 0.15 + 0.5, np.arctan2(v[:, 2] - 0.018, v[:, 1]) / (2 * np.pi) + 0.5])
+    out["torch_lying"] = (torch_, torch_uv, _label_bands(rng), white, ks, ns, 900, "lying capsule, banded label")
     return out
+
+
+def _torus_uv(v: np.ndarray, major: float, minor: float) -> np.ndarray:
+    """Around the ring (u) and around its tube (v), for a torus resting on z = 0."""
+    rho = np.hypot(v[:, 0], v[:, 1])
+    u = np.arctan2(v[:, 1], v[:, 0]) / (2 * np.pi) + 0.5
+    return np.column_stack([u, np.arctan2(v[:, 2] - minor, rho - major) / (2 * np.pi) + 0.5])
+
+
+def _plain(bgr, size=64) -> np.ndarray:
+    return np.full((size, size, 3), bgr, np.uint8)
+
+
+def _sprinkles(rng, size=1024) -> np.ndarray:
+    """Short strokes of random colours on a pink icing."""
+    img = np.full((size // 2, size, 3), (150, 120, 235), np.uint8)
+    for _ in range(1800):
+        x, y = (int(c) for c in rng.integers(0, (size, size // 2)))
+        dx, dy = (int(c) for c in rng.integers(-8, 9, 2))
+        cv2.line(img, (x, y), (x + dx, y + dy), tuple(int(c) for c in rng.integers(0, 255, 3)), 3)
+    return img
+
+
+def _label_bands(rng, size=512) -> np.ndarray:
+    """A dark body with light bands, a word and dots: a torch's grip and label."""
+    img = np.full((size, size, 3), 40, np.uint8)
+    for y in range(0, size, 32):
+        img[y : y + 12] = (30, 180, 250)
+    cv2.putText(img, "LED 900", (60, 260), cv2.FONT_HERSHEY_SIMPLEX, 2.5, (255, 255, 255), 6)
+    for _ in range(400):
+        x, y = (int(c) for c in rng.integers(0, size, 2))
+        cv2.circle(img, (x, y), 3, tuple(int(c) for c in rng.integers(0, 255, 3)), -1)
+    return img
 
 
 def main() -> None:
