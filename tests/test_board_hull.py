@@ -115,11 +115,16 @@ def test_reconstruct_run_keeps_a_plain_block_and_says_where_its_shape_came_from(
 def _plain_box(folder: Path, size: tuple[float, float, float], kd: str, seed: int):
     """A box of one colour (``kd``, the MTL's diffuse) photographed with 12 views a ring: (its mesh in the board
     frame, K, poses, the print hull, the PhotoSet with the print hull's core, known poses, no stereo)."""
+    mesh = trimesh.creation.box(size)
+    mesh.apply_translation([0, 0, size[2] / 2])
+    return _plain_object(folder, mesh, kd, seed)
+
+
+def _plain_object(folder: Path, mesh: trimesh.Trimesh, kd: str, seed: int):
+    """:func:`_plain_box` for any ``mesh`` standing on z = 0."""
     from graspkit.charuco import BoardConfig
     from reconstruct.hull import PhotoSet, board_hull
 
-    mesh = trimesh.creation.box(size)
-    mesh.apply_translation([0, 0, size[2] / 2])
     mesh.export(folder / "box.obj")
     (folder / "box.mtl").write_text(f"newmtl plain\nKd {kd}\nKs 0.05 0.05 0.05\nNs 20\n")
     (folder / "box.obj").write_text("mtllib box.mtl\nusemtl plain\n" + (folder / "box.obj").read_text())
@@ -193,3 +198,25 @@ def test_lower_tops_takes_a_plain_flat_top_down_from_its_roof(tmp_path):
     assert abs(got[True][2]) < abs(got[False][2]) / 2  # volume +31% -> +4.7%
     assert got[False][3] is None
     assert got[True][3]["max_mm"] > 5  # 14 mm, as the run's asset.json and README say
+    assert not got[True][3]["undone"]  # a roof goes leaving the silhouettes whole
+    assert got[True][3]["bare_per_voxel"] < HullConfig().top_round_bare / 2
+
+
+def test_lower_tops_leaves_a_plain_round_top_at_the_silhouettes_bound(tmp_path):
+    """A plain ball's top, lowered like a roof, comes out flat (the benchmark's red ball: volume 4.4% -> 6.2% small):
+    taking it down bares the silhouettes along every outline, which a roof's going does not, so the lowering is
+    undone and the hull is the one without it, to the byte."""
+    from reconstruct.hull import HullConfig, carve_sets, set_silhouettes
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.03)
+    ball.apply_translation([0, 0, 0.03])
+    _mesh, _K, _poses, found, ps = _plain_object(tmp_path, ball, "0.55 0.08 0.06", seed=3)
+    sils = set_silhouettes(ps, HullConfig(), prints=found.prints)
+    kept, _ = carve_sets([ps], HullConfig(), silhouettes=[sils])
+    off, _ = carve_sets([ps], HullConfig(lower_tops=False), silhouettes=[sils])
+    facts = kept.metadata["top_lowered"]
+    assert facts["undone"]
+    assert facts["bare_per_voxel"] > HullConfig().top_round_bare
+    assert facts["max_mm"] > 2  # it would have come down, flattening the top
+    assert np.array_equal(kept.vertices, off.vertices)
+    assert np.array_equal(kept.faces, off.faces)
