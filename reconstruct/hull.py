@@ -151,7 +151,7 @@ class HullConfig:
     # 20 + 22.5 mm * tan 25 deg). The box filter's half-width (voxels), its steps at most, the pixel (pixels a side)
     # in which a silhouette must still see a voxel, the pixels taken off each silhouette's edge first, and the
     # photos in which a dropped voxel may leave such a pixel bare. Silhouettes hold a round top only to about a
-    # pixel, so it comes down too (the plain red ball's upper half). The benchmark (2026-12-24,
+    # pixel, so it comes down too (the plain red ball's upper half), unless ``top_round_bare`` undoes it. The benchmark (2026-12-24,
     # docs/results-reconstruct.md), off -> on: remote F@2mm 0.665 -> 0.867 (volume +20.0% -> +1.8%), block 0.871 ->
     # 0.971, the worst (the mug) 0.664 -> 0.670, median 0.947 -> 0.970, the red ball 0.934 -> 0.887; with 1
     # photo the ball keeps 0.925 and the remote gets 0.751, with 2-pixel cells and 1 photo 0.797 and 0.867. Held
