@@ -763,7 +763,7 @@ def _lowered(
     flat top (``top_round_bare``; ``undone`` in the figures)."""
     ids = np.flatnonzero(occupied)
     s = cfg.top_pixel
-    views = []
+    views, cells = [], []
     for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
         for name, sil in sils.items():
@@ -775,10 +775,34 @@ def _lowered(
             ok[ok] = inner[p[ok, 1], p[ok, 0]]
             wc = (w + s - 1) // s
             views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
+            # cells about a voxel across in this photo: a count of what the silhouette loses that does not grow
+            # with the photo's resolution
+            c = max(1, round(ps.K[0, 0] * cfg.voxel / np.linalg.norm(ps.poses[name][:3, 3] - in_set[ids].mean(0))))
+            wv = (w + c - 1) // c
+            cells.append((np.where(ok, (p[:, 1] // c) * wv + p[:, 0] // c, -1), c))
     lowered, facts = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
-    facts["bare_per_voxel"] = round(facts["bare_pixels"] / max(facts["voxels"], 1), 4)
+    facts.update(_bare_cells(cells, lowered.reshape(-1)[ids], facts["voxels"]))
     facts["undone"] = facts["bare_per_voxel"] > cfg.top_round_bare  # a round top: the roof lies nearer it
     return (occupied if facts["undone"] else lowered.reshape(-1)), facts
+
+
+def _bare_cells(cells: list[tuple[np.ndarray, int]], kept: np.ndarray, taken: int) -> dict:
+    """What the silhouettes lost to the lowering, in cells about a voxel across: ``cells`` per photo (each voxel's
+    cell, -1 outside the silhouette; the cell's side in pixels), ``kept`` which voxels stayed. A flat top's roof
+    goes leaving next to no cell bare; a round top's cap bares cells along every outline."""
+    bare, covered = [], 0
+    for cell, _side in cells:
+        before = np.unique(cell[cell >= 0])
+        covered += len(before)
+        bare.append(len(before) - len(np.unique(cell[kept & (cell >= 0)])))
+    total = int(sum(bare))
+    return {
+        "bare_cells": total,
+        "bare_share": round(total / max(covered, 1), 6),
+        "bare_photos": int(np.count_nonzero(bare)),
+        "bare_per_voxel": round(total / max(taken, 1), 4),
+        "cell_px": int(np.median([side for _, side in cells])),
+    }
 
 
 def _lower_plain_tops(
@@ -809,8 +833,6 @@ def _lower_plain_tops(
     floor = np.where(kept.any(axis=2), nz - 1 - np.argmax(kept[:, :, ::-1], axis=2), -1)
     free_col = has & (top > floor)
     counts = _pixel_counts(views, np.arange(int(occupied.sum())))
-    covered = sum(int(np.count_nonzero(c)) for c in counts)  # silhouette pixels the hull covers, all photos
-    bare = np.zeros(len(views), np.int64)  # pixels each photo's silhouette lost to the lowering
     height = top.astype(float)
     size = 2 * cfg.top_radius + 1
     weight = ndimage.uniform_filter(has.astype(float), size, mode="constant")
@@ -839,16 +861,19 @@ def _lower_plain_tops(
             drop &= k[None, None, :] > new[:, :, None]
             gone = ids[drop]
             decs = _pixel_counts(views, gone)
-        for j, ((p, _n), c, dec) in enumerate(zip(views, counts, decs, strict=True)):
+        for c, dec in zip(counts, decs, strict=True):
             np.subtract(c, dec, out=c)
-            pg = p[gone]
-            bare[j] += int(np.count_nonzero(c[np.unique(pg[pg >= 0])] == 0))
         occupied = occupied & ~drop
         removed_total += len(gone)
         height = np.where(stopped, new.astype(float), target)
         free_col &= ~stopped
         cur = new
-    return occupied, _lowering_facts(np.where(has, top - cur, 0) * cfg.voxel * 1000, has, removed_total, bare, covered)
+    drop_mm = np.where(has, top - cur, 0) * cfg.voxel * 1000
+    return occupied, {
+        "max_mm": round(float(drop_mm.max()), 1),  # the most a column's top came down
+        "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
+        "voxels": int(removed_total),
+    }
 
 
 def _bare_votes(views, counts, decs, gone: np.ndarray) -> np.ndarray:
@@ -860,19 +885,6 @@ def _bare_votes(views, counts, decs, gone: np.ndarray) -> np.ndarray:
         ok = pg >= 0
         votes[ok] += ((c > 0) & (c - dec <= 0))[pg[ok]]
     return votes
-
-
-def _lowering_facts(drop_mm: np.ndarray, has: np.ndarray, voxels: int, bare: np.ndarray, covered: int) -> dict:
-    """How far the tops came down (mm a column), how many voxels went and silhouette pixels went bare."""
-    return {
-        "max_mm": round(float(drop_mm.max()), 1),  # the most a column's top came down
-        "share_over_2mm": round(float((drop_mm[has] > 2).mean()), 4) if has.any() else 0.0,  # of the footprint
-        "voxels": int(voxels),
-        # silhouette pixels left without a voxel: a flat top's roof goes leaving next to none, a round top does not
-        "bare_pixels": int(bare.sum()),
-        "bare_share": round(float(bare.sum()) / max(covered, 1), 6),
-        "bare_photos": int(np.count_nonzero(bare)),
-    }
 
 
 def _pixel_counts(views: list[tuple[np.ndarray, np.ndarray]], voxels: np.ndarray) -> list[np.ndarray]:
