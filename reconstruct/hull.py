@@ -160,7 +160,7 @@ class HullConfig:
     lower_tops: bool = True
     top_radius: int = 4
     top_iterations: int = 600
-    top_pixel: int = 1
+    top_pixel: int = 1  # in cells about a voxel across, in each photo
     top_erode: int = 0  # pixels off each silhouette's edge before it holds a top (a silhouette a little too large)
     top_misses: int = 2  # photos in which a dropped voxel may leave a (coarse) silhouette pixel bare
     # The lowering undone where it left more than this many silhouette pixels bare per voxel it took: a flat top's
@@ -773,11 +773,12 @@ def _lowered(
             if cfg.top_erode > 0:
                 inner = cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=cfg.top_erode) > 0
             ok[ok] = inner[p[ok, 1], p[ok, 0]]
-            wc = (w + s - 1) // s
-            views.append((np.where(ok, (p[:, 1] // s) * wc + p[:, 0] // s, -1), wc * ((h + s - 1) // s)))
-            # cells about a voxel across in this photo: a count of what the silhouette loses that does not grow
-            # with the photo's resolution
+            # cells about a voxel across in this photo (a pixel at 640x480 here, 2 at 1280x960): in finer photos
+            # the voxels' centres leave pixels between them, which a 1-pixel cell would count as bare
             c = max(1, round(ps.K[0, 0] * cfg.voxel / np.linalg.norm(ps.poses[name][:3, 3] - in_set[ids].mean(0))))
+            sc = s * c
+            wc = (w + sc - 1) // sc
+            views.append((np.where(ok, (p[:, 1] // sc) * wc + p[:, 0] // sc, -1), wc * ((h + sc - 1) // sc)))
             wv = (w + c - 1) // c
             cells.append((np.where(ok, (p[:, 1] // c) * wv + p[:, 0] // c, -1), c))
     lowered, facts = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
