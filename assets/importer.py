@@ -357,14 +357,6 @@ def solid_of(parts: list[Part], notes: list[str]) -> trimesh.Trimesh:
     return mesh
 
 
-def open_edges(parts: list[Part]) -> int:
-    """How many edges of the parts, joined where their vertices coincide, border one face only."""
-    _, faces = _joined(parts)
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    return int(np.sum(counts == 1))
-
-
 def _joined(parts: list[Part]) -> tuple[np.ndarray, np.ndarray]:
     """(position id of every vertex of the parts in order, the parts' faces on position ids): vertices at one
     point (UV seams, the borders between materials) are one."""
@@ -379,7 +371,8 @@ def solidify(parts: list[Part], thickness: float, notes: list[str]) -> list[Part
     """An open surface (one sheet: a bowl, a cup) made a solid wall ``thickness`` metres thick: each vertex gets a
     twin moved that far against its normal (the normal of the joined surface, so UV seams stay closed), each face a
     reversed twin on them, and each border edge a strip of two triangles joining the two. Every part keeps its
-    UVs and texture on both sides. One-line errors where the sheet is not one a wall can be made of."""
+    UVs and texture on both sides; a closed surface comes back as it is, with a note. One-line errors where the
+    sheet is not one a wall can be made of."""
     import trimesh
 
     pid, faces = _joined(parts)
@@ -388,6 +381,9 @@ def solidify(parts: list[Part], thickness: float, notes: list[str]) -> list[Part
     joined = trimesh.Trimesh(positions, faces, process=False)
     edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    if not np.any(counts == 1):
+        notes.append(f"--thickness {thickness * 1000:g} left unused: the surface is closed, a solid already")
+        return parts
     if np.any(counts > 2):
         raise UserError(
             f"--thickness: {int(np.sum(counts > 2))} edges of the surface are shared by three or more faces (not one "
@@ -415,7 +411,8 @@ def solidify(parts: list[Part], thickness: float, notes: list[str]) -> list[Part
         f = np.where(kept, p.faces, p.faces[:, ::-1])
         b = np.where(kept, border[f0 : f0 + n_f], border[f0 : f0 + n_f][:, [1, 0, 2]])  # edge k of the turned face
         inner = p.vertices - thickness * normals[pid[v0 : v0 + n_v]]
-        if np.any(np.sum(_face_normals(inner, f) * _face_normals(p.vertices, f), axis=1) <= 0):  # a face turned over
+        turned = np.sum(trimesh.triangles.cross(inner[f]) * trimesh.triangles.cross(p.vertices[f]), axis=1) <= 0
+        if np.any(turned):  # a face of the inner sheet turned over: the wall folds
             raise UserError(
                 f"--thickness {thickness * 1000:g} mm folds the wall into itself: the sheet bends tighter than that "
                 "somewhere; give a thinner wall"
@@ -437,12 +434,6 @@ def solidify(parts: list[Part], thickness: float, notes: list[str]) -> list[Part
         "(--thickness), inward of its faces' normals"
     )
     return solid_parts
-
-
-def _face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) un-normalised normals (cross products) of the triangles."""
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    return np.cross(b - a, c - a)
 
 
 def _merged(mesh: trimesh.Trimesh, notes: list[str]) -> trimesh.Trimesh:
@@ -594,10 +585,7 @@ def import_mesh(cfg: ImportConfig, source: Path, out: Path, overwrite: bool = Fa
         p.vertices = p.vertices * factor
     seen = len(notes)
     if cfg.thickness_mm:
-        if open_edges(parts) == 0:
-            notes.append(f"--thickness {cfg.thickness_mm:g} left unused: the surface is closed, a solid already")
-        else:
-            parts = solidify(parts, cfg.thickness_mm / 1000.0, notes)
+        parts = solidify(parts, cfg.thickness_mm / 1000.0, notes)
     solid = solid_of(parts, notes)
     if verbose:  # the repairs and the pieces: said on stderr as in the README
         for note in notes[seen:]:

@@ -215,8 +215,8 @@ def grasp_frame(cfg: FrameGraspConfig, rgb_path: Path, depth_path: Path, out: Pa
             "camera_frame": None if cfg.intrinsics is None else camera_frame_grasp(r, depth, cfg.intrinsics),
         }
     targets = by_label(found).get(cfg.target, [])
-    in_target = [(g, q) for g, q in candidates if any(d.contains(g.x, g.y, cfg.rule) for d in targets)]
-    picture = draw_detections(rgb, found, [g for g, _ in in_target], m.grasp)
+    in_target = [g for g, _ in candidates if any(d.contains(g.x, g.y, cfg.rule) for d in targets)]
+    picture = draw_detections(rgb, found, in_target, m.grasp)
     with atomic_output_dir(out, overwrite=overwrite) as tmp:
         write_json(tmp / "grasp.json", result)
         imwrite(tmp / "overlay.png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))

@@ -766,21 +766,26 @@ def _lowered(
     views, cells = [], []
     for ps, in_set, sils in zip(sets, centres, silhouettes, strict=True):
         dist = np.array([ps.radial, 0.0, 0.0, 0.0, 0.0])
+        points = in_set[ids]
+        middle = points.mean(0)
         for name, sil in sils.items():
             h, w = sil.shape
-            p, ok = _pixels(in_set[ids], ps.K, dist, ps.poses[name], (h, w))
+            p, ok = _pixels(points, ps.K, dist, ps.poses[name], (h, w))
             inner = sil
             if cfg.top_erode > 0:
                 inner = cv2.erode(sil.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=cfg.top_erode) > 0
             ok[ok] = inner[p[ok, 1], p[ok, 0]]
             # cells about a voxel across in this photo (a pixel at 640x480 here, 2 at 1280x960): in finer photos
             # the voxels' centres leave pixels between them, which a 1-pixel cell would count as bare
-            c = max(1, round(ps.K[0, 0] * cfg.voxel / np.linalg.norm(ps.poses[name][:3, 3] - in_set[ids].mean(0))))
+            c = max(1, round(ps.K[0, 0] * cfg.voxel / np.linalg.norm(ps.poses[name][:3, 3] - middle)))
             sc = s * c
             wc = (w + sc - 1) // sc
             views.append((np.where(ok, (p[:, 1] // sc) * wc + p[:, 0] // sc, -1), wc * ((h + sc - 1) // sc)))
-            wv = (w + c - 1) // c
-            cells.append((np.where(ok, (p[:, 1] // c) * wv + p[:, 0] // c, -1), c))
+            if s == 1:  # the votes' cells are these cells: one index array serves both
+                cells.append((views[-1][0], c))
+            else:
+                wv = (w + c - 1) // c
+                cells.append((np.where(ok, (p[:, 1] // c) * wv + p[:, 0] // c, -1), c))
     lowered, facts = _lower_plain_tops(occupied.reshape(tuple(shape)), held.reshape(tuple(shape)), views, cfg)
     facts.update(_bare_cells(cells, lowered.reshape(-1)[ids], facts["voxels"]))
     facts["undone"] = facts["bare_per_voxel"] > cfg.top_round_bare  # a round top: the roof lies nearer it

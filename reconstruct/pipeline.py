@@ -697,8 +697,8 @@ def surface_warnings(
         )
     # Photos from above bound a plain top by a roof; HullConfig.lower_tops takes it down to the flattest surface
     # the silhouettes allow, which is right for a flat top and too low for a round one.
-    down = lowered is not None and not lowered.get("undone") and lowered.get("max_mm", 0) > 2 * tol / 3
-    round_top = lowered is not None and lowered.get("undone") and lowered.get("max_mm", 0) > 2 * tol / 3
+    moved = lowered is not None and lowered.get("max_mm", 0) > 2 * tol / 3  # it came down, or would have
+    down, round_top = moved and not lowered.get("undone"), moved and bool(lowered.get("undone"))
     roof = (
         f"the top, which no stereo held, was lowered by up to {lowered['max_mm']:.0f} mm to the flattest surface the "
         "silhouettes allow (right for a flat top such as a box's; a plain round top, a ball's or a fruit's, comes "
